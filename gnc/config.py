@@ -1,0 +1,325 @@
+"""Validated configuration: frozen dataclasses built from TOML tables.
+
+Every field carries its allowed range and unit in ``dataclasses.field`` metadata, so one
+validator (:func:`build`) serves every section and every error names the field, the bad
+value and the allowed range. This module holds the machinery and the flight-software
+sections (vehicle, engines, guidance, control, allocation, adaptation); ``sim.config``
+adds the world's sections and assembles a whole scenario.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value. The message names the field and the allowed range."""
+
+
+def param(default: Any = dataclasses.MISSING, *, lo: float | None = None,
+          hi: float | None = None, lo_open: bool = False, unit: str = "",
+          choices: tuple | None = None, length: int | None = None, doc: str = "") -> Any:
+    """Declare a config field with its allowed range.
+
+    Parameters
+    ----------
+    default
+        Default value (tuples for sequences, so that dataclasses stay frozen and hashable).
+    lo, hi
+        Inclusive bounds on the value (or on every element of a sequence).
+    lo_open
+        If true the lower bound is exclusive (``value > lo``).
+    unit
+        Unit shown in error messages.
+    choices
+        Allowed values for a string field.
+    length
+        Required length of a sequence field.
+    doc
+        One-line description.
+    """
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, unit=unit, choices=choices, length=length,
+                doc=doc)
+    return field(default=default, metadata=meta)
+
+
+def _range_text(meta: dict) -> str:
+    lo, hi, unit = meta["lo"], meta["hi"], meta["unit"]
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        left = "(" if meta["lo_open"] else "["
+        return f"must be in {left}{lo:g}, {hi:g}]{u}"
+    if lo is not None:
+        return f"must be {'>' if meta['lo_open'] else '>='} {lo:g}{u}"
+    if hi is not None:
+        return f"must be <= {hi:g}{u}"
+    return ""
+
+
+def _check_number(name: str, value: Any, meta: dict, want_int: bool) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name} = {value!r}: expected a number")
+    if want_int and not float(value).is_integer():
+        raise ConfigError(f"{name} = {value!r}: expected a whole number")
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} = {value!r}: must be finite")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = (lo is not None and (value <= lo if meta.get("lo_open") else value < lo)) or (
+        hi is not None and value > hi)
+    if bad:
+        raise ConfigError(f"{name} = {value!r} is out of range: {_range_text(meta)}")
+    return int(value) if want_int else float(value)
+
+
+def _convert(name: str, value: Any, tp: Any, meta: dict) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(name, value, args[0], meta)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name}: expected a table")
+        return build(tp, value, name)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{name} = {value!r}: expected a list")
+        if meta.get("length") is not None and len(value) != meta["length"]:
+            raise ConfigError(f"{name}: expected {meta['length']} values, got {len(value)}")
+        inner = args[0]
+        return tuple(_convert(f"{name}[{i}]", v, inner, meta) for i, v in enumerate(value))
+    if tp is float:
+        return _check_number(name, value, meta, want_int=False)
+    if tp is int:
+        return _check_number(name, value, meta, want_int=True)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: expected true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r}: expected a string")
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{name} = {value!r}: must be one of {', '.join(choices)}")
+        return value
+    return value
+
+
+def build(cls: type, data: dict | None, section: str) -> Any:
+    """Build and validate a config dataclass from a TOML table.
+
+    Parameters
+    ----------
+    cls
+        A frozen dataclass whose fields were declared with :func:`param`.
+    data
+        The table (unknown keys are an error).
+    section
+        Dotted name of the table, used in error messages.
+
+    Raises
+    ------
+    ConfigError
+        On an unknown key, a wrong type or a value outside its range.
+    """
+    data = dict(data or {})
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    prefix = f"{section}." if section else ""
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        what = "section" if not section else "key"
+        raise ConfigError(f"{prefix}{unknown[0]}: unknown {what} (allowed: "
+                          f"{', '.join(sorted(fields))})")
+    kwargs = {}
+    for key, value in data.items():
+        kwargs[key] = _convert(f"{prefix}{key}", value, hints[key], dict(fields[key].metadata))
+    obj = cls(**kwargs)
+    check = getattr(obj, "validate", None)
+    if check is not None:
+        check(section)
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """Turn a config dataclass tree back into TOML-able plain data (``None`` dropped)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if getattr(obj, f.name) is not None}
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def read_toml(path: str | Path) -> dict:
+    """Read a TOML file, turning syntax errors into a one-line :class:`ConfigError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+
+
+# ----------------------------------------------------------------------------------------
+# Flight-software sections. Values are the reference vehicle of the issue tracker; the
+# paper gives no geometry or inertia, so those are assumptions (see configs/nominal.toml).
+
+
+def _ring(n: int = 8, radius_m: float = 2.5, x_m: float = -3.0,
+          start_deg: float = 22.5) -> tuple:
+    """Engine positions on a ring, engine i at start + 360/n (i-1) from body +y to +z."""
+    out = []
+    for i in range(n):
+        a = math.radians(start_deg + 360.0 / n * i)
+        out.append(EngineConfig(position_m=(x_m, round(radius_m * math.cos(a), 6),
+                                             round(radius_m * math.sin(a), 6))))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """One fixed engine. Unset values fall back to the ``[vehicle]`` ones."""
+
+    position_m: tuple[float, ...] = param((-3.0, 0.0, 0.0), length=3, unit="m",
+                                          doc="nozzle position from the CoM, body axes")
+    direction: tuple[float, ...] = param((1.0, 0.0, 0.0), length=3, lo=-1.0, hi=1.0,
+                                         doc="thrust direction on the vehicle, body axes")
+    max_thrust_n: float | None = param(None, lo=0.0, lo_open=True, unit="N")
+    isp_s: float | None = param(None, lo=0.0, lo_open=True, unit="s")
+    throttle_min: float | None = param(None, lo=0.0, hi=1.0)
+    throttle_max: float | None = param(None, lo=0.0, hi=1.0, lo_open=True)
+
+    def validate(self, section: str) -> None:
+        norm = math.sqrt(sum(c * c for c in self.direction))
+        if abs(norm - 1.0) > 1e-6:
+            raise ConfigError(f"{section}.direction = {list(self.direction)}: must be a unit "
+                              f"vector (norm is {norm:.6g})")
+        if (self.throttle_min is not None and self.throttle_max is not None
+                and self.throttle_min > self.throttle_max):
+            raise ConfigError(f"{section}.throttle_min = {self.throttle_min} is above "
+                              f"throttle_max = {self.throttle_max}")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The lander: mass properties, engines, IMU placement."""
+
+    mass_kg: float = param(46400.0, lo=0.0, lo_open=True, unit="kg")
+    propellant_kg: float = param(9500.0, lo=0.0, unit="kg")
+    isp_s: float = param(360.0, lo=0.0, lo_open=True, unit="s")
+    engine_max_thrust_n: float = param(100e3, lo=0.0, lo_open=True, unit="N")
+    throttle_min: float = param(0.2, lo=0.0, hi=1.0, doc="lowest throttle of a lit engine")
+    throttle_max: float = param(1.0, lo=0.0, hi=1.0, lo_open=True)
+    nozzle_diameter_m: float = param(1.0, lo=0.0, lo_open=True, unit="m")
+    inertia_full_kgm2: tuple[float, ...] = param((2.9e5, 3.6e5, 3.6e5), length=3, lo=0.0,
+                                                 lo_open=True, unit="kg m^2")
+    imu_position_m: tuple[float, ...] = param((0.5, 0.2, -0.1), length=3, lo=-50, hi=50,
+                                              unit="m")
+    engine_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
+                                doc="first-order throttle lag of the real engines")
+    engines_off_in_vertical: tuple[int, ...] = param((2, 3, 6, 7), lo=1, hi=64,
+                                                     doc="engines shut at the VD gate")
+    engines: tuple[EngineConfig, ...] = field(default_factory=_ring)
+
+    def validate(self, section: str) -> None:
+        if self.propellant_kg >= self.mass_kg:
+            raise ConfigError(f"{section}.propellant_kg = {self.propellant_kg:g} must be "
+                              f"below mass_kg = {self.mass_kg:g}")
+        if self.throttle_min > self.throttle_max:
+            raise ConfigError(f"{section}.throttle_min = {self.throttle_min} is above "
+                              f"throttle_max = {self.throttle_max}")
+        n = len(self.engines)
+        if n < 3:
+            raise ConfigError(f"{section}.engines: {n} engines given, at least 3 are needed "
+                              "to control force, pitch and yaw")
+        for e in self.engines_off_in_vertical:
+            if e > n:
+                raise ConfigError(f"{section}.engines_off_in_vertical: engine {e} does not "
+                                  f"exist (engines are numbered 1..{n})")
+        if len(self.engines_off_in_vertical) >= n - 2:
+            raise ConfigError(f"{section}.engines_off_in_vertical: leaves fewer than 3 lit "
+                              "engines")
+
+    @property
+    def n_engines(self) -> int:
+        return len(self.engines)
+
+    def engine_value(self, i: int, key: str) -> float:
+        """Value of ``key`` for engine index ``i`` (0-based), with the vehicle default."""
+        v = getattr(self.engines[i], key)
+        if v is not None:
+            return v
+        return getattr(self, {"max_thrust_n": "engine_max_thrust_n"}.get(key, key))
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Gravity turn to the vertical-descent gate, then constant-rate vertical descent."""
+
+    gate_altitude_m: float = param(12.5, lo=0.0, lo_open=True, unit="m")
+    gate_speed_mps: float = param(2.5, lo=0.0, lo_open=True, unit="m/s")
+    descent_speed_mps: float = param(2.5, lo=0.0, lo_open=True, unit="m/s")
+    gt_throttle_min: float = param(0.2, lo=0.0, hi=1.0,
+                                   doc="lowest mean throttle guidance may ask for")
+    gt_throttle_max: float = param(0.8, lo=0.0, hi=1.0,
+                                   doc="highest mean throttle (room left for control)")
+    update_hz: float = param(2.0, lo=0.1, hi=100.0, unit="Hz",
+                             doc="rate of the gravity-turn throttle prediction")
+    crossrange_pos_gain: float = param(0.01, lo=0.0, unit="1/s^2")
+    crossrange_vel_gain: float = param(0.2, lo=0.0, unit="1/s")
+    crossrange_tilt_max_deg: float = param(5.0, lo=0.0, hi=30.0, unit="deg")
+    vd_velocity_gain: float = param(1.0, lo=0.0, lo_open=True, unit="1/s")
+    vd_tilt_max_deg: float = param(4.0, lo=0.0, hi=30.0, unit="deg")
+
+    def validate(self, section: str) -> None:
+        if self.gt_throttle_min > self.gt_throttle_max:
+            raise ConfigError(f"{section}.gt_throttle_min = {self.gt_throttle_min} is above "
+                              f"gt_throttle_max = {self.gt_throttle_max}")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Pitch and yaw attitude control (PID on the thrust-axis pointing error)."""
+
+    natural_frequency_radps: float = param(2.0, lo=0.0, lo_open=True, hi=50.0, unit="rad/s")
+    damping: float = param(0.8, lo=0.0, lo_open=True, hi=5.0)
+    integral_ratio: float = param(0.2, lo=0.0, hi=2.0,
+                                  doc="integral zero as a fraction of the natural frequency")
+    reset_integrator_at_gate: bool = param(True)
+    fsw_hz: float = param(50.0, lo=1.0, hi=1000.0, unit="Hz",
+                          doc="rate of navigation-to-allocation flight software")
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """Control allocation: which backend, and the QP's weights."""
+
+    backend: str = param("pinv", doc="registered backend name (see gnc.allocation)")
+    weights: tuple[float, ...] = param((1.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
+                                       doc="row weights on scaled [Fx, My, Mz]")
+    regularization: float = param(1e-6, lo=0.0, hi=1.0, doc="eps on ||t - t_pref||^2")
+    rate_limit_per_s: float = param(0.0, lo=0.0, unit="1/s",
+                                    doc="throttle rate limit; 0 switches it off")
+    lockout_efficiency: float = param(0.3, lo=0.0, hi=1.0,
+                                      doc="engines estimated below this are locked out")
+
+    def validate(self, section: str) -> None:
+        from gnc.allocation import BACKEND_NAMES
+
+        if self.backend not in BACKEND_NAMES:
+            raise ConfigError(f"{section}.backend = {self.backend!r}: must be one of "
+                              f"{', '.join(sorted(BACKEND_NAMES))}")
+

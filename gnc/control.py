@@ -1,0 +1,108 @@
+"""Pitch and yaw attitude control by differential throttle.
+
+The controlled quantity is the pointing of the thrust axis (body +x): the error is the
+rotation, in body axes, that carries +x onto the guidance direction; only its y (pitch) and
+z (yaw) parts are controlled. Roll is not controllable by the fixed engines (paper IV.A): it
+is assumed held by an RCS outside this software (the simulation models an ideal roll-rate
+damper), and with Iyy = Izz and engines parallel to +x no roll torque arises anyway.
+
+The law is PID on the pointing error with rate feed-forward of the guidance direction,
+scaled by the estimated inertia, plus the gyroscopic term, so the closed loop is
+``theta'' + 2 zeta wn theta' + wn^2 theta + ki int(theta) = 0`` on each axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gnc.config import ControlConfig
+from gnc.fastmath import cross
+
+
+@dataclass(frozen=True)
+class Gains:
+    """PID gains on angle: alpha = kp e + ki int(e) + kd (w_des - w) [1/s^2, 1/s^3, 1/s]."""
+
+    kp: float
+    ki: float
+    kd: float
+
+    @classmethod
+    def from_config(cls, cfg: ControlConfig) -> Gains:
+        wn = cfg.natural_frequency_radps
+        kp = wn * wn
+        return cls(kp=kp, ki=kp * wn * cfg.integral_ratio, kd=2.0 * cfg.damping * wn)
+
+
+def pointing_error(desired_body: np.ndarray) -> np.ndarray:
+    """Rotation vector [rad] (body axes) that carries body +x onto ``desired_body``."""
+    d = desired_body / np.linalg.norm(desired_body)
+    axis = np.array([0.0, -d[2], d[1]])  # +x cross d
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.zeros(3) if d[0] > 0 else np.array([0.0, math.pi, 0.0])
+    return axis / s * math.atan2(s, d[0])
+
+
+class AttitudeController:
+    """PID attitude controller for the pitch and yaw axes.
+
+    Parameters
+    ----------
+    cfg : ControlConfig
+    inertia_full_kgm2 : (3,)
+        Principal inertia at the full mass [kg m^2].
+    mass_full_kg : float
+        Mass at which ``inertia_full_kgm2`` holds; inertia scales linearly with mass.
+    """
+
+    integral_limit_rad_s = 0.2
+    feedforward_limit_radps = 0.2
+
+    def __init__(self, cfg: ControlConfig, inertia_full_kgm2, mass_full_kg: float):
+        self.gains = Gains.from_config(cfg)
+        self.dt = 1.0 / cfg.fsw_hz
+        self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
+        self.integral = np.zeros(3)
+        self._prev_dir: np.ndarray | None = None
+
+    def reset_integrator(self) -> None:
+        """Zero the integral and forget the last direction (a new phase starts)."""
+        self.integral[:] = 0.0
+        self._prev_dir = None
+
+    def moment_command(self, direction_inertial: np.ndarray, dcm_body_to_inertial: np.ndarray,
+                       omega_radps: np.ndarray, mass_kg: float) -> np.ndarray:
+        """Commanded body moment [N m] (x component always 0).
+
+        Parameters
+        ----------
+        direction_inertial : (3,) desired thrust axis, unit, inertial
+        dcm_body_to_inertial : (3, 3)
+        omega_radps : (3,) measured body rates
+        mass_kg : float, estimated mass (for the inertia)
+        """
+        g = self.gains
+        d_body = dcm_body_to_inertial.T @ direction_inertial
+        err = pointing_error(d_body)
+        if self._prev_dir is None:
+            w_des_i = np.zeros(3)
+        else:
+            # Rate feed-forward of the guidance direction; limited so that a jump of the
+            # command (as at the vertical-descent gate) is not read as a fast rotation.
+            w_des_i = cross(self._prev_dir, direction_inertial) / self.dt
+            norm = float(np.linalg.norm(w_des_i))
+            if norm > self.feedforward_limit_radps:
+                w_des_i *= self.feedforward_limit_radps / norm
+        self._prev_dir = direction_inertial.copy()
+        w_des = dcm_body_to_inertial.T @ w_des_i
+        self.integral = np.clip(self.integral + err * self.dt, -self.integral_limit_rad_s,
+                                self.integral_limit_rad_s)
+        alpha = g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps)
+        inertia = self.inertia_per_kg * mass_kg
+        moment = inertia * alpha + cross(omega_radps, inertia * omega_radps)
+        moment[0] = 0.0
+        return moment

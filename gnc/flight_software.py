@@ -1,0 +1,135 @@
+"""The flight software as one object, stepped by the simulation like the paper's diagram:
+
+    IMU -> navigation -> guidance -> control -> allocation -> throttle commands
+
+``on_imu`` runs at the IMU rate, ``step`` at the flight-software rate. The object knows
+only what a lander would: its config, the planet model, the known initial state and the
+IMU samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gnc.adaptation import AdaptationConfig
+from gnc.allocation import AllocationResult, Allocator
+from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleConfig
+from gnc.control import AttitudeController
+from gnc.guidance import GRAVITY_TURN, VERTICAL_DESCENT, Guidance, GuidanceCommand
+from gnc.navigation import NavState, StrapdownNavigator
+from gnc.planet import PlanetModel
+from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+
+
+@dataclass(frozen=True)
+class FswOutput:
+    """One flight-software step.
+
+    Attributes
+    ----------
+    throttle : (n,) commanded throttles [-] (0 for engines not lit)
+    lit : (n,) bool, engines commanded lit
+    guidance : GuidanceCommand
+    moment_cmd_nm : (3,) commanded body moment [N m]
+    allocation : AllocationResult
+    nav : NavState
+    mass_kg : float, estimated mass
+    """
+
+    throttle: np.ndarray
+    lit: np.ndarray
+    guidance: GuidanceCommand
+    moment_cmd_nm: np.ndarray
+    allocation: AllocationResult
+    nav: NavState
+    mass_kg: float
+
+
+class FlightSoftware:
+    """Navigation, guidance, control and allocation of the lander.
+
+    Parameters
+    ----------
+    vehicle, guidance, control, allocation, adaptation
+        The flight software's config sections.
+    planet : PlanetModel
+        Its planet and site knowledge.
+    r_m, v_mps, q, omega_radps
+        Known initial state (inertial CoM position and velocity, attitude, body rates).
+    plane_normal_planet : (3,)
+        Normal of the target trajectory plane, planet-fixed at t = 0.
+    g0_mps2 : float
+        Standard gravity for Isp.
+    """
+
+    def __init__(self, vehicle: VehicleConfig, guidance: GuidanceConfig,
+                 control: ControlConfig, allocation: AllocationConfig,
+                 adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
+                 omega_radps, plane_normal_planet, g0_mps2: float = 9.80665):
+        self.vehicle = vehicle
+        self.geom = engine_geometry(vehicle)
+        self.scales = reference_scales(vehicle)
+        self.g0 = g0_mps2
+        self.nav = StrapdownNavigator(planet, vehicle.imu_position_m, r_m, v_mps, q,
+                                      omega_radps)
+        self.guidance = Guidance(guidance, planet, plane_normal_planet, g0_mps2)
+        self.controller = AttitudeController(control, vehicle.inertia_full_kgm2,
+                                             vehicle.mass_kg)
+        self.control_cfg = control
+        self.dt = 1.0 / control.fsw_hz
+        self.allocator = Allocator(backend=allocation.backend, scales=self.scales,
+                                   weights=np.asarray(allocation.weights),
+                                   regularization=allocation.regularization,
+                                   rate_limit_per_s=allocation.rate_limit_per_s,
+                                   dt_s=self.dt)
+        self.adaptation_cfg = adaptation
+        self.plant = PlantModel.nominal(self.geom.n)
+        self.mass_kg = vehicle.mass_kg
+        n = self.geom.n
+        self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
+        self.vd_off = np.zeros(n, bool)
+        self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
+        self._phase = GRAVITY_TURN
+
+    # -- IMU rate -------------------------------------------------------------------------
+    def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
+        """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
+        self.nav.update(dv_mps, dtheta_rad, dt_s)
+
+    # -- flight-software rate -------------------------------------------------------------
+    def lit_engines(self) -> np.ndarray:
+        """Engines the flight software keeps lit in the current phase."""
+        lit = ~self.locked_out
+        if self._phase == VERTICAL_DESCENT:
+            lit &= ~self.vd_off
+        return lit
+
+    def step(self) -> FswOutput:
+        """Run guidance, control and allocation once on the latest navigated state."""
+        nav = self.nav.state()
+        lit = self.lit_engines()
+        q_eff = self.plant.effectiveness(self.geom)
+        fx_full = q_eff[0] * self.geom.throttle_max
+        thrust_full = float(fx_full[lit].sum())
+        flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
+        isp = thrust_full / max(float(flow[lit].sum()), 1e-9)
+        cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
+        if cmd.phase != self._phase:
+            self._phase = cmd.phase
+            if self.control_cfg.reset_integrator_at_gate:
+                self.controller.reset_integrator()
+            lit = self.lit_engines()
+        moment = self.controller.moment_command(cmd.direction, nav.dcm, nav.omega_radps,
+                                                self.mass_kg)
+        lower = np.where(lit, self.geom.throttle_min, 0.0)
+        upper = np.where(lit, self.geom.throttle_max, 0.0)
+        command = np.array([cmd.thrust_n, moment[1], moment[2]])
+        res = self.allocator.solve(q_eff, command, lower, upper,
+                                   bias=self.plant.bias_vector(self.scales))
+        throttle = np.where(lit, res.throttle, 0.0)
+        # The engines clip what leaves their range; the mass estimate follows suit.
+        flown = np.clip(throttle, lower, upper)
+        self.mass_kg -= float((flown * flow).sum()) / self.g0 * self.dt
+        return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)

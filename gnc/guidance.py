@@ -1,0 +1,258 @@
+"""Guidance: a predictive gravity turn to the vertical-descent gate, then vertical descent.
+
+Gravity turn (paper Sec. II): thrust anti-parallel to the planet-relative velocity, kept in
+the initial plane by a small cross-range tilt. Its magnitude is the constant throttle that,
+flown to the end, reaches the gate speed exactly at the gate altitude; it is found by
+shooting on a point-mass gravity-turn model (vectorised over candidate throttles) a few
+times a second and clamped to the 20-80 % band that leaves room for attitude control.
+
+Vertical descent: a velocity loop on [0, 0, -descent speed] (local up), the thrust axis
+tilted at most ``vd_tilt_max_deg`` off vertical to remove horizontal speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gnc.config import GuidanceConfig
+from gnc.navigation import NavState
+from gnc.planet import PlanetModel
+
+GRAVITY_TURN = "gravity_turn"
+VERTICAL_DESCENT = "vertical_descent"
+
+
+@dataclass(frozen=True)
+class GuidanceCommand:
+    """What guidance asks of control and allocation.
+
+    Attributes
+    ----------
+    phase : str
+    direction : (3,) desired thrust axis (body +x), unit, inertial
+    thrust_n : float
+        Desired total thrust along body +x [N].
+    throttle : float
+        The same as a mean throttle of the lit engines [-].
+    """
+
+    phase: str
+    direction: np.ndarray
+    thrust_n: float
+    throttle: float
+
+
+def local_frame(r_m: np.ndarray) -> np.ndarray:
+    """Unit local up at inertial position ``r_m``."""
+    return r_m / np.linalg.norm(r_m)
+
+
+def flight_path_angle(r_m: np.ndarray, v_rel_mps: np.ndarray) -> float:
+    """Flight-path angle [rad] of planet-relative velocity above the local horizontal."""
+    speed = float(np.linalg.norm(v_rel_mps))
+    if speed < 1e-9:
+        return -0.5 * math.pi
+    return math.asin(max(-1.0, min(1.0, float(v_rel_mps @ local_frame(r_m)) / speed)))
+
+
+def predict_gate_miss(throttle: np.ndarray, speed_mps: float, fpa_down_rad: float,
+                      height_to_gate_m: float, mass_kg: float, thrust_full_n: float,
+                      mdot_full_kgps: float, g_mps2: float, radius_m: float,
+                      gate_speed_mps: float, max_steps: int = 400) -> np.ndarray:
+    """Miss at the gate of constant-throttle gravity turns (point mass, spherical planet).
+
+    Parameters
+    ----------
+    throttle : (k,)
+        Candidate mean throttles [-].
+    speed_mps, fpa_down_rad, height_to_gate_m, mass_kg
+        Current planet-relative speed, angle of the velocity below the horizontal, height
+        above the gate altitude and mass.
+    thrust_full_n, mdot_full_kgps
+        Total thrust and propellant flow at full throttle of the lit engines.
+    g_mps2, radius_m
+        Local gravity and radius (held constant over the prediction).
+    gate_speed_mps
+        Target speed at the gate.
+
+    Returns
+    -------
+    (k,) miss in m^2/s^2, nearly linear in throttle near the root: ``v^2 - v_gate^2`` at
+    the gate height where the turn reaches it first (positive: too little thrust); where
+    the speed falls to the gate speed above the gate, ``-2 a_net h_left`` with the net
+    deceleration there (negative: too much thrust). Both are the same kinetic-energy
+    measure, so the function is continuous through zero.
+    """
+    thr = np.asarray(throttle, float)
+    k = thr.size
+    v = np.full(k, speed_mps)
+    gam = np.full(k, fpa_down_rad)
+    h = np.full(k, height_to_gate_m)
+    m = np.full(k, mass_kg)
+    miss = np.full(k, np.nan)
+    live = np.ones(k, bool)
+    t_go = 2.0 * max(height_to_gate_m, 0.0) / max(speed_mps * math.sin(max(fpa_down_rad, 0.05))
+                                                  + gate_speed_mps, 1e-3)
+    dt = min(max(t_go / 40.0, 0.02), 1.0)
+    a_full = thr * thrust_full_n
+    mdot = thr * mdot_full_kgps
+
+    def deriv(v, gam, h, m):
+        sg, cg = np.sin(gam), np.cos(gam)
+        return (-a_full / m + g_mps2 * sg, g_mps2 * cg / np.maximum(v, 1e-3)
+                - v * cg / (radius_m + h), -v * sg, -mdot)
+
+    for _ in range(max_steps):
+        dv, dg, dh, dm = deriv(v, gam, h, m)
+        v2, g2, h2, m2 = deriv(v + 0.5 * dt * dv, gam + 0.5 * dt * dg, h + 0.5 * dt * dh,
+                               m + 0.5 * dt * dm)
+        vn, gn, hn, mn = v + dt * v2, np.minimum(gam + dt * g2, 0.5 * math.pi), \
+            h + dt * h2, m + dt * m2
+        hit_gate = live & (hn <= 0.0)
+        slow = live & ~hit_gate & (vn <= gate_speed_mps)
+        if hit_gate.any():
+            f = h[hit_gate] / np.maximum(h[hit_gate] - hn[hit_gate], 1e-12)
+            vg = v[hit_gate] + f * (vn[hit_gate] - v[hit_gate])
+            miss[hit_gate] = vg * vg - gate_speed_mps ** 2
+        if slow.any():
+            f = (v[slow] - gate_speed_mps) / np.maximum(v[slow] - vn[slow], 1e-12)
+            a_net = np.maximum(a_full[slow] / m[slow] - g_mps2, 0.1)
+            miss[slow] = -2.0 * a_net * (h[slow] + f * (hn[slow] - h[slow]))
+        live &= ~(hit_gate | slow)
+        if not live.any():
+            break
+        v, gam, h, m = vn, gn, hn, mn
+    miss[live] = -2.0 * g_mps2 * h[live]
+    return miss
+
+
+def solve_throttle(miss_fn, lo: float, hi: float, guess: float | None, n: int = 9) -> float:
+    """Root of a decreasing miss function on [lo, hi] by vectorised grid passes.
+
+    A narrow grid around ``guess`` is tried first (the root moves little between updates),
+    then the full range; the bracketing pair is refined by a second grid and linear
+    interpolation. Returns ``lo`` where even ``lo`` overshoots, ``hi`` where even ``hi``
+    falls short.
+    """
+    spans = [(lo, hi)]
+    if guess is not None:
+        spans.insert(0, (max(lo, guess - 0.04), min(hi, guess + 0.04)))
+    for a, b in spans:
+        grid = np.linspace(a, b, n)
+        f = miss_fn(grid)
+        if f[0] > 0.0 >= f[-1]:
+            break
+        if (a, b) == (lo, hi):
+            return lo if f[0] <= 0.0 else hi
+    i = int(np.nonzero(f > 0.0)[0][-1])
+    while grid[i + 1] - grid[i] > 0.011:  # the miss is smooth: interpolate below 1 %
+        grid = np.linspace(grid[i], grid[i + 1], n)
+        f = miss_fn(grid)
+        i = int(np.nonzero(f > 0.0)[0][-1])
+    a, b, fa, fb = grid[i], grid[i + 1], f[i], f[i + 1]
+    return float(a + (b - a) * fa / (fa - fb))
+
+
+
+class Guidance:
+    """Gravity-turn and vertical-descent guidance.
+
+    Parameters
+    ----------
+    cfg : GuidanceConfig
+    planet : PlanetModel
+    plane_normal_planet : (3,)
+        Unit normal of the initial trajectory plane, planet-fixed axes at t = 0.
+    """
+
+    def __init__(self, cfg: GuidanceConfig, planet: PlanetModel,
+                 plane_normal_planet: np.ndarray, g0_mps2: float = 9.80665):
+        self.cfg = cfg
+        self.planet = planet
+        self.normal0 = np.asarray(plane_normal_planet, float)
+        self.g0 = g0_mps2
+        self.phase = GRAVITY_TURN
+        self._throttle: float | None = None
+        self._next_update_s = -np.inf
+        self._tilt_gt = math.tan(math.radians(cfg.crossrange_tilt_max_deg))
+        self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
+
+    def plane_normal(self, time_s: float) -> np.ndarray:
+        """The trajectory plane's normal at ``time_s``, inertial (it turns with Mars)."""
+        a = self.planet.rotation_radps * time_s
+        c, s = math.cos(a), math.sin(a)
+        n = self.normal0
+        return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], n[2]])
+
+    def command(self, nav: NavState, mass_kg: float, thrust_full_n: float,
+                isp_s: float) -> GuidanceCommand:
+        """Guidance command for the navigated state.
+
+        Parameters
+        ----------
+        nav : NavState
+        mass_kg : float
+            Flight software's mass estimate.
+        thrust_full_n : float
+            Total thrust of the lit engines at full throttle, from the plant model.
+        isp_s : float
+            Effective specific impulse of the lit engines.
+        """
+        cfg = self.cfg
+        up = local_frame(nav.r_m)
+        v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
+        h = self.planet.altitude(nav.r_m)
+        if self.phase == GRAVITY_TURN and h <= cfg.gate_altitude_m:
+            self.phase = VERTICAL_DESCENT
+        if self.phase == GRAVITY_TURN:
+            return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h)
+        return self._vertical(nav, mass_kg, thrust_full_n, up, v_rel)
+
+    def _gravity_turn(self, nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h):
+        cfg = self.cfg
+        speed = float(np.linalg.norm(v_rel))
+        r = float(np.linalg.norm(nav.r_m))
+        g = self.planet.mu_m3ps2 / (r * r)
+        if nav.time_s >= self._next_update_s and h - cfg.gate_altitude_m > 1.0:
+            self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
+            fpa_down = -flight_path_angle(nav.r_m, v_rel)
+            mdot_full = thrust_full_n / (isp_s * self.g0)
+
+            def miss(thr):
+                return predict_gate_miss(thr, speed, fpa_down, h - cfg.gate_altitude_m, mass_kg,
+                                         thrust_full_n, mdot_full, g, r, cfg.gate_speed_mps)
+
+            self._throttle = solve_throttle(miss, cfg.gt_throttle_min, cfg.gt_throttle_max,
+                                            self._throttle)
+        throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
+        thrust = throttle * thrust_full_n
+        d0 = -v_rel / max(speed, 1e-9)
+        n = self.plane_normal(nav.time_s)
+        y_c = float(nav.r_m @ n)
+        v_c = float(v_rel @ n)
+        a_lat = -(cfg.crossrange_pos_gain * y_c + cfg.crossrange_vel_gain * v_c)
+        a_t = thrust / mass_kg
+        lim = a_t * self._tilt_gt
+        a_lat = max(-lim, min(lim, a_lat))
+        d = d0 + (a_lat / a_t - float(d0 @ n)) * n
+        return GuidanceCommand(GRAVITY_TURN, d / np.linalg.norm(d), thrust, throttle)
+
+    def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
+        cfg = self.cfg
+        g_vec = self.planet.gravity(nav.r_m)
+        v_ref = -cfg.descent_speed_mps * up
+        a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
+        a_up = float(a_cmd @ up)
+        a_h = a_cmd - a_up * up
+        a_up = max(a_up, 0.1)
+        tan_max = math.tan(math.acos(self._cos_vd))
+        ah = float(np.linalg.norm(a_h))
+        if ah > a_up * tan_max:
+            a_h *= a_up * tan_max / ah
+        d = a_up * up + a_h
+        thrust = mass_kg * float(np.linalg.norm(d))
+        return GuidanceCommand(VERTICAL_DESCENT, d / np.linalg.norm(d), thrust,
+                               thrust / max(thrust_full_n, 1e-9))

@@ -1,0 +1,55 @@
+"""The flight software's planet model: J2 gravity, rotation, and the landing-site radius."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PlanetModel:
+    """What the flight software knows about the planet and the site.
+
+    Attributes
+    ----------
+    mu_m3ps2 : float
+        Gravitational parameter [m^3/s^2].
+    radius_m : float
+        Equatorial (reference) radius [m].
+    j2 : float
+        Second zonal harmonic [-].
+    rotation_radps : float
+        Rotation rate about inertial +z [rad/s].
+    site_radius_m : float
+        Distance of the landing site from the planet's centre [m].
+    """
+
+    mu_m3ps2: float
+    radius_m: float
+    j2: float
+    rotation_radps: float
+    site_radius_m: float
+
+    def gravity(self, r_m: np.ndarray) -> np.ndarray:
+        """Gravitational acceleration [m/s^2] at inertial position ``r_m`` [m]."""
+        r2 = float(r_m @ r_m)
+        r = np.sqrt(r2)
+        zr2 = r_m[2] ** 2 / r2
+        k = 1.5 * self.j2 * self.radius_m ** 2 / r2
+        f = -self.mu_m3ps2 / (r2 * r)
+        return f * r_m * np.array([1 + k * (1 - 5 * zr2), 1 + k * (1 - 5 * zr2),
+                                   1 + k * (3 - 5 * zr2)])
+
+    def omega_vec(self) -> np.ndarray:
+        """Planet rotation vector [rad/s], inertial frame."""
+        return np.array([0.0, 0.0, self.rotation_radps])
+
+    def relative_velocity(self, r_m: np.ndarray, v_mps: np.ndarray) -> np.ndarray:
+        """Planet-relative velocity [m/s] (inertial components) from inertial r, v."""
+        w = self.rotation_radps
+        return v_mps - np.array([-w * r_m[1], w * r_m[0], 0.0])
+
+    def altitude(self, r_m: np.ndarray) -> float:
+        """Height above the landing site's radius [m]."""
+        return float(np.linalg.norm(r_m)) - self.site_radius_m

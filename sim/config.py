@@ -1,0 +1,253 @@
+"""The scenario: one validated, frozen config object per run, loaded from TOML.
+
+``load_scenario()`` with no file gives the built-in defaults, which are the reference
+vehicle and trajectory of ``configs/nominal.toml`` (a test keeps the two identical).
+``--set section.key=value`` overrides any key; ``vehicle.engines.N.key`` addresses engine N
+(1-based).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gnc.adaptation import AdaptationConfig
+from gnc.config import (
+    AllocationConfig,
+    ConfigError,
+    ControlConfig,
+    GuidanceConfig,
+    VehicleConfig,
+    build,
+    param,
+    read_toml,
+    to_dict,
+)
+
+
+@dataclass(frozen=True)
+class PlanetConfig:
+    """Mars: gravity with J2, uniform rotation about the inertial +z axis."""
+
+    mu_m3ps2: float = param(4.282837e13, lo=0.0, lo_open=True, unit="m^3/s^2")
+    radius_m: float = param(3396190.0, lo=0.0, lo_open=True, unit="m",
+                            doc="equatorial radius, also the reference sphere for altitude")
+    j2: float = param(1.96045e-3, lo=-0.1, hi=0.1)
+    rotation_radps: float = param(7.088218e-5, lo=-1e-2, hi=1e-2, unit="rad/s")
+    g0_mps2: float = param(9.80665, lo=0.0, lo_open=True, unit="m/s^2",
+                           doc="standard gravity for Isp")
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial state, planet-relative, thrust axis against the velocity."""
+
+    altitude_m: float = param(3559.0, lo=0.0, unit="m", doc="above the reference sphere")
+    speed_mps: float = param(471.0, lo=0.0, lo_open=True, unit="m/s")
+    flight_path_angle_deg: float = param(-19.9, lo=-90.0, hi=0.0, unit="deg")
+    latitude_deg: float = param(0.0, lo=-90.0, hi=90.0, unit="deg")
+    longitude_deg: float = param(0.0, lo=-180.0, hi=360.0, unit="deg")
+    azimuth_deg: float = param(90.0, lo=-360.0, hi=360.0, unit="deg",
+                               doc="heading of the velocity, clockwise from north")
+
+
+@dataclass(frozen=True)
+class SiteConfig:
+    """The landing site."""
+
+    elevation_m: float = param(-2341.0, lo=-20000.0, hi=30000.0, unit="m",
+                               doc="above the reference sphere")
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """IMU error model. ``None`` takes the preset's value; biases and scale factors are
+    1-sigma values from which each axis's constant error is drawn with ``seed``."""
+
+    preset: str = param("perfect", choices=("perfect", "hg9900", "mimu", "ln200"))
+    accel_noise_mps2_rthz: float | None = param(None, lo=0.0, unit="m/s^2/sqrt(Hz)")
+    accel_bias_mps2: float | None = param(None, lo=0.0, unit="m/s^2")
+    accel_scale_factor_ppm: float | None = param(None, lo=0.0, hi=1e5, unit="ppm")
+    gyro_noise_radps_rthz: float | None = param(None, lo=0.0, unit="rad/s/sqrt(Hz)")
+    gyro_bias_radps: float | None = param(None, lo=0.0, unit="rad/s")
+    gyro_scale_factor_ppm: float | None = param(None, lo=0.0, hi=1e5, unit="ppm")
+    seed: int = param(0, lo=0)
+
+
+@dataclass(frozen=True)
+class FailureConfig:
+    """A single engine failure. ``engine = 0`` is no failure."""
+
+    engine: int = param(0, lo=0, hi=64, doc="1-based engine number, 0 = none")
+    mode: str = param("loss", choices=("loss", "stuck", "partial"))
+    efficiency: float = param(0.5, lo=0.0, hi=1.0, doc="thrust fraction for 'partial'")
+    time_s: float = param(20.0, lo=0.0, unit="s", doc="onset time")
+    can_shut_down: bool = param(True, doc="a stuck engine can still be closed by lockout")
+
+
+@dataclass(frozen=True)
+class TouchdownConfig:
+    """Landing envelope (defaults: InSight's, as quoted in the paper)."""
+
+    vertical_speed_min_mps: float = param(1.4, lo=0.0, unit="m/s")
+    vertical_speed_max_mps: float = param(3.4, lo=0.0, unit="m/s")
+    horizontal_speed_max_mps: float = param(1.4, lo=0.0, unit="m/s")
+    tilt_max_deg: float = param(5.0, lo=0.0, hi=180.0, unit="deg")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Integration and run control."""
+
+    rate_hz: float = param(100.0, lo=10.0, hi=10000.0, unit="Hz",
+                           doc="RK4 step rate, also the IMU sample rate")
+    max_time_s: float = param(150.0, lo=0.0, lo_open=True, unit="s")
+    roll_rcs_gain_radps: float = param(1.0, lo=0.0, unit="1/s",
+                                       doc="assumed RCS roll-rate damper (throttles have no "
+                                           "roll authority)")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one run needs."""
+
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    planet: PlanetConfig = field(default_factory=PlanetConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    site: SiteConfig = field(default_factory=SiteConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    allocation: AllocationConfig = field(default_factory=AllocationConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    failure: FailureConfig = field(default_factory=FailureConfig)
+    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+    touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def validate(self, section: str = "") -> None:
+        n = self.vehicle.n_engines
+        if self.failure.engine > n:
+            raise ConfigError(f"failure.engine = {self.failure.engine} is out of range: "
+                              f"must be in [0, {n}] (0 = no failure)")
+        if self.sim.rate_hz < self.control.fsw_hz or not math.isclose(
+                self.sim.rate_hz / self.control.fsw_hz,
+                round(self.sim.rate_hz / self.control.fsw_hz)):
+            raise ConfigError(f"control.fsw_hz = {self.control.fsw_hz:g} must divide "
+                              f"sim.rate_hz = {self.sim.rate_hz:g}")
+        if self.control.fsw_hz < 50.0:
+            raise ConfigError(f"control.fsw_hz = {self.control.fsw_hz:g} is out of range: "
+                              "must be >= 50 Hz")
+        if self.sim.rate_hz < 100.0:
+            raise ConfigError(f"sim.rate_hz = {self.sim.rate_hz:g} is out of range: must be "
+                              ">= 100 Hz (IMU rate)")
+
+    def replace(self, **sections: Any) -> Scenario:
+        """A copy with whole sections replaced (validated again)."""
+        new = dataclasses.replace(self, **sections)
+        new.validate()
+        return new
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one ``section.key=value`` (value in TOML syntax; bare words are strings).
+
+    ``vehicle.engines.N.key=value`` sets a key of engine N (1-based); the engine list is
+    first copied from the defaults if the file gave none.
+    """
+    path, sep, text = assignment.partition("=")
+    parts = path.strip().split(".")
+    if not sep or len(parts) < 2 or not all(parts):
+        raise ConfigError(f"--set {assignment!r}: expected section.key=value")
+    node: Any = data
+    for i, part in enumerate(parts[:-1]):
+        where = ".".join(parts[: i + 1])
+        if isinstance(node, list):
+            node = node[_engine_index(part, len(node), where)]
+        elif part == "engines" and part not in node:
+            node = node.setdefault(part, [to_dict(e) for e in VehicleConfig().engines])
+        else:
+            node = node.setdefault(part, {})
+        if not isinstance(node, (dict, list)):
+            raise ConfigError(f"--set {assignment!r}: {where} is not a table")
+    if isinstance(node, list):
+        raise ConfigError(f"--set {assignment!r}: name a key of engine {parts[-1]}")
+    node[parts[-1]] = _parse_value(text.strip())
+
+
+def _engine_index(part: str, n: int, where: str) -> int:
+    if not part.isdigit() or not 1 <= int(part) <= n:
+        raise ConfigError(f"{where}: engine index must be in [1, {n}]")
+    return int(part) - 1
+
+
+def scenario_from_dict(data: dict) -> Scenario:
+    """Build and validate a scenario from plain data (as read from TOML)."""
+    return build(Scenario, data, "")
+
+
+def load_scenario(path: str | Path | None = None, overrides: list[str] | tuple = ()
+                  ) -> Scenario:
+    """Load a scenario from TOML (or the built-in defaults) and apply overrides.
+
+    Parameters
+    ----------
+    path
+        TOML file; ``None`` uses the built-in defaults.
+    overrides
+        ``section.key=value`` strings, applied in order.
+
+    Raises
+    ------
+    ConfigError
+        With a one-line message naming the field and its allowed range.
+    """
+    data = read_toml(path) if path is not None else {}
+    for item in overrides:
+        apply_override(data, item)
+    return scenario_from_dict(data)
+
+
+def scenario_to_dict(scn: Scenario) -> dict:
+    """Plain-data form of a scenario (round-trips through :func:`scenario_from_dict`)."""
+    return to_dict(scn)
+
+
+@functools.cache
+def imu_presets() -> dict[str, dict[str, float]]:
+    """IMU presets in SI units (see ``sim/data/imu_presets.toml`` for sources)."""
+    raw = tomllib.loads((Path(__file__).parent / "data" / "imu_presets.toml").read_text())
+    deg = math.pi / 180.0
+    g = 9.80665
+    out = {}
+    for name, p in raw.items():
+        out[name] = dict(
+            accel_noise_mps2_rthz=p["accel_noise_ug_rthz"] * 1e-6 * g,
+            accel_bias_mps2=p["accel_bias_ug"] * 1e-6 * g,
+            accel_scale_factor_ppm=p["accel_scale_factor_ppm"],
+            gyro_noise_radps_rthz=p["gyro_arw_deg_rthr"] * deg / 60.0,
+            gyro_bias_radps=p["gyro_bias_deg_hr"] * deg / 3600.0,
+            gyro_scale_factor_ppm=p["gyro_scale_factor_ppm"],
+        )
+    return out
+
+
+def imu_errors(cfg: ImuConfig) -> dict[str, float]:
+    """The IMU's 1-sigma error magnitudes (SI): preset values with explicit overrides."""
+    values = dict(imu_presets()[cfg.preset])
+    for key in values:
+        v = getattr(cfg, key)
+        if v is not None:
+            values[key] = v
+    return values

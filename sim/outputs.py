@@ -1,0 +1,99 @@
+"""Writing a run to disk and printing it: summary JSON, a Parquet history, a table."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def history_frame(history: dict) -> pd.DataFrame:
+    """Time histories as one flat table; per-engine arrays become ``name_1..name_n``."""
+    cols = {}
+    for key, arr in history.items():
+        arr = np.asarray(arr)
+        if arr.ndim == 1:
+            cols[key] = arr
+        else:
+            suffix = ("y", "z") if key in ("moment_cmd_nm", "moment_nm") else None
+            for j in range(arr.shape[1]):
+                name = f"{key}_{suffix[j]}" if suffix else f"{key}_{j + 1}"
+                if key == "omega_radps":
+                    name = f"omega_{'xyz'[j]}_radps"
+                cols[name] = arr[:, j]
+    return pd.DataFrame(cols)
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return None if math.isnan(v) else v
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.ndarray):
+        return [_jsonable(x) for x in v.tolist()]
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def write_summary(summary: dict, path: Path) -> None:
+    """Write ``summary.json`` (NaN, for events that did not happen, becomes null)."""
+    path.write_text(json.dumps({k: _jsonable(v) for k, v in summary.items()}, indent=2) + "\n")
+
+
+def write_run(result, out_dir: str | Path, plots: bool = True) -> dict[str, Path]:
+    """Write summary, history and plots of a run; return the paths written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"summary": out / "summary.json", "history": out / "history.parquet"}
+    write_summary(result.summary, paths["summary"])
+    history_frame(result.history).to_parquet(paths["history"], index=False)
+    if plots:
+        from sim.plots import plot_trajectory
+
+        paths["trajectory_plot"] = out / "trajectory.png"
+        plot_trajectory(result.history, paths["trajectory_plot"])
+    return paths
+
+
+SUMMARY_ROWS = [
+    ("landed", "landed", ""),
+    ("vd_start_time_s", "VD gate time", "s"),
+    ("vd_start_altitude_m", "VD gate altitude", "m"),
+    ("vd_start_speed_mps", "VD gate speed", "m/s"),
+    ("vd_start_pitch_deg", "VD gate pitch off vertical", "deg"),
+    ("vd_start_fpa_deg", "VD gate flight-path angle", "deg"),
+    ("touchdown_speed_mps", "touchdown speed", "m/s"),
+    ("touchdown_vertical_speed_mps", "touchdown vertical speed", "m/s"),
+    ("touchdown_horizontal_speed_mps", "touchdown horizontal speed", "m/s"),
+    ("touchdown_pitch_deg", "touchdown pitch off vertical", "deg"),
+    ("touchdown_fpa_deg", "touchdown flight-path angle", "deg"),
+    ("fuel_used_kg", "fuel used", "kg"),
+    ("flight_time_s", "flight time", "s"),
+    ("throttle_clip_fraction", "throttle clip fraction", ""),
+    ("allocator_fallbacks", "allocator fallbacks", ""),
+    ("fit_error", "plant-model fit error (Eq. 23)", ""),
+]
+
+
+def summary_table(summary: dict) -> str:
+    """The summary as an aligned two-column text table."""
+    lines = []
+    for key, label, unit in SUMMARY_ROWS:
+        if key not in summary:
+            continue
+        v = summary[key]
+        if isinstance(v, bool):
+            text = "yes" if v else "NO"
+        elif isinstance(v, float):
+            text = "-" if math.isnan(v) else f"{v:.4g}"
+        else:
+            text = str(v)
+        lines.append(f"  {label:<34s} {text:>10s} {unit}")
+    return "\n".join(lines)

@@ -1,0 +1,267 @@
+"""The closed-loop run: one scenario flown from the initial state to touchdown.
+
+The loop reads like the paper's block diagram: flight software (guidance -> control ->
+allocation) -> engines -> dynamics -> IMU -> flight software. Physics and the IMU step at
+``sim.rate_hz``; the flight software at ``control.fsw_hz`` with a zero-order hold between.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from gnc.fastmath import cross, dcm
+from gnc.flight_software import FlightSoftware
+from gnc.guidance import VERTICAL_DESCENT
+from gnc.planet import PlanetModel
+from gnc.vehicle import engine_geometry
+from sim.config import Scenario, imu_errors
+from sim.dynamics import N_STATE, BodyParams, rk4_step
+from sim.engines import Engines
+from sim.imu import Imu
+
+PHASE_CODES = {"gravity_turn": 0, "vertical_descent": 1}
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Inertial initial state and the target plane (planet-fixed at t = 0)."""
+
+    r_m: np.ndarray
+    v_mps: np.ndarray
+    q: np.ndarray
+    omega_radps: np.ndarray
+    plane_normal: np.ndarray
+
+
+def initial_state(scn: Scenario) -> InitialState:
+    """Inertial state from the planet-relative ``[initial]`` section.
+
+    The body +x axis (thrust) points against the planet-relative velocity, body +y along
+    the normal of the trajectory plane.
+    """
+    ini, pl = scn.initial, scn.planet
+    lat, lon = math.radians(ini.latitude_deg), math.radians(ini.longitude_deg)
+    up = np.array([math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon), math.sin(lat)])
+    east = np.array([-math.sin(lon), math.cos(lon), 0.0])
+    north = np.cross(up, east)
+    az, gam = math.radians(ini.azimuth_deg), math.radians(ini.flight_path_angle_deg)
+    v_rel = ini.speed_mps * (math.cos(gam) * (math.cos(az) * north + math.sin(az) * east)
+                             + math.sin(gam) * up)
+    r = (pl.radius_m + ini.altitude_m) * up
+    omega = np.array([0.0, 0.0, pl.rotation_radps])
+    v = v_rel + np.cross(omega, r)
+    normal = np.cross(r, v_rel)
+    normal /= np.linalg.norm(normal)
+    bx = -v_rel / np.linalg.norm(v_rel)
+    by = normal
+    bz = np.cross(bx, by)
+    q = Rotation.from_matrix(np.column_stack([bx, by, bz])).as_quat()
+    return InitialState(r, v, q, np.zeros(3), normal)
+
+
+def planet_model(scn: Scenario) -> PlanetModel:
+    """The flight software's planet knowledge (here: equal to the truth)."""
+    p = scn.planet
+    return PlanetModel(p.mu_m3ps2, p.radius_m, p.j2, p.rotation_radps,
+                       p.radius_m + scn.site.elevation_m)
+
+
+@dataclass
+class RunResult:
+    """A flown scenario.
+
+    Attributes
+    ----------
+    summary : dict
+        Touchdown and gate conditions, fuel, clipping, fallbacks (``summary.json``).
+    history : dict of arrays
+        Time histories at the flight-software rate (names carry units).
+    """
+
+    summary: dict
+    history: dict
+
+
+def _truth_kinematics(s: np.ndarray, omega_planet: np.ndarray, site_radius: float):
+    """Altitude, planet-relative velocity, local up and body +x of a truth state."""
+    r = s[0:3]
+    rn = float(np.linalg.norm(r))
+    up = r / rn
+    v_rel = s[3:6] - cross(omega_planet, r)
+    c = dcm(tuple(s[6:10]))
+    x_b = np.array([c[0][0], c[1][0], c[2][0]])
+    return rn - site_radius, v_rel, up, x_b
+
+
+def conditions(s: np.ndarray, omega_planet: np.ndarray, site_radius: float) -> dict:
+    """Flight conditions of a truth state, in the units of the summary."""
+    h, v_rel, up, x_b = _truth_kinematics(s, omega_planet, site_radius)
+    speed = float(np.linalg.norm(v_rel))
+    v_up = float(v_rel @ up)
+    v_h = float(np.linalg.norm(v_rel - v_up * up))
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(x_b @ up)))))
+    fpa = math.degrees(math.asin(max(-1.0, min(1.0, v_up / speed)))) if speed > 1e-9 else -90.0
+    return dict(altitude_m=h, speed_mps=speed, vertical_speed_mps=-v_up,
+                horizontal_speed_mps=v_h, tilt_deg=tilt, fpa_deg=fpa)
+
+
+class Simulation:
+    """Fly one scenario: ``Simulation(scenario).run()``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+
+    def __init__(self, scenario: Scenario):
+        self.scn = scenario
+
+    def run(self) -> RunResult:
+        """Fly to touchdown (or ``sim.max_time_s``) and return summary and histories."""
+        scn = self.scn
+        veh = scn.vehicle
+        geom = engine_geometry(veh)
+        init = initial_state(scn)
+        planet = planet_model(scn)
+        omega_p = planet.omega_vec()
+        fail = scn.failure
+        engines = Engines(geom, veh.engine_lag_s, scn.planet.g0_mps2,
+                          failure_engine=fail.engine - 1 if fail.engine else -1,
+                          failure_mode=fail.mode, failure_time_s=fail.time_s,
+                          failure_efficiency=fail.efficiency, can_shut_down=fail.can_shut_down)
+        imu = Imu(imu_errors(scn.imu), seed=scn.imu.seed)
+        params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
+                            tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
+                            tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
+        fsw = FlightSoftware(veh, scn.guidance, scn.control, scn.allocation, scn.adaptation,
+                             planet, init.r_m, init.v_mps, init.q, init.omega_radps,
+                             init.plane_normal, scn.planet.g0_mps2)
+
+        s = np.zeros(N_STATE)
+        s[0:3], s[3:6], s[6:10], s[10:13], s[13] = (init.r_m, init.v_mps, init.q,
+                                                    init.omega_radps, veh.mass_kg)
+        dt = 1.0 / scn.sim.rate_hz
+        ratio = int(round(scn.sim.rate_hz / scn.control.fsw_hz))
+        n_steps = int(math.ceil(scn.sim.max_time_s / dt))
+        log = _Log(geom.n)
+        gate = None
+        touchdown = None
+        out = None
+        clip_count = lit_count = 0
+        clip_max = 0.0
+        fallbacks = 0
+        dry_kg = veh.mass_kg - veh.propellant_kg
+        for k in range(n_steps):
+            t = k * dt
+            if k % ratio == 0:
+                out = fsw.step()
+                fallbacks += out.allocation.fallback
+                if gate is None and out.guidance.phase == VERTICAL_DESCENT:
+                    gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
+            eng = engines.step(out.throttle, out.lit, t, dt)
+            if s[13] <= dry_kg:  # out of propellant
+                eng = engines.step(np.zeros(geom.n), np.zeros(geom.n, bool), t, dt)
+            if k % ratio == 0:
+                clip_count += int(eng.clipped.sum())
+                lit_count += int(out.lit.sum())
+                clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
+                log.add(t, s, out, eng, omega_p, planet.site_radius_m)
+            s_new = rk4_step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, params)
+            dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
+            fsw.on_imu(dv, dth, dt)
+            h_new = float(np.linalg.norm(s_new[0:3])) - planet.site_radius_m
+            if h_new <= 0.0:
+                h_old = float(np.linalg.norm(s[0:3])) - planet.site_radius_m
+                f = h_old / max(h_old - h_new, 1e-12)
+                s_td = s + f * (s_new - s)
+                touchdown = dict(time_s=t + f * dt, **conditions(s_td, omega_p,
+                                                                 planet.site_radius_m))
+                s = s_new
+                break
+            s = s_new
+        history = log.arrays()
+        summary = _summary(scn, gate, touchdown, s, history, clip_count, lit_count, clip_max,
+                           fallbacks, t + dt)
+        return RunResult(summary, history)
+
+
+def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks, t_end):
+    env = scn.touchdown
+    nan = float("nan")
+    out = dict(touched_down=td is not None)
+    if td is not None:
+        landed = (env.vertical_speed_min_mps <= td["vertical_speed_mps"]
+                  <= env.vertical_speed_max_mps
+                  and td["horizontal_speed_mps"] < env.horizontal_speed_max_mps
+                  and td["tilt_deg"] < env.tilt_max_deg)
+    else:
+        landed = False
+    out["landed"] = bool(landed)
+    g = gate or {}
+    t = td or {}
+    out.update(
+        touchdown_speed_mps=t.get("speed_mps", nan),
+        touchdown_vertical_speed_mps=t.get("vertical_speed_mps", nan),
+        touchdown_horizontal_speed_mps=t.get("horizontal_speed_mps", nan),
+        touchdown_pitch_deg=t.get("tilt_deg", nan),
+        touchdown_fpa_deg=t.get("fpa_deg", nan),
+        vd_start_time_s=g.get("time_s", nan),
+        vd_start_altitude_m=g.get("altitude_m", nan),
+        vd_start_speed_mps=g.get("speed_mps", nan),
+        vd_start_pitch_deg=g.get("tilt_deg", nan),
+        vd_start_fpa_deg=g.get("fpa_deg", nan),
+        vd_start_horizontal_speed_mps=g.get("horizontal_speed_mps", nan),
+        fuel_used_kg=float(scn.vehicle.mass_kg - s[13]),
+        flight_time_s=float(t.get("time_s", t_end)),
+        throttle_clip_fraction=clip_count / max(lit_count, 1),
+        throttle_clip_max=clip_max,
+        allocator_fallbacks=int(fallbacks),
+        allocation_backend=scn.allocation.backend,
+    )
+    gt = hist["phase"] == PHASE_CODES["gravity_turn"]
+    if gt.any():
+        out["gt_guidance_throttle_min"] = float(hist["guidance_throttle"][gt].min())
+        out["gt_guidance_throttle_max"] = float(hist["guidance_throttle"][gt].max())
+    out["nav_position_error_m"] = float(hist["nav_position_error_m"][-1])
+    out["nav_velocity_error_mps"] = float(hist["nav_velocity_error_mps"][-1])
+    return {k: (float(v) if isinstance(v, (np.floating,)) else v) for k, v in out.items()}
+
+
+class _Log:
+    """Time histories at the flight-software rate, kept in lists until the end."""
+
+    def __init__(self, n: int):
+        self.rows: dict[str, list] = {}
+
+    def _put(self, key, value):
+        self.rows.setdefault(key, []).append(value)
+
+    def add(self, t, s, out, eng, omega_p, site_radius):
+        c = conditions(s, omega_p, site_radius)
+        self._put("time_s", t)
+        for key, v in c.items():
+            self._put(key, v)
+        self._put("pitch_deg", 90.0 - c["tilt_deg"])
+        self._put("mass_kg", s[13])
+        self._put("thrust_n", float(eng.thrust_n.sum()))
+        self._put("guidance_throttle", out.guidance.throttle)
+        self._put("phase", PHASE_CODES[out.guidance.phase])
+        self._put("throttle_cmd", out.throttle.copy())
+        self._put("throttle", eng.throttle.copy())
+        self._put("engine_thrust_n", eng.thrust_n.copy())
+        self._put("moment_cmd_nm", out.moment_cmd_nm[1:].copy())
+        self._put("moment_nm", eng.moment_b[1:].copy())
+        self._put("omega_radps", s[10:13].copy())
+        self._put("nav_position_error_m", float(np.linalg.norm(out.nav.r_m - s[0:3])))
+        self._put("nav_velocity_error_mps", float(np.linalg.norm(out.nav.v_mps - s[3:6])))
+        # Angle between true and navigated attitude: 2 acos |<q_true, q_nav>|.
+        dot = min(1.0, abs(float(np.dot(s[6:10], out.nav.q))))
+        self._put("nav_attitude_error_deg", math.degrees(2.0 * math.acos(dot)))
+        self._put("allocation_fallback", bool(out.allocation.fallback))
+
+    def arrays(self) -> dict:
+        return {k: np.array(v) for k, v in self.rows.items()}

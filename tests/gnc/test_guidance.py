@@ -1,0 +1,25 @@
+import math
+
+import numpy as np
+
+from gnc.guidance import predict_gate_miss, solve_throttle
+
+
+def test_predictor_matches_vertical_constant_thrust_analytic():
+    # Vertical fall (fpa 90 deg), constant mass: v^2 = v0^2 - 2 (a - g) dh at the gate.
+    v0, dh, g, m, thrust = 60.0, 500.0, 3.71, 1e4, 1e5
+    thr = np.array([0.5, 0.6])
+    miss = predict_gate_miss(thr, v0, math.pi / 2, dh, m, thrust, 0.0, g, 1e12, 2.5)
+    a = thr * thrust / m
+    v_gate = np.sqrt(np.maximum(v0**2 - 2 * (a - g) * dh, 0))
+    reach = v_gate > 2.5
+    np.testing.assert_allclose(miss[reach], v_gate[reach] ** 2 - 2.5**2, rtol=1e-3)
+
+
+def test_solved_throttle_zeroes_the_miss():
+    args = (300.0, math.radians(30), 4000.0, 40000.0, 8e5, 8e5 / (360 * 9.80665), 3.71,
+            3.39e6, 2.5)
+    thr = solve_throttle(lambda t: predict_gate_miss(t, *args), 0.2, 0.8, None)
+    assert 0.2 < thr < 0.8
+    below, above = predict_gate_miss(np.array([thr - 0.002, thr + 0.002]), *args)
+    assert below > 0.0 > above  # the root is within 0.2 % throttle

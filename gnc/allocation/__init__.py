@@ -146,6 +146,12 @@ def attainable_error(problem: AllocationProblem, throttle: np.ndarray) -> np.nda
     return problem.weights * res / problem.scales
 
 
+def scaled_rows(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, y)`` with ``A = W S^-1 Q`` and ``y = W S^-1 (c - b)``: the residual is A t - y."""
+    w = problem.weights / problem.scales
+    return problem.effectiveness * w[:, None], (problem.command - problem.bias) * w
+
+
 def pinv_solution(problem: AllocationProblem) -> np.ndarray:
     """The paper's Eq. 11, ``t = Q^T (Q Q^T)^-1 (c - b)``, by a truncated SVD.
 

@@ -68,7 +68,7 @@ def test_cli_run_writes_summary_history_and_plot(tmp_path, capsys):
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("backend", ["pinv"])
+@pytest.mark.parametrize("backend", ["pinv", "osqp"])
 def test_backend_is_one_config_line(backend):
     res = Simulation(load_scenario(None, [f"allocation.backend={backend}"])).run()
     assert res.summary["allocation_backend"] == backend and res.summary["landed"]

@@ -1,0 +1,63 @@
+"""Time per allocation solve of each backend on one problem stream, against pinv.
+
+    python benchmarks/bench_allocation.py [--problems 3000]
+
+The stream is a slowly varying command, as in the control loop (warm starts matter), with
+one engine locked and a quarter of the commands outside the attainable set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+from gnc.allocation import Allocator
+from gnc.config import VehicleConfig
+from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+
+
+def stream(n_problems: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    geom = engine_geometry(VehicleConfig())
+    q = PlantModel(np.r_[np.ones(7), 0.0]).effectiveness(geom)
+    lo, hi = np.full(8, 0.2), np.ones(8)
+    lo[7] = hi[7] = 0.0
+    t = np.arange(n_problems) * 0.02
+    fx = 4.8e5 + 1e5 * np.sin(0.3 * t)
+    my = 8e4 * np.sin(1.1 * t) + rng.normal(0, 5e3, n_problems)
+    mz = 8e4 * np.cos(0.7 * t) + rng.normal(0, 5e3, n_problems)
+    big = rng.random(n_problems) < 0.25
+    my[big] *= 4.0
+    return q, np.c_[fx, my, mz], lo, hi
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=3000)
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    q, cmds, lo, hi = stream(args.problems)
+    scales = reference_scales(VehicleConfig())
+    rows = {}
+    for backend in ["pinv", "daqp", "osqp", "cvxpy"]:
+        alloc = Allocator(backend=backend, scales=scales, weights=np.array([1.0, 10, 10]))
+        n = args.problems if backend != "cvxpy" else min(args.problems, 300)
+        times = np.empty(n)
+        for k in range(n):
+            t0 = time.perf_counter()
+            alloc.solve(q, cmds[k], lo, hi)
+            times[k] = time.perf_counter() - t0
+        rows[backend] = (np.median(times) * 1e6, np.percentile(times, 99) * 1e6)
+    base = rows["pinv"][0]
+    print(f"{'backend':<8s} {'median [us]':>12s} {'p99 [us]':>10s} {'median / pinv':>14s}")
+    for b, (med, p99) in rows.items():
+        print(f"{b:<8s} {med:12.1f} {p99:10.1f} {med / base:14.2f}")
+    print("(times include the common front end: input checks, lockout, fallback guard)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+"""Bounded-QP allocation with OSQP's own API, set up once and warm-started.
+
+The residual is carried as extra variables (``r = A t - y``) instead of forming
+``P = 2 (A^T A + eps I)``: in that condensed form the near-flat null-space direction of a
+saturated problem leaves OSQP up to 1e-2 off an exact solver even with polishing, while the
+residual form agrees to 1e-6 at about twice the cost.
+
+    min  r^T r + eps ||t - t_pref||^2
+    s.t. A t - r = y,   lower <= t <= upper
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import osqp
+from scipy import sparse
+
+from gnc.allocation import AllocationProblem, register, scaled_rows
+
+# delta (polishing) and sigma (ADMM) regularise the KKT system by 1e-6 by default, the same
+# size as eps here: with those defaults OSQP lands up to 0.1 off in throttle along the flat
+# null-space direction (measured on the 1 000-problem test). They are set far below eps.
+SETTINGS = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polishing=True, delta=1e-12,
+                sigma=1e-12, polish_refine_iter=5, verbose=False, warm_starting=True,
+                adaptive_rho=True)
+
+
+@register("osqp")
+class OsqpBackend:
+    """OSQP workspace per number of active engines; only the data change between steps."""
+
+    bounded = True
+
+    def __init__(self):
+        self._work: dict[int, tuple] = {}
+
+    def _setup(self, n: int, a: np.ndarray):
+        p = sparse.diags(np.r_[np.full(n, 1.0), np.full(3, 2.0)], format="csc")
+        big = sparse.bmat([[sparse.csc_matrix(a), -sparse.eye(3)],
+                           [sparse.eye(n), None]], format="csc")
+        solver = osqp.OSQP()
+        m = 3 + n
+        solver.setup(p, np.zeros(n + 3), big, np.full(m, -1.0), np.full(m, 1.0), **SETTINGS)
+        # Ax holds A's values column by column in CSC order; record where A's sit.
+        index = np.full((3, n), -1)
+        for j in range(n):
+            for k in range(big.indptr[j], big.indptr[j + 1]):
+                if big.indices[k] < 3:
+                    index[big.indices[k], j] = k
+        self._work[n] = (solver, big.data.copy(), index, p)
+        return self._work[n]
+
+    def solve(self, problem: AllocationProblem):
+        n = problem.n
+        a, y = scaled_rows(problem)
+        eps = problem.regularization
+        solver, data, index, _ = self._work.get(n) or self._setup(n, a)
+        data[index] = a
+        # P's first n diagonal entries hold 2 eps (the regulariser); a tiny floor keeps
+        # P positive definite for eps = 0.
+        px = np.r_[np.full(n, 2.0 * max(eps, 1e-12)), np.full(3, 2.0)]
+        q = np.r_[-2.0 * eps * problem.preferred, np.zeros(3)]
+        solver.update(Px=px, Ax=data, q=q, l=np.r_[y, problem.lower],
+                      u=np.r_[y, problem.upper])
+        res = solver.solve(raise_error=False)
+        status = res.info.status
+        if res.info.status_val not in (1, 2):  # solved, solved inaccurate
+            return None, status
+        return np.asarray(res.x[:n]), status

@@ -1,0 +1,97 @@
+"""Measurements and regressors of the plant model from IMU data (paper Eqs. 12-17).
+
+Measurements are the non-dimensional force and moments on the vehicle,
+``[C_x, C_my, C_mz] = [F_x / T_max, M_y / (T_max D), M_z / (T_max D)]``, reconstructed
+from the IMU with the rigid-body equations about the centre of mass:
+
+- ``F = m (a_imu - w' x rho - w x (w x rho))``, the paper's Eq. 15 (rho is the IMU's
+  position from the CoM; the paper writes the CoM-from-IMU vector, hence its signs);
+- ``M = I w' + w x (I w)``. The paper's Eqs. 16-17 add ``m (r_IMU2CoM x a_sensed)``, which is
+  the moment about the IMU rather than the CoM; with engine arms measured from the CoM that
+  term biases every efficiency by the thrust times the IMU offset (0.1 m x 480 kN here, half
+  a unit of C_my), so it is left out (tests/sysid/test_regressors.py shows both).
+
+Regressors are the commanded throttles times each engine's nominal row of Eq. 10d, so that
+``C = X theta + theta_b`` with theta = 1 for a healthy engine.
+
+Angular acceleration is not measured. The IMU gives interval averages of the rate; the
+central difference of those, ``(w_{k+1} - w_{k-1}) / (2 dt)``, is the average angular
+acceleration over interval k to second order, and so lines up in time with the interval's
+average specific force and the throttle held over it. One sample of latency buys that
+alignment; a one-sided difference would be half a sample late, a 0.38 rad phase error at
+12 Hz and 100 Hz sampling. The frequency-domain fit then rejects the noise that
+differencing amplifies above the analysis band.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def force_moment(accel_mps2, omega_radps, omega_dot_radps2, mass_kg: float, inertia_kgm2,
+                 imu_position_m) -> tuple[np.ndarray, np.ndarray]:
+    """Force [N] and moment about the CoM [N m], body axes, from IMU quantities.
+
+    Parameters
+    ----------
+    accel_mps2 : (3,) specific force sensed at the IMU, body axes
+    omega_radps, omega_dot_radps2 : (3,) body rates and angular acceleration
+    mass_kg : float
+    inertia_kgm2 : (3,) principal moments of inertia
+    imu_position_m : (3,) IMU position from the CoM, body axes
+    """
+    a = np.asarray(accel_mps2, float)
+    w = np.asarray(omega_radps, float)
+    wd = np.asarray(omega_dot_radps2, float)
+    rho = np.asarray(imu_position_m, float)
+    inertia = np.asarray(inertia_kgm2, float)
+    a_cm = a - np.cross(wd, rho) - np.cross(w, np.cross(w, rho))
+    return mass_kg * a_cm, inertia * wd + np.cross(w, inertia * w)
+
+
+@dataclass(frozen=True)
+class AlignedSample:
+    """One IMU interval with everything referred to its midpoint."""
+
+    accel_mps2: np.ndarray
+    omega_radps: np.ndarray
+    omega_dot_radps2: np.ndarray
+    throttle: np.ndarray
+
+
+class ImuAligner:
+    """Turns a stream of IMU increments and held throttles into aligned samples.
+
+    ``push(dv, dtheta, throttle)`` for interval k returns the aligned sample of interval
+    k - 1 (or ``None`` for the first two), whose angular acceleration is the central
+    difference of the neighbouring average rates.
+    """
+
+    def __init__(self, dt_s: float):
+        self.dt = float(dt_s)
+        self._buf: deque = deque(maxlen=3)
+
+    def push(self, dv_mps, dtheta_rad, throttle) -> AlignedSample | None:
+        self._buf.append((np.asarray(dv_mps, float) / self.dt,
+                          np.asarray(dtheta_rad, float) / self.dt, np.asarray(throttle, float)))
+        if len(self._buf) < 3:
+            return None
+        (_, w0, _), (a1, w1, t1), (_, w2, _) = self._buf
+        return AlignedSample(a1, w1, (w2 - w0) / (2.0 * self.dt), t1)
+
+
+def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_position_m,
+                scales) -> np.ndarray:
+    """``[C_x, C_my, C_mz]`` of one aligned sample (Eqs. 12-17)."""
+    f, m = force_moment(sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
+                        mass_kg, inertia_kgm2, imu_position_m)
+    return np.array([f[0], m[1], m[2]]) / np.asarray(scales, float)
+
+
+def regressor(throttle, nominal_effectiveness, scales) -> np.ndarray:
+    """Regressor matrix (3, n): throttle times each engine's nominal scaled Q row."""
+    return np.asarray(nominal_effectiveness, float) / np.asarray(scales, float)[:, None] \
+        * np.asarray(throttle, float)

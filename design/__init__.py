@@ -1,0 +1,1 @@
+"""Offline input design: orthogonal multi-sine maneuvers. Never imports ``sim``."""

@@ -1,0 +1,312 @@
+"""Orthogonal multi-sine maneuvers (paper Eq. 22) with peak-factor optimised phases.
+
+Each input i gets its own harmonics of 1/T in the band, dealt out interleaved, so the
+inputs are mutually orthogonal over [0, T] and have zero mean:
+``u_i(t) = B_i sum_k A_ik sin(2 pi f_ik t + phi_ik)``. The phases (and optionally the
+amplitudes) minimise the relative peak factor ``RPF = (max u - min u) / (2 sqrt(2) rms u)``
+on the sample grid. Methods, one interface:
+
+- ``casadi``: IPOPT through CasADi on the epigraph form ``min a - b, b <= u(t_k) <= a``,
+  from ``starts`` seeded random starts, keeping the best; the NLP is built once per input
+  and reused across starts;
+- ``simplex``: scipy Nelder-Mead from the Schroeder phases (what SIDPAC's mkmsswp does);
+- ``schroeder``: Schroeder's phases, no optimisation.
+
+``B_i`` scales every input to a peak deviation of ``amp`` (fraction of full thrust).
+
+CLI: ``python -m design.multisine --T 1.5 --amp 0.05`` (see ``--help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize
+
+METHODS = ("casadi", "simplex", "schroeder")
+OBJECTIVES = ("rpf",)
+
+
+class DesignError(ValueError):
+    """A design request that cannot be met (the message says why and what would work)."""
+
+
+@dataclass(frozen=True)
+class InputDesign:
+    """One input's tones: frequencies [Hz], relative amplitudes, phases [rad], its RPF."""
+
+    freqs_hz: np.ndarray
+    amplitudes: np.ndarray
+    phases_rad: np.ndarray
+    rpf: float
+
+
+@dataclass(frozen=True)
+class MultisineDesign:
+    """A complete maneuver: per-input designs and the sampled throttle deviations."""
+
+    T_s: float
+    fs_hz: float
+    amp: float
+    method: str
+    objective: str
+    seed: int
+    time_s: np.ndarray
+    inputs: tuple
+    signals: np.ndarray  # (n_inputs, n_samples), throttle deviation [-]
+
+    def to_json(self) -> dict:
+        """The JSON form (keys fixed by the CLI contract)."""
+        return dict(T_s=self.T_s, fs_hz=self.fs_hz, amp=self.amp, method=self.method,
+                    objective=self.objective, seed=self.seed, time_s=self.time_s.tolist(),
+                    inputs=[dict(freqs_hz=i.freqs_hz.tolist(), amplitudes=i.amplitudes.tolist(),
+                                 phases_rad=i.phases_rad.tolist(), rpf=i.rpf)
+                            for i in self.inputs],
+                    signals=self.signals.tolist())
+
+    def value(self, t_s: float) -> np.ndarray:
+        """Throttle deviations (n_inputs,) at time ``t_s`` since the maneuver began."""
+        if not 0.0 <= t_s < self.T_s:
+            return np.zeros(len(self.inputs))
+        return np.array([_signal(i, np.array([t_s]))[0] for i in self.inputs]) * self._scale
+
+    @property
+    def _scale(self) -> np.ndarray:
+        return np.array([self.amp / max(np.abs(_signal(i, self.time_s)).max(), 1e-12)
+                         for i in self.inputs])
+
+
+def _signal(d: InputDesign, t: np.ndarray) -> np.ndarray:
+    return (d.amplitudes[:, None] * np.sin(2 * np.pi * d.freqs_hz[:, None] * t[None, :]
+                                           + d.phases_rad[:, None])).sum(axis=0)
+
+
+def rpf(u: np.ndarray) -> float:
+    """Relative peak factor ``(max u - min u) / (2 sqrt(2) rms u)`` (1 for a sine)."""
+    u = np.asarray(u, float)
+    return float((u.max() - u.min()) / (2.0 * math.sqrt(2.0) * math.sqrt(np.mean(u * u))))
+
+
+def assign_frequencies(T_s: float, n_inputs: int, fmax_hz: float = 12.0,
+                       fmin_hz: float | None = None) -> list[np.ndarray]:
+    """Harmonics of 1/T in [fmin, fmax] dealt out interleaved to ``n_inputs`` inputs.
+
+    Raises
+    ------
+    DesignError
+        If an input would get no frequency; the message gives the smallest T that works.
+    """
+    fmin = 2.0 / T_s if fmin_hz is None else fmin_hz
+    k = np.arange(math.ceil(fmin * T_s - 1e-9), math.floor(fmax_hz * T_s + 1e-9) + 1)
+    k = k[k > 0]
+    if k.size < n_inputs:
+        # With fmin = 2/T the band holds floor(fmax T) - 1 harmonics.
+        need = (n_inputs + 1) / fmax_hz if fmin_hz is None else \
+            (n_inputs - 1) / max(fmax_hz - fmin_hz, 1e-9)
+        raise DesignError(f"T = {T_s:g} s leaves {k.size} harmonics in [{fmin:g}, "
+                          f"{fmax_hz:g}] Hz for {n_inputs} inputs: every input needs at "
+                          f"least one; use T >= {need:.3g} s or widen the band")
+    return [k[i::n_inputs] / T_s for i in range(n_inputs)]
+
+
+def schroeder_phases(n_tones: int) -> np.ndarray:
+    """Schroeder's low-peak-factor phases for a flat spectrum."""
+    k = np.arange(1, n_tones + 1)
+    return -np.pi * k * (k - 1) / n_tones
+
+
+class _CasadiRpf:
+    """The epigraph NLP for one input's tone set, built once and reused across starts."""
+
+    def __init__(self, freqs_hz, t, free_amplitudes: bool, min_share: float):
+        import casadi as ca
+
+        g = len(freqs_hz)
+        self.g = g
+        self.free = free_amplitudes and g > 1
+        phi = ca.SX.sym("phi", g)
+        amp = ca.SX.sym("A", g) if self.free else None
+        a, b = ca.SX.sym("a"), ca.SX.sym("b")
+        flat = math.sqrt(2.0 / g)  # unit rms
+        amps = amp if self.free else ca.DM(np.full(g, flat))
+        w = 2 * np.pi * np.asarray(freqs_hz)
+        u = ca.vertcat(*[ca.dot(amps, ca.sin(w * tk + phi)) for tk in t])
+        cons = [u - b, a - u]
+        x = ca.vertcat(phi, *( [amp] if self.free else []), a, b)
+        if self.free:
+            cons.append(ca.sumsqr(amp) / 2.0 - 1.0)  # unit rms: RPF = (a - b) / (2 sqrt 2)
+        gexpr = ca.vertcat(*cons)
+        n_u = len(t)
+        self.lbg = np.r_[np.zeros(2 * n_u), [0.0] if self.free else []]
+        self.ubg = np.r_[np.full(2 * n_u, np.inf), [0.0] if self.free else []]
+        lbx = np.r_[np.full(g, -np.inf), np.full(g, math.sqrt(min_share) * flat)
+                    if self.free else [], -np.inf, -np.inf]
+        self.lbx, self.ubx = lbx, np.full(len(lbx), np.inf)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": 300, "ipopt.tol": 1e-8}
+        self.solver = ca.nlpsol("rpf", "ipopt", {"x": x, "f": a - b, "g": gexpr}, opts)
+        self.flat = flat
+        self.t = t
+        self.w = w
+
+    def run(self, phases0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        amps0 = np.full(self.g, self.flat)
+        u0 = (amps0[:, None] * np.sin(self.w[:, None] * self.t[None, :] + phases0[:, None])).sum(0)
+        x0 = np.r_[phases0, amps0 if self.free else [], u0.max(), u0.min()]
+        sol = self.solver(x0=x0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        x = np.asarray(sol["x"]).ravel()
+        phases = np.mod(x[: self.g], 2 * np.pi)
+        amps = x[self.g: 2 * self.g] if self.free else amps0
+        return phases, amps
+
+
+def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
+           fmax_hz: float = 12.0, fmin_hz: float | None = None, starts: int = 10,
+           seed: int = 0, method: str = "casadi", objective: str = "rpf",
+           free_amplitudes: bool = False, min_share: float = 0.5,
+           spectrum=None) -> MultisineDesign:
+    """Design an orthogonal multi-sine maneuver.
+
+    Parameters
+    ----------
+    T_s : float
+        Maneuver length [s].
+    amp : float
+        Peak throttle deviation per input, fraction of full thrust (0.05 = 5 %).
+    n_inputs : int
+        Number of inputs (one per engine).
+    fs_hz : float
+        Sample rate of the grid the peak factor is evaluated on [Hz].
+    fmax_hz, fmin_hz : float
+        Band; default fmin is 2/T (as mkmsswp).
+    starts : int
+        Random starts of the CasADi method.
+    seed : int
+        Seeds the random starts.
+    method : {"casadi", "simplex", "schroeder"}
+    objective : {"rpf"}
+    free_amplitudes : bool
+        Also optimise each input's tone amplitudes (CasADi only), each tone keeping at
+        least ``min_share`` of the flat power.
+    spectrum : sequence of float, optional
+        Relative amplitude of each harmonic of the band (default flat).
+    """
+    if method not in METHODS:
+        raise DesignError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
+    if objective not in OBJECTIVES:
+        raise DesignError(f"objective = {objective!r}: must be one of {', '.join(OBJECTIVES)}")
+    if T_s <= 0 or amp <= 0 or fs_hz <= 2 * fmax_hz:
+        raise DesignError(f"need T > 0, amp > 0 and fs > 2 fmax (got T={T_s}, amp={amp}, "
+                          f"fs={fs_hz}, fmax={fmax_hz})")
+    freqs = assign_frequencies(T_s, n_inputs, fmax_hz, fmin_hz)
+    t = np.arange(int(round(T_s * fs_hz))) / fs_hz
+    rng = np.random.default_rng(seed)
+    all_k = np.sort(np.concatenate(freqs))
+    rel = None if spectrum is None else np.asarray(spectrum, float)
+    if rel is not None and rel.size != all_k.size:
+        raise DesignError(f"spectrum has {rel.size} values; the band holds {all_k.size} "
+                          "harmonics")
+    inputs = []
+    for f in freqs:
+        g = len(f)
+        base = np.full(g, math.sqrt(2.0 / g)) if rel is None else \
+            rel[np.searchsorted(all_k, f)] / np.sqrt(np.sum(rel[np.searchsorted(all_k, f)] ** 2) / 2)
+        ph0 = schroeder_phases(g)
+        if method == "schroeder" or g == 1:
+            phases, amps = ph0, base
+        elif method == "simplex":
+            def cost(p, f=f, base=base):
+                return rpf(_signal(InputDesign(f, base, p, 0.0), t))
+            res = minimize(cost, ph0, method="Nelder-Mead",
+                           options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000))
+            phases, amps = np.mod(res.x, 2 * np.pi), base
+        else:
+            nlp = _CasadiRpf(f, t, free_amplitudes, min_share)
+            best = None
+            for s in range(starts):
+                p0 = ph0 if s == 0 else rng.uniform(0, 2 * np.pi, g)
+                ph, am = nlp.run(p0)
+                if not free_amplitudes:
+                    am = base
+                val = rpf(_signal(InputDesign(f, am, ph, 0.0), t))
+                if best is None or val < best[0] - 1e-12:
+                    best = (val, ph, am)
+            _, phases, amps = best
+        d = InputDesign(np.asarray(f), np.asarray(amps), np.asarray(phases), 0.0)
+        inputs.append(InputDesign(d.freqs_hz, d.amplitudes, d.phases_rad, rpf(_signal(d, t))))
+    sig = np.array([_signal(i, t) for i in inputs])
+    sig *= amp / np.abs(sig).max(axis=1, keepdims=True)
+    return MultisineDesign(float(T_s), float(fs_hz), float(amp), method, objective, int(seed),
+                           t, tuple(inputs), sig)
+
+
+def from_json(data: dict) -> MultisineDesign:
+    """Rebuild a design from its JSON form."""
+    inputs = tuple(InputDesign(np.asarray(i["freqs_hz"]), np.asarray(i["amplitudes"]),
+                               np.asarray(i["phases_rad"]), i["rpf"]) for i in data["inputs"])
+    return MultisineDesign(data["T_s"], data["fs_hz"], data["amp"], data["method"],
+                           data["objective"], data["seed"], np.asarray(data["time_s"]),
+                           inputs, np.asarray(data["signals"]))
+
+
+def _parse_fmin(text: str, T_s: float) -> float | None:
+    if text.replace(" ", "").upper() == "2/T":
+        return None  # the default band bottom, relative to T
+    if "/" in text:
+        num, den = text.split("/", 1)
+        if den.strip().upper() == "T":
+            return float(num) / T_s
+    return float(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m design.multisine", description=(
+        "Design orthogonal multi-sine maneuvers with peak-factor optimised phases."))
+    p.add_argument("--T", type=float, required=True, help="maneuver length [s]")
+    p.add_argument("--amp", type=float, required=True,
+                   help="peak throttle deviation, fraction of full thrust (0.05 = 5 %%)")
+    p.add_argument("--inputs", type=int, default=8, help="number of inputs (default 8)")
+    p.add_argument("--fs", type=float, default=100.0, help="sample rate [Hz] (default 100)")
+    p.add_argument("--fmax", type=float, default=12.0, help="band top [Hz] (default 12)")
+    p.add_argument("--fmin", default="2/T", help="band bottom [Hz] or k/T (default 2/T)")
+    p.add_argument("--starts", type=int, default=10, help="CasADi random starts (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    p.add_argument("--method", choices=METHODS, default="casadi")
+    p.add_argument("--objective", choices=OBJECTIVES, default="rpf")
+    p.add_argument("--free-amplitudes", action="store_true",
+                   help="also shape each input's tone amplitudes (CasADi)")
+    p.add_argument("--out", type=Path, help="write the design as JSON here")
+    p.add_argument("--plot", type=Path, help="write a PNG of the signals here")
+    a = p.parse_args(argv)
+    try:
+        d = design(a.T, a.amp, a.inputs, a.fs, a.fmax, _parse_fmin(a.fmin, a.T), a.starts,
+                   a.seed, a.method, a.objective, a.free_amplitudes)
+    except (DesignError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"multisine T = {d.T_s:g} s, amp = {d.amp:g}, method = {d.method}, seed = {d.seed}")
+    print(f"  {'input':>5s}  {'frequencies [Hz]':<34s} {'RPF':>6s}")
+    for i, inp in enumerate(d.inputs):
+        fr = ", ".join(f"{f:.3g}" for f in inp.freqs_hz)
+        print(f"  {i + 1:>5d}  {fr:<34s} {inp.rpf:6.3f}")
+    print(f"  worst RPF {max(i.rpf for i in d.inputs):.3f}")
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(d.to_json()))
+        print(f"  design -> {a.out}")
+    if a.plot:
+        from design.plots import plot_design
+
+        plot_design(d, a.plot)
+        print(f"  plot   -> {a.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,68 @@
+import json
+
+import numpy as np
+import pytest
+
+from design.multisine import DesignError, design, from_json, main, rpf
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {(T, m): design(T, 0.05, method=m) for T in (1.5, 4.0)
+            for m in ("casadi", "simplex", "schroeder")}
+
+
+def test_inputs_are_orthogonal_zero_mean_and_scaled(designs):
+    for d in designs.values():
+        s = d.signals
+        gram = s @ s.T
+        norms = np.sqrt(np.diag(gram))
+        off = gram - np.diag(np.diag(gram))
+        assert np.abs(off).max() < 1e-9 * norms.max() ** 2
+        assert np.abs(s.mean(axis=1)).max() < 1e-12
+        np.testing.assert_allclose(np.abs(s).max(axis=1), 0.05)
+        freqs = np.concatenate([i.freqs_hz for i in d.inputs])
+        assert len(set(np.round(freqs, 9))) == len(freqs)  # no shared frequency
+
+
+@pytest.mark.parametrize("T", [1.5, 4.0])
+def test_casadi_beats_simplex_and_schroeder(designs, T):
+    worst = {m: max(i.rpf for i in designs[(T, m)].inputs)
+             for m in ("casadi", "simplex", "schroeder")}
+    assert worst["casadi"] <= worst["simplex"] + 1e-9
+    assert worst["casadi"] < worst["schroeder"]
+    for d in (designs[(T, "casadi")],):  # reported RPF is the RPF of the sampled signal
+        for i, inp in enumerate(d.inputs):
+            assert inp.rpf == pytest.approx(rpf(d.signals[i]))
+
+
+def test_free_amplitudes_lower_the_two_tone_peak_factor():
+    flat = design(1.5, 0.05, starts=4)
+    free = design(1.5, 0.05, starts=4, free_amplitudes=True)
+    assert max(i.rpf for i in free.inputs) < max(i.rpf for i in flat.inputs)
+    for inp in free.inputs:  # every tone keeps >= 50 % of the flat power
+        g = len(inp.amplitudes)
+        assert np.all(inp.amplitudes ** 2 >= 0.5 * 2.0 / g - 1e-6)
+
+
+def test_too_short_a_maneuver_is_refused_with_the_smallest_T():
+    with pytest.raises(DesignError, match=r"T >= 0\.75"):
+        design(0.5, 0.05)
+
+
+def test_cli_json_contract_and_determinism(tmp_path, capsys):
+    outs = []
+    for k in range(2):
+        f = tmp_path / f"d{k}.json"
+        assert main(["--T", "1.5", "--amp", "0.05", "--starts", "3", "--seed", "7",
+                     "--out", str(f), "--plot", str(tmp_path / "d.png")]) == 0
+        outs.append(f.read_text())
+    assert outs[0] == outs[1]
+    data = json.loads(outs[0])
+    assert set(data) == {"T_s", "fs_hz", "amp", "method", "objective", "seed", "time_s",
+                         "inputs", "signals"}
+    assert set(data["inputs"][0]) == {"freqs_hz", "amplitudes", "phases_rad", "rpf"}
+    assert len(data["signals"]) == 8 and len(data["signals"][0]) == len(data["time_s"]) == 150
+    np.testing.assert_allclose(from_json(data).signals, data["signals"])
+    assert "RPF" in capsys.readouterr().out
+    assert main(["--T", "0.3", "--amp", "0.05"]) == 2

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import numpy as np
+
 from gnc.config import param
+from sysid import SLSFD, NoEstimate, harmonic_frequencies
+from sysid.regressors import ImuAligner, measurement, regressor
 
 
 @dataclass(frozen=True)
@@ -19,3 +24,91 @@ class AdaptationConfig:
     objective: str = param("rpf", choices=("rpf", "vehicle"))
     starts: int = param(10, lo=1, hi=1000)
     seed: int = param(0, lo=0)
+
+
+@functools.cache
+def maneuver_design(T_s: float, amp: float, n_inputs: int, method: str, starts: int,
+                    seed: int):
+    """The multisine the lander carries (designed offline; cached across runs)."""
+    from design.multisine import design
+
+    return design(T_s, amp, n_inputs=n_inputs, method=method, starts=starts, seed=seed)
+
+
+class Adaptation:
+    """Maneuver, on-board SLSFD and plant-model update after a failure is detected.
+
+    Parameters
+    ----------
+    cfg : AdaptationConfig
+    nominal_effectiveness : (3, n) nominal Q [N, N m per unit throttle]
+    scales : (3,) row scales of the non-dimensional model
+    imu_position_m, inertia_full_kgm2, mass_full_kg : vehicle knowledge for Eqs. 15-17
+    imu_dt_s : IMU sample interval
+    lockout_efficiency : engines estimated below this are locked out
+    """
+
+    def __init__(self, cfg: AdaptationConfig, nominal_effectiveness, scales, imu_position_m,
+                 inertia_full_kgm2, mass_full_kg: float, imu_dt_s: float,
+                 lockout_efficiency: float, throttle_min, throttle_max):
+        self.cfg = cfg
+        self.q0 = np.asarray(nominal_effectiveness, float)
+        self.scales = np.asarray(scales, float)
+        self.rho = np.asarray(imu_position_m, float)
+        self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
+        self.dt = imu_dt_s
+        self.lockout = lockout_efficiency
+        self.tmin, self.tmax = np.asarray(throttle_min), np.asarray(throttle_max)
+        self.n = self.q0.shape[1]
+        self.design = maneuver_design(cfg.maneuver_T_s, cfg.maneuver_amp, self.n, cfg.method,
+                                      cfg.starts, cfg.seed) if cfg.enabled else None
+        self.start_s: float | None = None
+        self.done = False
+        self.result = None
+        self.status = "idle"
+        self._est = None
+        self._aligner = None
+        self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
+
+    @property
+    def active(self) -> bool:
+        return self.start_s is not None and not self.done
+
+    def start(self, time_s: float) -> None:
+        """Failure detected: begin the maneuver and the estimator (once)."""
+        if self.design is None or self.start_s is not None:
+            return
+        self.start_s = time_s
+        freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
+        self._est = SLSFD(freqs, self.dt)
+        self._aligner = ImuAligner(self.dt)
+        self._seen = 0
+        self.status = "maneuver"
+
+    def excitation(self, time_s: float) -> np.ndarray:
+        """Throttle deviations to add now (zeros outside the maneuver)."""
+        if not self.active:
+            return np.zeros(self.n)
+        return self.design.value(time_s - self.start_s)
+
+    def on_imu(self, dv, dtheta, throttle_flown, mass_kg: float):
+        """Feed one IMU interval; returns a new PlantModel-like tuple when the fit is done."""
+        if not self.active:
+            return None
+        s = self._aligner.push(dv, dtheta, throttle_flown)
+        if s is None:
+            return None
+        inertia = self.inertia_per_kg * mass_kg
+        z = measurement(s, mass_kg, inertia, self.rho, self.scales)
+        self._est.update(regressor(s.throttle, self.q0, self.scales), z)
+        self._seen += 1
+        if self._seen < self._n_samples:
+            return None
+        self.done = True
+        try:
+            self.result = self._est.solve()
+        except NoEstimate as exc:
+            self.status = f"no estimate: {exc}"
+            return None
+        self.status = "identified"
+        return self.result

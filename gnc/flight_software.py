@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gnc.adaptation import AdaptationConfig
+import itertools
+
+from gnc.adaptation import Adaptation, AdaptationConfig
 from gnc.allocation import AllocationResult, Allocator
 from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleConfig
 from gnc.control import AttitudeController
@@ -67,7 +69,8 @@ class FlightSoftware:
     def __init__(self, vehicle: VehicleConfig, guidance: GuidanceConfig,
                  control: ControlConfig, allocation: AllocationConfig,
                  adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
-                 omega_radps, plane_normal_planet, g0_mps2: float = 9.80665):
+                 omega_radps, plane_normal_planet, g0_mps2: float = 9.80665,
+                 imu_dt_s: float = 0.01):
         self.vehicle = vehicle
         self.geom = engine_geometry(vehicle)
         self.scales = reference_scales(vehicle)
@@ -84,8 +87,13 @@ class FlightSoftware:
                                    regularization=allocation.regularization,
                                    rate_limit_per_s=allocation.rate_limit_per_s,
                                    dt_s=self.dt)
-        self.adaptation_cfg = adaptation
         self.plant = PlantModel.nominal(self.geom.n)
+        self.adaptation = Adaptation(adaptation, self.plant.effectiveness(self.geom),
+                                     self.scales, vehicle.imu_position_m,
+                                     vehicle.inertia_full_kgm2, vehicle.mass_kg, imu_dt_s,
+                                     allocation.lockout_efficiency, self.geom.throttle_min,
+                                     self.geom.throttle_max)
+        self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -97,7 +105,61 @@ class FlightSoftware:
     def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
         self.nav.update(dv_mps, dtheta_rad, dt_s)
+        result = self.adaptation.on_imu(dv_mps, dtheta_rad, self._held, self.mass_kg)
+        if result is not None:
+            self._adopt(result)
 
+    def on_failure_detected(self) -> None:
+        """A failure was detected (instantly, as in the paper): start the maneuver."""
+        self.adaptation.start(self.nav.time_s)
+
+    def _adopt(self, result) -> None:
+        """Replace the plant model by the estimate; lock out engines found failed.
+
+        An engine whose efficiency is below the lockout threshold is shut. If the bias
+        carries that engine's own column (it kept thrusting whatever the command: stuck),
+        that part of the bias leaves with it, since closing the engine removes the thrust.
+        """
+        eff = np.clip(result.theta, 0.0, 1.5)
+        bias = result.bias.copy()
+        col = self.plant.nominal(self.geom.n).effectiveness(self.geom) / self.scales[:, None]
+        failed = eff < self.adaptation.lockout
+        for i in np.nonzero(failed)[0]:
+            c = float(col[:, i] @ bias) / float(col[:, i] @ col[:, i])
+            if c > 0.5:
+                bias -= min(c, 1.0) * col[:, i]
+            eff[i] = 0.0
+        self.locked_out |= failed
+        self.plant = PlantModel(eff, bias)
+        self._choose_vertical_set()
+
+    def _choose_vertical_set(self) -> None:
+        """Pick the engines lit in vertical descent among the healthy ones.
+
+        Of all sets of the planned size, keep those whose hover command (weight, no moment)
+        the pseudo-inverse meets inside the throttle range at the gate mass, and choose the
+        best conditioned (largest smallest singular value of the scaled Q): the set that
+        keeps pitch and yaw controllable within the limits. The planned set wins ties.
+        """
+        n = self.geom.n
+        keep = n - int(self.vd_off.sum())
+        healthy = [i for i in range(n) if not self.locked_out[i]]
+        planned = tuple(i for i in range(n) if not self.vd_off[i])
+        if all(i in healthy for i in planned):
+            return
+        q = self.plant.effectiveness(self.geom) / self.scales[:, None]
+        weight = self.mass_kg * 0.85 * 3.71 / self.scales[0]
+        best = None
+        for combo in itertools.combinations(healthy, min(keep, len(healthy))):
+            qs = q[:, combo]
+            t = np.linalg.pinv(qs) @ np.array([weight, 0.0, 0.0])
+            lo, hi = self.geom.throttle_min[list(combo)], self.geom.throttle_max[list(combo)]
+            ok = np.all(t >= lo + 0.05) and np.all(t <= hi - 0.05)
+            score = (ok, np.linalg.svd(qs, compute_uv=False)[-1])
+            if best is None or score > best[0]:
+                best = (score, combo)
+        self.vd_off = np.ones(n, bool)
+        self.vd_off[list(best[1])] = False
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
         """Engines the flight software keeps lit in the current phase."""
@@ -125,11 +187,17 @@ class FlightSoftware:
                                                 self.mass_kg)
         lower = np.where(lit, self.geom.throttle_min, 0.0)
         upper = np.where(lit, self.geom.throttle_max, 0.0)
+        excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0)
+        margin = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
+        # Room for the excitation: allocated throttle plus maneuver stays in range.
+        lo_a = np.where(lit, lower + margin, 0.0)
+        hi_a = np.where(lit, np.maximum(upper - margin, lo_a), 0.0)
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
-        res = self.allocator.solve(q_eff, command, lower, upper,
+        res = self.allocator.solve(q_eff, command, lo_a, hi_a,
                                    bias=self.plant.bias_vector(self.scales))
-        throttle = np.where(lit, res.throttle, 0.0)
+        throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)
+        self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.g0 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)

@@ -25,6 +25,22 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    from sim.compare import compare
+
+    methods = tuple(args.methods.split(",")) if args.methods else (
+        "none", "paper", "ours", "qp+simplex", "pinv+casadi")
+    df = compare(args.failures, methods, args.out, plots=not args.no_plots)
+    cols = ["engine", "mode", "method", "landed", "touchdown_vertical_speed_mps",
+            "touchdown_horizontal_speed_mps", "touchdown_pitch_deg", "fit_error"]
+    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    for m in methods:
+        sub = df[df.method == m]
+        print(f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}")
+    print(f"  tables and plots -> {args.out}/ (results.csv, results.parquet, results.md)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim", description=(
         "6-DoF Mars powered-descent simulation with engine failures and adaptive control "
@@ -39,6 +55,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out/run", help="output directory (default: out/run)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.set_defaults(func=_cmd_run)
+    c = sub.add_parser("compare", help="fly failure cases with each adaptation method",
+                       description="Fly engine-failure cases with no adaptation, the paper's "
+                                   "method (pinv + simplex multisine), ours (OSQP + CasADi) "
+                                   "and the two crossings; write tables and plots.")
+    c.add_argument("--failures", choices=("paper", "all"), default="paper",
+                   help="paper: engine 3 loss, 6 stuck, 8 at 50 %%; all: 8 engines x 3 modes")
+    c.add_argument("--methods", default=None,
+                   help="comma list of none,paper,ours,qp+simplex,pinv+casadi (default all)")
+    c.add_argument("--out", default="out/compare", help="output directory")
+    c.add_argument("--no-plots", action="store_true")
+    c.set_defaults(func=_cmd_compare)
     return p
 
 

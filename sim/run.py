@@ -139,7 +139,7 @@ class Simulation:
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
         fsw = FlightSoftware(veh, scn.guidance, scn.control, scn.allocation, scn.adaptation,
                              planet, init.r_m, init.v_mps, init.q, init.omega_radps,
-                             init.plane_normal, scn.planet.g0_mps2)
+                             init.plane_normal, scn.planet.g0_mps2, imu_dt_s=1.0 / scn.sim.rate_hz)
 
         s = np.zeros(N_STATE)
         s[0:3], s[3:6], s[6:10], s[10:13], s[13] = (init.r_m, init.v_mps, init.q,
@@ -154,10 +154,14 @@ class Simulation:
         clip_count = lit_count = 0
         clip_max = 0.0
         fallbacks = 0
+        detected = False
         dry_kg = veh.mass_kg - veh.propellant_kg
         for k in range(n_steps):
             t = k * dt
             if k % ratio == 0:
+                if fail.engine and not detected and t >= fail.time_s:
+                    detected = True  # instant detection, as in the paper
+                    fsw.on_failure_detected()
                 out = fsw.step()
                 fallbacks += out.allocation.fallback
                 if gate is None and out.guidance.phase == VERTICAL_DESCENT:
@@ -186,7 +190,47 @@ class Simulation:
         history = log.arrays()
         summary = _summary(scn, gate, touchdown, s, history, clip_count, lit_count, clip_max,
                            fallbacks, t + dt)
+        summary.update(_identification(scn, fsw, geom))
         return RunResult(summary, history)
+
+
+def theta_true(scn: Scenario, geom) -> np.ndarray:
+    """The paper's 11 (n + 3) true parameters of the failed vehicle (Eq. 23c).
+
+    A stuck engine does not respond to its command (efficiency 0) and its full thrust
+    shows up in the biases, as the model form of Eq. 10 implies.
+    """
+    from gnc.vehicle import PlantModel, reference_scales
+
+    n = geom.n
+    eff, bias = np.ones(n), np.zeros(3)
+    f = scn.failure
+    if f.engine:
+        i = f.engine - 1
+        if f.mode == "loss":
+            eff[i] = 0.0
+        elif f.mode == "partial":
+            eff[i] = f.efficiency
+        else:
+            eff[i] = 0.0
+            col = PlantModel.nominal(n).effectiveness(geom)[:, i]
+            bias = col * geom.throttle_max[i] / reference_scales(scn.vehicle)
+    return np.r_[eff, bias]
+
+
+def _identification(scn: Scenario, fsw, geom) -> dict:
+    from sysid import fit_error
+
+    ad = fsw.adaptation
+    out = dict(adaptation_status=ad.status, locked_out_engines=[
+        int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]])
+    if ad.result is not None:
+        truth = theta_true(scn, geom)
+        out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),
+                   theta_std_err=ad.result.std_err.tolist(),
+                   fit_error=fit_error(ad.result.theta_all, truth),
+                   identified_engine=int(np.argmin(ad.result.theta)) + 1)
+    return out
 
 
 def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks, t_end):

@@ -14,13 +14,16 @@ from the IMU with the rigid-body equations about the centre of mass:
 Regressors are the commanded throttles times each engine's nominal row of Eq. 10d, so that
 ``C = X theta + theta_b`` with theta = 1 for a healthy engine.
 
-Angular acceleration is not measured. The IMU gives interval averages of the rate; the
-central difference of those, ``(w_{k+1} - w_{k-1}) / (2 dt)``, is the average angular
-acceleration over interval k to second order, and so lines up in time with the interval's
-average specific force and the throttle held over it. One sample of latency buys that
-alignment; a one-sided difference would be half a sample late, a 0.38 rad phase error at
-12 Hz and 100 Hz sampling. The frequency-domain fit then rejects the noise that
-differencing amplifies above the analysis band.
+Angular acceleration is not measured. The IMU gives interval averages of the rate, which
+are samples of the box-filtered rate at the interval midpoints; differentiating them gives
+the interval average of the angular acceleration, aligned in time with the interval's
+average specific force and the throttle held over it. The five-point central stencil
+``(-w_{k+2} + 8 w_{k+1} - 8 w_{k-1} + w_{k-2}) / (12 dt)`` does it to fourth order: its gain
+error at 12 Hz and 100 Hz sampling is 1 % where the three-point difference loses 9 %
+(sin(w dt) / (w dt)), which measurably biased the efficiencies (fit error 0.051 -> see the
+issue notes). Two samples of latency buy that; a one-sided difference would be half a
+sample late, a 0.38 rad phase error at 12 Hz. The frequency-domain fit then rejects the
+noise that differencing amplifies above the analysis band.
 """
 
 from __future__ import annotations
@@ -66,21 +69,21 @@ class ImuAligner:
     """Turns a stream of IMU increments and held throttles into aligned samples.
 
     ``push(dv, dtheta, throttle)`` for interval k returns the aligned sample of interval
-    k - 1 (or ``None`` for the first two), whose angular acceleration is the central
-    difference of the neighbouring average rates.
+    k - 2 (or ``None`` for the first four), whose angular acceleration is the five-point
+    central difference of the neighbouring average rates.
     """
 
     def __init__(self, dt_s: float):
         self.dt = float(dt_s)
-        self._buf: deque = deque(maxlen=3)
+        self._buf: deque = deque(maxlen=5)
 
     def push(self, dv_mps, dtheta_rad, throttle) -> AlignedSample | None:
         self._buf.append((np.asarray(dv_mps, float) / self.dt,
                           np.asarray(dtheta_rad, float) / self.dt, np.asarray(throttle, float)))
-        if len(self._buf) < 3:
+        if len(self._buf) < 5:
             return None
-        (_, w0, _), (a1, w1, t1), (_, w2, _) = self._buf
-        return AlignedSample(a1, w1, (w2 - w0) / (2.0 * self.dt), t1)
+        (_, wm2, _), (_, wm1, _), (a0, w0, t0), (_, wp1, _), (_, wp2, _) = self._buf
+        return AlignedSample(a0, w0, (wm2 - 8.0 * wm1 + 8.0 * wp1 - wp2) / (12.0 * self.dt), t0)
 
 
 def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_position_m,

@@ -36,7 +36,7 @@ def test_reconstruction_recovers_applied_force_and_moment_off_the_cog():
         if s is None:
             continue
         f, m = force_moment(s.accel_mps2, s.omega_radps, s.omega_dot_radps2, M0, INERTIA, RHO)
-        j = k - 1  # the aligned sample is the previous interval
+        j = k - 2  # the aligned sample is two intervals back
         errs_f.append(abs(f[0] - forces[j, 0]) / 1e5)
         errs_m.append(np.abs(m[1:] - moments[j, 1:]).max() / 1e5)
         # The paper's Eq. 16 form adds m (r_IMU2CoM x a_sensed): r_IMU2CoM = -rho.

@@ -1,0 +1,51 @@
+"""The adaptive loop on the paper's three failure cases (the CI slice of `sim compare`)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sim.__main__ import main
+from sim.compare import PAPER_CASES, fly
+
+
+@pytest.fixture(scope="module")
+def flown():
+    return {(e, m, meth): fly(e, m, meth) for e, m in PAPER_CASES
+            for meth in ("none", "paper", "ours")}
+
+
+@pytest.mark.parametrize("engine, mode", PAPER_CASES)
+def test_failure_acts_on_the_failed_engine(flown, engine, mode):
+    _, h = flown[(engine, mode, "none")]
+    # after onset, while propellant lasts (a tumbling vehicle can burn it all)
+    after = (h["time_s"] >= 20.0) & (h["mass_kg"] > 46400.0 - 9500.0 + 50.0)
+    lit = h["throttle_cmd"][after, engine - 1] > 0
+    flown_thr = h["throttle"][after, engine - 1][lit]
+    cmd = np.clip(h["throttle_cmd"][after, engine - 1][lit], 0.2, 1.0)
+    expected = {"loss": 0.0 * cmd, "stuck": np.ones_like(cmd), "partial": 0.5 * cmd}[mode]
+    np.testing.assert_allclose(flown_thr, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine, mode", PAPER_CASES)
+def test_ours_lands_inside_insight_envelope_and_finds_the_engine(flown, engine, mode):
+    row, _ = flown[(engine, mode, "ours")]
+    assert row["landed"]
+    assert 1.4 <= row["touchdown_vertical_speed_mps"] <= 3.4
+    assert row["touchdown_horizontal_speed_mps"] < 1.4 and row["touchdown_pitch_deg"] < 5.0
+    assert row["identified_engine"] == engine
+    assert row["fit_error"] < 0.05
+
+
+@pytest.mark.parametrize("engine, mode", PAPER_CASES)
+def test_without_adaptation_the_vehicle_does_not_land(flown, engine, mode):
+    row, _ = flown[(engine, mode, "none")]
+    assert not row["landed"]
+
+
+def test_compare_cli_writes_tables(tmp_path, capsys):
+    assert main(["compare", "--failures", "paper", "--methods", "none,ours",
+                 "--out", str(tmp_path)]) == 0
+    df = pd.read_parquet(tmp_path / "results.parquet")
+    assert len(df) == 6 and set(df.method) == {"none", "ours"}
+    assert (tmp_path / "results.md").exists() and (tmp_path / "engine3_loss.png").exists()
+    assert "landed 3/3" in capsys.readouterr().out

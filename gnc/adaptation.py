@@ -60,8 +60,7 @@ class Adaptation:
         self.lockout = lockout_efficiency
         self.tmin, self.tmax = np.asarray(throttle_min), np.asarray(throttle_max)
         self.n = self.q0.shape[1]
-        self.design = maneuver_design(cfg.maneuver_T_s, cfg.maneuver_amp, self.n, cfg.method,
-                                      cfg.starts, cfg.seed) if cfg.enabled else None
+        self.design = None  # loaded at the first failure (cached across runs)
         self.start_s: float | None = None
         self.done = False
         self.result = None
@@ -76,8 +75,11 @@ class Adaptation:
 
     def start(self, time_s: float) -> None:
         """Failure detected: begin the maneuver and the estimator (once)."""
-        if self.design is None or self.start_s is not None:
+        if not self.cfg.enabled or self.start_s is not None:
             return
+        cfg = self.cfg
+        self.design = maneuver_design(cfg.maneuver_T_s, cfg.maneuver_amp, self.n, cfg.method,
+                                      cfg.starts, cfg.seed)
         self.start_s = time_s
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
         self._est = SLSFD(freqs, self.dt)

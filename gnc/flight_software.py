@@ -94,6 +94,7 @@ class FlightSoftware:
                                      allocation.lockout_efficiency, self.geom.throttle_min,
                                      self.geom.throttle_max)
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
+        self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -131,6 +132,7 @@ class FlightSoftware:
             eff[i] = 0.0
         self.locked_out |= failed
         self.plant = PlantModel(eff, bias)
+        self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
 
     def _choose_vertical_set(self) -> None:
@@ -172,7 +174,7 @@ class FlightSoftware:
         """Run guidance, control and allocation once on the latest navigated state."""
         nav = self.nav.state()
         lit = self.lit_engines()
-        q_eff = self.plant.effectiveness(self.geom)
+        q_eff = self._q_eff
         fx_full = q_eff[0] * self.geom.throttle_max
         thrust_full = float(fx_full[lit].sum())
         flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s

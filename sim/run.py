@@ -147,7 +147,7 @@ class Simulation:
         dt = 1.0 / scn.sim.rate_hz
         ratio = int(round(scn.sim.rate_hz / scn.control.fsw_hz))
         n_steps = int(math.ceil(scn.sim.max_time_s / dt))
-        log = _Log(geom.n)
+        log = _Log()
         gate = None
         touchdown = None
         out = None
@@ -278,7 +278,7 @@ def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks,
 class _Log:
     """Time histories at the flight-software rate, kept in lists until the end."""
 
-    def __init__(self, n: int):
+    def __init__(self):
         self.rows: dict[str, list] = {}
 
     def _put(self, key, value):

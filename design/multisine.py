@@ -9,7 +9,8 @@ on the sample grid. Methods, one interface:
 - ``casadi``: IPOPT through CasADi on the epigraph form ``min a - b, b <= u(t_k) <= a``,
   from ``starts`` seeded random starts, keeping the best; the NLP is built once per input
   and reused across starts;
-- ``simplex``: scipy Nelder-Mead from the Schroeder phases (what SIDPAC's mkmsswp does);
+- ``simplex``: scipy Nelder-Mead from the Schroeder phases (what SIDPAC's mkmsswp does;
+  seeds other than 0 start from random phases);
 - ``schroeder``: Schroeder's phases, no optimisation.
 
 ``B_i`` scales every input to a peak deviation of ``amp`` (fraction of full thrust).
@@ -188,7 +189,8 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
     starts : int
         Random starts of the CasADi method.
     seed : int
-        Seeds the random starts.
+        Seeds the random starts (CasADi); for ``simplex``, seed 0 starts from Schroeder's
+        phases and any other seed from random phases (a different local minimum).
     method : {"casadi", "simplex", "schroeder"}
     objective : {"rpf"}
     free_amplitudes : bool
@@ -223,7 +225,10 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         elif method == "simplex":
             def cost(p, f=f, base=base):
                 return rpf(_signal(InputDesign(f, base, p, 0.0), t))
-            res = minimize(cost, ph0, method="Nelder-Mead",
+            # seed 0 starts from Schroeder (mkmsswp); other seeds from random phases, which
+            # gives the paper's "versions" (local minima of one single-start method).
+            p0 = ph0 if seed == 0 else rng.uniform(0, 2 * np.pi, g)
+            res = minimize(cost, p0, method="Nelder-Mead",
                            options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000))
             phases, amps = np.mod(res.x, 2 * np.pi), base
         else:

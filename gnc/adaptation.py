@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,13 +25,35 @@ class AdaptationConfig:
     seed: int = param(0, lo=0)
 
 
-@functools.cache
-def maneuver_design(T_s: float, amp: float, n_inputs: int, method: str, starts: int,
-                    seed: int):
+# Designs handed over ready-made (a study designs each maneuver once, not once per worker).
+_PRELOADED: dict[tuple, object] = {}
+
+
+def design_key(cfg: AdaptationConfig, n_inputs: int) -> tuple:
+    """The key under which the maneuver of ``cfg`` is designed and cached."""
+    return (float(cfg.maneuver_T_s), float(cfg.maneuver_amp), int(n_inputs), cfg.method,
+            cfg.objective, int(cfg.starts), int(cfg.seed))
+
+
+def preload_design(key: tuple, design) -> None:
+    """Make ``design`` the maneuver for ``key`` (see :func:`design_key`) in this process."""
+    _PRELOADED[tuple(key)] = design
+
+
+def maneuver_design(T_s: float, amp: float, n_inputs: int, method: str, objective: str,
+                    starts: int, seed: int):
     """The multisine the lander carries (designed offline; cached across runs)."""
+    key = (float(T_s), float(amp), int(n_inputs), method, objective, int(starts), int(seed))
+    if key not in _PRELOADED:
+        _PRELOADED[key] = _design(*key)
+    return _PRELOADED[key]
+
+
+def _design(T_s, amp, n_inputs, method, objective, starts, seed):
     from design.multisine import design
 
-    return design(T_s, amp, n_inputs=n_inputs, method=method, starts=starts, seed=seed)
+    return design(T_s, amp, n_inputs=n_inputs, method=method, objective=objective,
+                  starts=starts, seed=seed)
 
 
 class Adaptation:
@@ -78,8 +99,7 @@ class Adaptation:
         if not self.cfg.enabled or self.start_s is not None:
             return
         cfg = self.cfg
-        self.design = maneuver_design(cfg.maneuver_T_s, cfg.maneuver_amp, self.n, cfg.method,
-                                      cfg.starts, cfg.seed)
+        self.design = maneuver_design(*design_key(cfg, self.n))
         self.start_s = time_s
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
         self._est = SLSFD(freqs, self.dt)

@@ -195,8 +195,13 @@ class FlightSoftware:
         lo_a = np.where(lit, lower + margin, 0.0)
         hi_a = np.where(lit, np.maximum(upper - margin, lo_a), 0.0)
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
-        res = self.allocator.solve(q_eff, command, lo_a, hi_a,
-                                   bias=self.plant.bias_vector(self.scales))
+        bias = self.plant.bias_vector(self.scales)
+        res = self.allocator.solve(q_eff, command, lo_a, hi_a, bias=bias)
+        if margin > 0.0 and self.allocator.bounded and {"My", "Mz"} & set(res.unmet_axes):
+            # Room for the excitation is a preference; control is not. With the narrowed
+            # range the attitude axes cannot be met (a large maneuver after a failure), so
+            # use the full range and let the engines clip the excitation where it must.
+            res = self.allocator.solve(q_eff, command, lower, upper, bias=bias)
         throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)

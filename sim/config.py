@@ -224,23 +224,25 @@ def scenario_to_dict(scn: Scenario) -> dict:
     return to_dict(scn)
 
 
+_DEG = math.pi / 180.0
+_G = 9.80665
+# SI key of ImuConfig -> (datasheet key of imu_presets.toml, SI per datasheet unit).
+DATASHEET_UNITS = {
+    "accel_noise_mps2_rthz": ("accel_noise_ug_rthz", 1e-6 * _G),
+    "accel_bias_mps2": ("accel_bias_ug", 1e-6 * _G),
+    "accel_scale_factor_ppm": ("accel_scale_factor_ppm", 1.0),
+    "gyro_noise_radps_rthz": ("gyro_arw_deg_rthr", _DEG / 60.0),
+    "gyro_bias_radps": ("gyro_bias_deg_hr", _DEG / 3600.0),
+    "gyro_scale_factor_ppm": ("gyro_scale_factor_ppm", 1.0),
+}
+
+
 @functools.cache
 def imu_presets() -> dict[str, dict[str, float]]:
     """IMU presets in SI units (see ``sim/data/imu_presets.toml`` for sources)."""
     raw = tomllib.loads((Path(__file__).parent / "data" / "imu_presets.toml").read_text())
-    deg = math.pi / 180.0
-    g = 9.80665
-    out = {}
-    for name, p in raw.items():
-        out[name] = dict(
-            accel_noise_mps2_rthz=p["accel_noise_ug_rthz"] * 1e-6 * g,
-            accel_bias_mps2=p["accel_bias_ug"] * 1e-6 * g,
-            accel_scale_factor_ppm=p["accel_scale_factor_ppm"],
-            gyro_noise_radps_rthz=p["gyro_arw_deg_rthr"] * deg / 60.0,
-            gyro_bias_radps=p["gyro_bias_deg_hr"] * deg / 3600.0,
-            gyro_scale_factor_ppm=p["gyro_scale_factor_ppm"],
-        )
-    return out
+    return {name: {si: p[ds] * f for si, (ds, f) in DATASHEET_UNITS.items()}
+            for name, p in raw.items()}
 
 
 def imu_errors(cfg: ImuConfig) -> dict[str, float]:

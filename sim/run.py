@@ -115,10 +115,14 @@ class Simulation:
     Parameters
     ----------
     scenario : Scenario
+    history : bool
+        Keep the full time histories (plots, ``history.parquet``). Studies turn this off:
+        the summary needs only a few scalars, and the logging is a tenth of a run.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, history: bool = True):
         self.scn = scenario
+        self.keep_history = history
 
     def run(self) -> RunResult:
         """Fly to touchdown (or ``sim.max_time_s``) and return summary and histories."""
@@ -147,7 +151,7 @@ class Simulation:
         dt = 1.0 / scn.sim.rate_hz
         ratio = int(round(scn.sim.rate_hz / scn.control.fsw_hz))
         n_steps = int(math.ceil(scn.sim.max_time_s / dt))
-        log = _Log()
+        log = _Log(self.keep_history)
         gate = None
         touchdown = None
         out = None
@@ -278,30 +282,33 @@ def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks,
 class _Log:
     """Time histories at the flight-software rate, kept in lists until the end."""
 
-    def __init__(self):
+    def __init__(self, full: bool = True):
         self.rows: dict[str, list] = {}
+        self.full = full
 
     def _put(self, key, value):
         self.rows.setdefault(key, []).append(value)
 
     def add(self, t, s, out, eng, omega_p, site_radius):
-        c = conditions(s, omega_p, site_radius)
         self._put("time_s", t)
+        self._put("guidance_throttle", out.guidance.throttle)
+        self._put("phase", PHASE_CODES[out.guidance.phase])
+        self._put("nav_position_error_m", float(np.linalg.norm(out.nav.r_m - s[0:3])))
+        self._put("nav_velocity_error_mps", float(np.linalg.norm(out.nav.v_mps - s[3:6])))
+        if not self.full:
+            return
+        c = conditions(s, omega_p, site_radius)
         for key, v in c.items():
             self._put(key, v)
         self._put("pitch_deg", 90.0 - c["tilt_deg"])
         self._put("mass_kg", s[13])
         self._put("thrust_n", float(eng.thrust_n.sum()))
-        self._put("guidance_throttle", out.guidance.throttle)
-        self._put("phase", PHASE_CODES[out.guidance.phase])
         self._put("throttle_cmd", out.throttle.copy())
         self._put("throttle", eng.throttle.copy())
         self._put("engine_thrust_n", eng.thrust_n.copy())
         self._put("moment_cmd_nm", out.moment_cmd_nm[1:].copy())
         self._put("moment_nm", eng.moment_b[1:].copy())
         self._put("omega_radps", s[10:13].copy())
-        self._put("nav_position_error_m", float(np.linalg.norm(out.nav.r_m - s[0:3])))
-        self._put("nav_velocity_error_mps", float(np.linalg.norm(out.nav.v_mps - s[3:6])))
         # Angle between true and navigated attitude: 2 acos |<q_true, q_nav>|.
         dot = min(1.0, abs(float(np.dot(s[6:10], out.nav.q))))
         self._put("nav_attitude_error_deg", math.degrees(2.0 * math.acos(dot)))

@@ -2,14 +2,28 @@
 
 from __future__ import annotations
 
-from gnc.allocation import AllocationProblem, pinv_solution, register
+import numpy as np
+
+from gnc.allocation import AllocationProblem, register
 
 
 @register("pinv")
 class PinvBackend:
-    """``t = (c - b) Q^T (Q Q^T)^-1``; clipping is left to the engines."""
+    """``t = (c - b) Q^T (Q Q^T)^-1``; clipping is left to the engines.
+
+    The pseudo-inverse is kept until the scaled effectiveness changes (a new plant model or
+    lit set), which is rare in flight; recomputing the SVD every step was a tenth of a run.
+    """
 
     bounded = False
 
+    def __init__(self):
+        self._q = None
+        self._pinv = None
+
     def solve(self, problem: AllocationProblem):
-        return pinv_solution(problem), ""
+        q = problem.effectiveness / problem.scales[:, None]
+        if self._q is None or q.shape != self._q.shape or not np.array_equal(q, self._q):
+            # Truncation (relative 1e-6) as in gnc.allocation.pinv_solution.
+            self._q, self._pinv = q, np.linalg.pinv(q, rcond=1e-6)
+        return self._pinv @ ((problem.command - problem.bias) / problem.scales), ""

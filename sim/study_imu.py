@@ -1,0 +1,183 @@
+"""IMU-error Monte Carlo (paper Sec. V.B, Tables 2-5): one failure, one maneuver, many IMUs.
+
+Each case draws the six IMU error magnitudes (accelerometer and gyro noise density, bias and
+scale factor, 1-sigma) independently and log-uniformly between the smallest and largest
+value of the chosen presets, and an IMU seed for that unit's constant errors and noise. The
+draws of case i depend only on ``(seed, i)``, so any subset of a study, run anywhere,
+gives the same rows.
+
+``python -m sim study imu [--cases 2000] [--preset-range ln200,mimu,hg9900] ...``
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from sim.config import DATASHEET_UNITS, imu_presets, load_scenario
+from sim.study_runner import StudyError, run_study
+
+# Table columns: datasheet-unit names of the dispersed errors, in the paper's order.
+ERROR_COLUMNS = [ds for ds, _ in DATASHEET_UNITS.values()]
+ERROR_LABELS = {
+    "accel_noise_ug_rthz": "accel noise [ug/rtHz]",
+    "accel_bias_ug": "accel bias [ug]",
+    "accel_scale_factor_ppm": "accel scale factor [ppm]",
+    "gyro_arw_deg_rthr": "gyro noise [deg/rt-hr]",
+    "gyro_bias_deg_hr": "gyro bias [deg/hr]",
+    "gyro_scale_factor_ppm": "gyro scale factor [ppm]",
+}
+# Outcomes of Tables 2-5 (errors against the targets: 2.5 m/s, vertical attitude and path).
+OUTCOMES = {
+    "fit_error": "model fit error",
+    "td_speed_error_mps": "TD speed error [m/s]",
+    "touchdown_pitch_deg": "TD pitch off vertical [deg]",
+    "td_fpa_error_deg": "TD flight-path angle error [deg]",
+    "touchdown_horizontal_speed_mps": "TD horizontal speed [m/s]",
+}
+
+
+def error_ranges(presets: list[str]) -> dict[str, tuple[float, float]]:
+    """(min, max) of each error, datasheet units, over ``presets``."""
+    table = imu_presets()
+    unknown = [p for p in presets if p not in table]
+    if unknown or not presets:
+        raise StudyError(f"--preset-range {','.join(presets)}: presets must be among "
+                         f"{', '.join(table)}")
+    out = {}
+    for si, (ds, f) in DATASHEET_UNITS.items():
+        vals = [table[p][si] / f for p in presets]
+        out[ds] = (min(vals), max(vals))
+    return out
+
+
+def draw_errors(seed: int, n_cases: int, ranges: dict[str, tuple[float, float]]):
+    """Per case: the six error magnitudes (datasheet units) and an IMU seed."""
+    draws = []
+    for child in np.random.SeedSequence(seed).spawn(n_cases):
+        rng = np.random.default_rng(child)
+        u = rng.random(len(ERROR_COLUMNS))
+        vals = {}
+        for x, key in zip(u, ERROR_COLUMNS):
+            lo, hi = ranges[key]
+            # Log-uniform spans decades evenly (LN-200 to HG9900 is 300x in gyro bias).
+            vals[key] = float(np.exp(np.log(lo) + x * (np.log(hi) - np.log(lo)))
+                              if lo > 0 else lo + x * (hi - lo))
+        vals["imu_seed"] = int(rng.integers(0, 2**31 - 1))
+        draws.append(vals)
+    return draws
+
+
+def imu_cases(n_cases: int, seed: int, presets: list[str], T_s: float, amp: float,
+              engine: int, mode: str, method: str, backend: str, base_overrides=()):
+    """The study's cases (see :func:`sim.study_runner.fly_case`)."""
+    ranges = error_ranges(presets)
+    common = [f"failure.engine={engine}", f"failure.mode={mode}",
+              f"adaptation.maneuver_T_s={T_s}", f"adaptation.maneuver_amp={amp}",
+              f"adaptation.method={method}", f"allocation.backend={backend}",
+              "imu.preset=perfect", *base_overrides]
+    cases = []
+    for i, d in enumerate(draw_errors(seed, n_cases, ranges)):
+        sets = [f"imu.{si}={d[ds] * f!r}" for si, (ds, f) in DATASHEET_UNITS.items()]
+        sets.append(f"imu.seed={d['imu_seed']}")
+        cases.append(dict(case_id=f"imu-{i:05d}", overrides=common + sets,
+                          meta=dict(case=i, **d)))
+    return cases
+
+
+def add_errors(df: pd.DataFrame, target_speed_mps: float) -> pd.DataFrame:
+    """Touchdown errors against the targets (speed, vertical flight path)."""
+    df = df.copy()
+    df["td_speed_error_mps"] = (df["touchdown_speed_mps"] - target_speed_mps).abs()
+    df["td_fpa_error_deg"] = (df["touchdown_fpa_deg"] + 90.0).abs()
+    return df
+
+
+def correlation_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Tables 2/4: Pearson correlation of each IMU error with each outcome."""
+    ok = df[df["error"] == ""]
+    table = pd.DataFrame(index=list(OUTCOMES.values()),
+                         columns=[ERROR_LABELS[c] for c in ERROR_COLUMNS], dtype=float)
+    for out_key, out_label in OUTCOMES.items():
+        for err in ERROR_COLUMNS:
+            x, y = ok[err].astype(float), ok[out_key].astype(float)
+            good = np.isfinite(x) & np.isfinite(y)
+            table.loc[out_label, ERROR_LABELS[err]] = (
+                float(np.corrcoef(x[good], y[good])[0, 1])
+                if good.sum() > 2 and y[good].std() > 0 else np.nan)
+    return table
+
+
+def range_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Tables 3/5: min, mean and max of each outcome over the cases that flew."""
+    ok = df[df["error"] == ""]
+    rows = {label: [ok[k].min(), ok[k].mean(), ok[k].max()] for k, label in OUTCOMES.items()}
+    return pd.DataFrame.from_dict(rows, orient="index", columns=["min", "mean", "max"])
+
+
+def plot_histograms(df: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = df[df["error"] == ""]
+    fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4 * len(OUTCOMES), 3.4))
+    for ax, (key, label) in zip(axes, OUTCOMES.items()):
+        vals = ok[key].astype(float)
+        ax.hist(vals[np.isfinite(vals)], bins=30, color="tab:blue", alpha=0.8)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("cases")
+    fig.suptitle(f"IMU Monte Carlo: {len(ok)} cases flown, {int(ok.landed.sum())} landed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s: float = 1.5,
+                  amp: float = 0.05, engine: int = 3, mode: str = "loss", seed: int = 0,
+                  method: str = "casadi", backend: str = "osqp", out_dir="out/study_imu",
+                  config: str | None = None, overrides=(), workers: int | None = None,
+                  dask_address: str | None = None, resume: bool = False,
+                  retry_errors: bool = False, plots: bool = True, progress: bool = True):
+    """Run the IMU Monte Carlo and write its tables and plots; returns (table, paths)."""
+    from gnc.adaptation import design_key, maneuver_design
+
+    if n_cases < 1:
+        raise StudyError(f"--cases = {n_cases}: must be >= 1")
+    presets = list(presets)
+    cases = imu_cases(n_cases, seed, presets, T_s, amp, engine, mode, method, backend,
+                      list(overrides))
+    base = load_scenario(config, cases[0]["overrides"])  # validates before any case flies
+    key = design_key(base.adaptation, base.vehicle.n_engines)
+    d = maneuver_design(*key)  # designed once here, handed to every worker
+    for c in cases:
+        c["designs"] = [(key, d)]
+    params = dict(cases=n_cases, presets=presets, T_s=T_s, amp=amp, engine=engine, mode=mode,
+                  seed=seed, method=method, backend=backend, overrides=list(overrides))
+    df = run_study("imu", cases, out_dir, params, config=config, workers=workers,
+                   dask_address=dask_address, resume=resume, retry_errors=retry_errors,
+                   progress=progress)
+    df = add_errors(df, base.guidance.descent_speed_mps)
+    out = Path(out_dir)
+    paths = {"results": out / "results.parquet", "correlation": out / "correlation.md",
+             "ranges": out / "ranges.md"}
+    df.to_parquet(paths["results"], index=False)
+    corr, rng = correlation_table(df), range_table(df)
+    corr.to_csv(out / "correlation.csv")
+    rng.to_csv(out / "ranges.csv")
+    head = (f"IMU Monte Carlo: {n_cases} cases, seed {seed}, presets {','.join(presets)}, "
+            f"engine {engine} {mode}, maneuver {T_s:g} s / {amp:g} ({method}), "
+            f"allocation {backend}; landed {int(df.landed.sum())}/{len(df)}, crashed cases "
+            f"{int((df.error != '').sum())}\n\n")
+    paths["correlation"].write_text(head + "Correlation (Tables 2/4 form)\n\n"
+                                    + corr.to_markdown(floatfmt=".3f") + "\n")
+    paths["ranges"].write_text(head + "Min / mean / max (Tables 3/5 form)\n\n"
+                               + rng.to_markdown(floatfmt=".3g") + "\n")
+    if plots:
+        paths["histograms"] = out / "histograms.png"
+        plot_histograms(df, paths["histograms"])
+    return df, paths

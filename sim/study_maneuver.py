@@ -1,0 +1,281 @@
+"""Maneuver design-space study (paper Sec. V.A, Table 1, Figures 4-5).
+
+Every combination of throttle amplitude, maneuver length, design version (the multisine of
+one seed: a local minimum of the peak-factor search), failed engine and mode is flown with
+adaptation; each failure is also flown once with no adaptation and the vehicle once with no
+failure, the references of Figure 5. Designs are made once, in parallel, before the runs,
+and kept in ``designs/`` so that a resumed study does not redo them.
+
+``python -m sim study maneuver [--amps 0.3,0.2,0.1,0.05] [--lengths 4.0,...,1.5] ...``
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from sim.config import load_scenario
+from sim.study_runner import StudyError, map_parallel, run_study
+
+BACKEND_OF_METHOD = {"casadi": "osqp", "simplex": "pinv"}  # ours / the paper's
+
+
+def _design(key: tuple):
+    from gnc.adaptation import _design as make
+
+    return make(*key)
+
+
+def _design_path(out: Path, key: tuple) -> Path:
+    T, amp, n, method, objective, starts, seed = key
+    return out / "designs" / f"{method}_{objective}_T{T:g}_amp{amp:g}_n{n}_s{starts}_v{seed}.json"
+
+
+def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None) -> dict:
+    """The maneuver of every key, read from ``designs/`` or designed (in parallel) and kept."""
+    from design.multisine import from_json
+
+    found, missing = {}, []
+    for k in keys:
+        p = _design_path(out, k)
+        if p.exists():
+            found[k] = from_json(json.loads(p.read_text()))
+        else:
+            missing.append(k)
+    if missing:
+        print(f"designing {len(missing)} maneuvers ...", flush=True)
+        for k, d in zip(missing, map_parallel(_design, missing, workers, dask_address)):
+            p = _design_path(out, k)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_text(json.dumps(d.to_json()))
+            found[k] = d
+    return found
+
+
+def maneuver_cases(amps, lengths, versions: int, engines, modes, methods, n_engines: int,
+                   starts: int = 10, base_overrides=()):
+    """Cases of the study and the design keys they need."""
+    cases, keys = [], []
+    for engine in engines:
+        for mode in modes:
+            fail = [f"failure.engine={engine}", f"failure.mode={mode}"]
+            cases.append(dict(case_id=f"none-e{engine}-{mode}", overrides=[
+                *fail, "adaptation.enabled=false", *base_overrides], meta=dict(
+                    method="none", amp=np.nan, T_s=np.nan, version=-1, engine=engine,
+                    mode=mode, design_worst_rpf=np.nan)))
+    cases.append(dict(case_id="nominal", overrides=list(base_overrides), meta=dict(
+        method="nominal", amp=np.nan, T_s=np.nan, version=-1, engine=0, mode="",
+        design_worst_rpf=np.nan)))
+    for method in methods:
+        for amp in amps:
+            for T in lengths:
+                for v in range(versions):
+                    key = (float(T), float(amp), n_engines, method, "rpf", starts, v)
+                    keys.append(key)
+                    for engine in engines:
+                        for mode in modes:
+                            cases.append(dict(
+                                case_id=f"{method}-a{amp:g}-T{T:g}-v{v}-e{engine}-{mode}",
+                                overrides=[f"failure.engine={engine}", f"failure.mode={mode}",
+                                           f"adaptation.method={method}",
+                                           f"adaptation.maneuver_amp={amp}",
+                                           f"adaptation.maneuver_T_s={T}",
+                                           f"adaptation.seed={v}",
+                                           f"adaptation.starts={starts}",
+                                           f"allocation.backend={BACKEND_OF_METHOD[method]}",
+                                           *base_overrides],
+                                meta=dict(method=method, amp=float(amp), T_s=float(T),
+                                          version=v, engine=engine, mode=mode),
+                                design_key=key))
+    return cases, keys
+
+
+def summary_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Per method, amplitude and length: landed share, fit error, and the version spread.
+
+    ``fit_spread`` is the standard deviation of the fit error across design versions of
+    the same failure, averaged over the failures: how much the choice of local minimum
+    matters. ``rpf_spread`` is the same for the designs' worst relative peak factor.
+    """
+    runs = df[~df.method.isin(["none", "nominal"])]
+    rows = []
+    for (method, amp, T), g in runs.groupby(["method", "amp", "T_s"], sort=True):
+        spread = g.groupby(["engine", "mode"])["fit_error"].std(ddof=0).mean()
+        rpf = g.groupby("version")["design_worst_rpf"].first()
+        rows.append(dict(method=method, amp=amp, T_s=T, runs=len(g),
+                         landed=int(g.landed.sum()), crashed=int((g.error != "").sum()),
+                         fit_error_median=g.fit_error.median(),
+                         fit_error_max=g.fit_error.max(), fit_spread=spread,
+                         worst_rpf_median=rpf.median(), rpf_spread=rpf.std(ddof=0),
+                         td_pitch_max_deg=g.touchdown_pitch_deg.max(),
+                         vd_pitch_median_deg=g.vd_start_pitch_deg.median(),
+                         energy=amp ** 2 * T))
+    return pd.DataFrame(rows)
+
+
+def least_disruptive(table: pd.DataFrame):
+    """The maneuver with the least input energy (amp^2 T) that landed every run."""
+    ok = table[(table.landed == table.runs) & (table.crashed == 0)]
+    if ok.empty:
+        return None
+    return ok.sort_values(["energy", "vd_pitch_median_deg"]).iloc[0]
+
+
+def plot_fit_error(df: pd.DataFrame, path: Path) -> None:
+    """Figure 4: box plots of fit error against maneuver length, one panel per amplitude."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = df[~df.method.isin(["none", "nominal"]) & np.isfinite(df.fit_error.astype(float))]
+    amps = sorted(runs.amp.unique(), reverse=True)
+    methods = sorted(runs.method.unique())
+    fig, axes = plt.subplots(1, max(len(amps), 1), figsize=(4.2 * max(len(amps), 1), 3.8),
+                             sharey=True, squeeze=False)
+    for ax, amp in zip(axes[0], amps):
+        sub = runs[runs.amp == amp]
+        lengths = sorted(sub.T_s.unique())
+        width = 0.8 / len(methods)
+        for j, m in enumerate(methods):
+            data = [sub[(sub.T_s == T) & (sub.method == m)].fit_error.values for T in lengths]
+            pos = np.arange(len(lengths)) + (j - (len(methods) - 1) / 2) * width
+            ax.boxplot(data, positions=pos, widths=width * 0.9, whis=(5, 95),
+                       patch_artist=True, boxprops=dict(facecolor=f"C{j}", alpha=0.5),
+                       medianprops=dict(color="red"), flierprops=dict(marker="+",
+                                                                       markeredgecolor="red"))
+            ax.plot([], [], "s", color=f"C{j}", alpha=0.5, label=m)
+        ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
+        ax.set_xlabel("maneuver length [s]")
+        ax.set_title(f"throttle amplitude {amp:g}")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("model fit error (Eq. 23)")
+    axes[0][0].legend()
+    fig.suptitle("Fit error vs maneuver (whiskers 5-95 %)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+CONDITIONS = [("vd_start_speed_mps", "gate speed [m/s]"),
+              ("vd_start_fpa_deg", "gate flight-path angle [deg]"),
+              ("vd_start_pitch_deg", "gate pitch off vertical [deg]"),
+              ("touchdown_speed_mps", "TD speed [m/s]"),
+              ("touchdown_fpa_deg", "TD flight-path angle [deg]"),
+              ("touchdown_pitch_deg", "TD pitch off vertical [deg]")]
+
+
+def plot_conditions(df: pd.DataFrame, path: Path, method: str) -> None:
+    """Figure 5: gate and touchdown conditions vs length per amplitude, with references."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = df[df.method == method]
+    amps = sorted(runs.amp.unique(), reverse=True)
+    nominal = df[df.method == "nominal"]
+    none = df[df.method == "none"]
+    fig, axes = plt.subplots(len(CONDITIONS), max(len(amps), 1),
+                             figsize=(3.8 * max(len(amps), 1), 2.1 * len(CONDITIONS)),
+                             sharex=True, squeeze=False)
+    for c, amp in enumerate(amps):
+        sub = runs[runs.amp == amp]
+        lengths = sorted(sub.T_s.unique())
+        for r, (key, label) in enumerate(CONDITIONS):
+            ax = axes[r][c]
+            data = [sub[sub.T_s == T][key].dropna().values for T in lengths]
+            ax.boxplot(data, positions=np.arange(len(lengths)), whis=(5, 95),
+                       medianprops=dict(color="red"), showfliers=False)
+            if len(nominal):
+                ax.axhline(float(nominal[key].iloc[0]), color="k", ls="--", lw=1,
+                           label="nominal, no failure")
+            if len(none) and np.isfinite(none[key].astype(float)).any():
+                ax.axhline(float(none[key].median()), color="tab:orange", ls=":", lw=1.5,
+                           label="failure, no update (median)")
+            ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
+            ax.grid(alpha=0.3)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=8)
+            if r == 0:
+                ax.set_title(f"amplitude {amp:g}")
+            if r == len(CONDITIONS) - 1:
+                ax.set_xlabel("maneuver length [s]")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Gate and touchdown conditions ({method}; whiskers 5-95 %)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 2.0, 1.7, 1.5),
+                       versions: int = 10, engines=tuple(range(1, 9)), modes=("loss",),
+                       methods=("casadi",), starts: int = 10, out_dir="out/study_maneuver",
+                       config: str | None = None, overrides=(), workers: int | None = None,
+                       dask_address: str | None = None, resume: bool = False,
+                       retry_errors: bool = False, plots: bool = True,
+                       progress: bool = True):
+    """Run the maneuver study and write its table, plots and summary; returns (table, paths)."""
+    bad = [m for m in methods if m not in BACKEND_OF_METHOD]
+    if bad:
+        raise StudyError(f"--method {','.join(bad)}: must be casadi or simplex")
+    if versions < 1:
+        raise StudyError(f"--versions = {versions}: must be >= 1")
+    base = load_scenario(config, list(overrides))
+    n = base.vehicle.n_engines
+    bad_e = [e for e in engines if not 1 <= e <= n]
+    if bad_e:
+        raise StudyError(f"--engines {bad_e}: must be in [1, {n}]")
+    for amp in amps:  # the same bounds the config enforces, said before any work starts
+        if not 0.0 < amp <= 0.4:
+            raise StudyError(f"--amps {amp:g}: each must be in (0, 0.4]")
+    out = Path(out_dir)
+    cases, keys = maneuver_cases(amps, lengths, versions, engines, modes, methods, n, starts,
+                                 list(overrides))
+    for c in cases[:1] + [c for c in cases if "design_key" in c][:1]:
+        load_scenario(config, c["overrides"])  # a bad --set fails now, not 2000 times
+    out.mkdir(parents=True, exist_ok=True)
+    params = dict(amps=list(amps), lengths=list(lengths), versions=versions,
+                  engines=list(engines), modes=list(modes), methods=list(methods),
+                  starts=starts, overrides=list(overrides))
+    designs = designs_for(keys, out, workers, dask_address)
+    for c in cases:
+        key = c.pop("design_key", None)
+        if key is not None:
+            c["designs"] = [(key, designs[key])]
+            c["meta"]["design_worst_rpf"] = max(i.rpf for i in designs[key].inputs)
+    df = run_study("maneuver", cases, out, params, config=config, workers=workers,
+                   dask_address=dask_address, resume=resume, retry_errors=retry_errors,
+                   progress=progress)
+    paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
+    df.to_parquet(paths["results"], index=False)
+    table = summary_table(df)
+    table.to_csv(out / "summary.csv", index=False)
+    best = least_disruptive(table)
+    refs = df[df.method.isin(["none", "nominal"])]
+    lines = [f"Maneuver study: {len(df)} runs ({', '.join(methods)}; amps "
+             f"{','.join(f'{a:g}' for a in amps)}; lengths {','.join(f'{t:g}' for t in lengths)}"
+             f" s; {versions} versions; engines {','.join(map(str, engines))}; modes "
+             f"{','.join(modes)})", ""]
+    if best is None:
+        lines.append("No maneuver landed every case.")
+    else:
+        lines.append(f"Least disruptive maneuver that lands every case (least amp^2 T): "
+                     f"{best.method}, amplitude {best.amp:g}, {best.T_s:g} s "
+                     f"(fit error median {best.fit_error_median:.3f}, max "
+                     f"{best.fit_error_max:.3f}; {int(best.landed)}/{int(best.runs)} landed).")
+    lines += ["", f"References: no adaptation landed {int(refs[refs.method == 'none'].landed.sum())}"
+              f"/{int((refs.method == 'none').sum())}; nominal landed "
+              f"{bool(refs[refs.method == 'nominal'].landed.all())}.", "",
+              table.drop(columns=["energy"]).to_markdown(index=False, floatfmt=".3g"), ""]
+    paths["summary"].write_text("\n".join(lines))
+    if plots:
+        paths["fit_error_plot"] = out / "fit_error_vs_length.png"
+        plot_fit_error(df, paths["fit_error_plot"])
+        for m in methods:
+            paths[f"conditions_plot_{m}"] = out / f"conditions_{m}.png"
+            plot_conditions(df, paths[f"conditions_plot_{m}"], m)
+    return df, paths

@@ -1,0 +1,255 @@
+"""Run many independent cases: locally, in worker processes, or on a Dask cluster.
+
+A study is a list of cases (plain dicts: ``case_id``, config ``overrides``, ``meta`` columns,
+optional ready-made maneuver designs). Every finished case is appended at once to
+``rows.jsonl`` in the output directory, so a study that is killed loses at most the cases
+in flight, and ``resume=True`` runs only what is missing. A case that raises is recorded
+with its error; a case that kills its worker process is re-run alone, and recorded as
+crashed if it kills that one too. The final table is in case order, not completion order,
+so the same study gives the same table however it was run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import get_context
+from pathlib import Path
+
+import pandas as pd
+from tqdm import tqdm
+
+ROWS_FILE = "rows.jsonl"
+MANIFEST_FILE = "study.json"
+# Summary keys copied into every study row.
+SUMMARY_COLUMNS = ("landed", "touched_down", "touchdown_speed_mps",
+                   "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
+                   "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_time_s",
+                   "vd_start_altitude_m", "vd_start_speed_mps", "vd_start_pitch_deg",
+                   "vd_start_fpa_deg", "vd_start_horizontal_speed_mps", "fit_error",
+                   "identified_engine", "fuel_used_kg", "throttle_clip_fraction",
+                   "allocator_fallbacks", "flight_time_s", "nav_position_error_m",
+                   "nav_velocity_error_mps")
+
+
+class StudyError(ValueError):
+    """A study request that cannot be run as asked (the message says what to change)."""
+
+
+def fly_case(case: dict, config: str | None = None) -> dict:
+    """Fly one study case and return its table row (never raises for a case's own error).
+
+    Parameters
+    ----------
+    case : dict
+        ``case_id``, ``overrides`` (``section.key=value`` strings), ``meta`` (columns copied
+        into the row) and optionally ``designs``: ``[(key, MultisineDesign), ...]``.
+    config : str, optional
+        Scenario TOML that the overrides apply to (default: built-in).
+    """
+    from gnc.adaptation import preload_design
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    row = {"case_id": case["case_id"], **case.get("meta", {})}
+    try:
+        for key, d in case.get("designs", ()):
+            preload_design(key, d)
+        res = Simulation(load_scenario(config, case["overrides"]), history=False).run()
+        for k in SUMMARY_COLUMNS:
+            row[k] = res.summary.get(k, math.nan)
+        row["locked_out_engines"] = ",".join(map(str, res.summary["locked_out_engines"]))
+        row["adaptation_status"] = res.summary["adaptation_status"]
+        row["error"] = ""
+    except Exception as exc:  # recorded with the case; the study goes on
+        row.update(landed=False, error=f"{type(exc).__name__}: {exc}")
+    return row
+
+
+def _clean(v):
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    if hasattr(v, "item"):  # numpy scalar
+        return _clean(v.item())
+    return v
+
+
+def read_rows(out_dir: str | Path) -> dict[str, dict]:
+    """Rows recorded so far, by case id (a torn last line from a kill is ignored)."""
+    path = Path(out_dir) / ROWS_FILE
+    rows: dict[str, dict] = {}
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        rows[row["case_id"]] = row  # a re-run (retry) supersedes the earlier row
+    return rows
+
+
+def _error_row(case: dict, message: str) -> dict:
+    return {"case_id": case["case_id"], **case.get("meta", {}), "landed": False,
+            "error": message}
+
+
+def _safe(case_fn: Callable, case: dict, config) -> dict:
+    """``case_fn`` with any exception turned into the case's error row."""
+    try:
+        return case_fn(case, config)
+    except Exception as exc:
+        return _error_row(case, f"{type(exc).__name__}: {exc}")
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # spawn: workers start clean (no forked solver or plotting state), as on any OS.
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+
+
+def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict]:
+    if workers == 1:
+        for case in todo:
+            yield _safe(case_fn, case, config)
+        return
+    pending = list(reversed(todo))
+    suspects: list[dict] = []
+    while pending:
+        # At most `workers` cases in flight: when a worker dies, only those are suspects.
+        with _pool(workers) as ex:
+            running = {}
+            broken = False
+            while (pending or running) and not broken:
+                while pending and len(running) < workers:
+                    case = pending.pop()
+                    running[ex.submit(_safe, case_fn, case, config)] = case
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    case = running.pop(fut)
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool:
+                        suspects.append(case)
+                        broken = True
+            suspects.extend(running.values())
+        # Re-run each suspect alone, so that one bad case cannot take others down.
+        for case in suspects:
+            with _pool(1) as solo:
+                try:
+                    yield solo.submit(_safe, case_fn, case, config).result()
+                except BrokenProcessPool as exc:
+                    yield _error_row(case, f"worker process died: {exc}")
+        suspects = []
+
+
+def _run_dask(todo: list[dict], address: str, config, case_fn) -> Iterator[dict]:
+    from dask.distributed import Client, as_completed
+
+    with Client(address) as client:
+        futures = {client.submit(_safe, case_fn, c, config, pure=False): c for c in todo}
+        for fut in as_completed(futures):
+            try:
+                yield fut.result()
+            except Exception as exc:  # e.g. KilledWorker after the cluster's retries
+                yield _error_row(futures[fut], f"{type(exc).__name__}: {exc}")
+            fut.release()
+
+
+def map_parallel(fn: Callable, items: list, workers: int | None = None,
+                 dask_address: str | None = None) -> list:
+    """``[fn(x) for x in items]`` on local processes or a Dask cluster, in order."""
+    workers = workers or os.cpu_count() or 1
+    if dask_address:
+        from dask.distributed import Client
+
+        with Client(dask_address) as client:
+            return client.gather(client.map(fn, items, pure=False))
+    if workers == 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with _pool(min(workers, len(items))) as ex:
+        return list(ex.map(fn, items))
+
+
+def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *,
+              config: str | None = None, workers: int | None = None,
+              dask_address: str | None = None, resume: bool = False,
+              retry_errors: bool = False, case_fn: Callable = fly_case,
+              progress: bool = True) -> pd.DataFrame:
+    """Run every case of a study and return the table, one row per case in case order.
+
+    Parameters
+    ----------
+    name : str
+        Study name (progress bar, manifest).
+    cases : list of dict
+        See :func:`fly_case`; case ids must be unique.
+    out_dir : path
+        Gets ``rows.jsonl`` (written as cases finish) and ``study.json`` (the parameters).
+    params : dict
+        The study's parameters; a resume must be asked with the same ones.
+    config : str, optional
+        Scenario TOML every case starts from.
+    workers : int, optional
+        Local worker processes (default: all cores). Ignored with ``dask_address``.
+    dask_address : str, optional
+        Scheduler address of a running Dask cluster.
+    resume : bool
+        Keep the rows already in ``out_dir`` and run only the missing cases.
+    retry_errors : bool
+        With ``resume``, also re-run cases recorded with an error.
+    case_fn : callable
+        ``case_fn(case, config) -> row`` (default :func:`fly_case`).
+    """
+    ids = [c["case_id"] for c in cases]
+    if len(set(ids)) != len(ids):
+        raise StudyError("case ids must be unique")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {"study": name, "params": params, "config": config, "n_cases": len(cases)}
+    man_path = out / MANIFEST_FILE
+    done = read_rows(out)
+    if done and not resume:
+        raise StudyError(f"{out} already holds {len(done)} rows of a study: pass --resume to "
+                         "complete it, or choose another --out")
+    if resume and man_path.exists():
+        old = json.loads(man_path.read_text())
+        if old != json.loads(json.dumps(manifest)):
+            raise StudyError(f"--resume: {man_path} was written by a study with other "
+                             f"parameters ({old.get('params')}); use the same ones or "
+                             "another --out")
+    man_path.write_text(json.dumps(manifest, indent=2) + "\n")
+    if retry_errors:
+        done = {k: r for k, r in done.items() if not r.get("error")}
+    todo = [c for c in cases if c["case_id"] not in done]
+    workers = workers or os.cpu_count() or 1
+    if dask_address:
+        rows: Iterable[dict] = _run_dask(todo, dask_address, config, case_fn)
+    else:
+        rows = _run_local(todo, workers, config, case_fn)
+    failed = sum(bool(r.get("error")) for k, r in done.items() if k in set(ids))
+    with open(out / ROWS_FILE, "a") as f, tqdm(
+            total=len(cases), initial=len(cases) - len(todo), desc=f"study {name}",
+            unit="case", disable=not progress) as bar:
+        bar.set_postfix(failed=failed)
+        for row in rows:
+            f.write(json.dumps({k: _clean(v) for k, v in row.items()}) + "\n")
+            f.flush()
+            failed += bool(row.get("error"))
+            bar.set_postfix(failed=failed)
+            bar.update()
+    return results_frame(out, ids)
+
+
+def results_frame(out_dir: str | Path, case_ids: list[str]) -> pd.DataFrame:
+    """The recorded rows of ``case_ids`` as a table in that order (missing ones absent)."""
+    rows = read_rows(out_dir)
+    df = pd.DataFrame([rows[i] for i in case_ids if i in rows])
+    if "error" in df:
+        df["error"] = df["error"].fillna("")
+    if "landed" in df:
+        df["landed"] = df["landed"].fillna(False).astype(bool)
+    return df

@@ -1,0 +1,169 @@
+"""Studies: reduced end-to-end runs, local vs Dask, crashes recorded, kill and resume."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sim.__main__ import main
+from sim.study_imu import ERROR_COLUMNS, draw_errors, error_ranges, imu_cases, run_imu_study
+from sim.study_runner import ROWS_FILE, StudyError, read_rows, run_study
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = dict(n_cases=2, T_s=1.5, amp=0.05, method="simplex", backend="pinv", plots=False,
+             progress=False)
+NUMERIC = ["fit_error", "touchdown_speed_mps", "touchdown_pitch_deg", "touchdown_fpa_deg",
+           "vd_start_speed_mps", "fuel_used_kg", *ERROR_COLUMNS]
+
+
+def _rows(df):
+    return df.drop(columns=[c for c in df if c.startswith("td_")]).to_dict("records")
+
+
+def test_imu_draws_span_the_presets_and_depend_only_on_seed_and_index():
+    ranges = error_ranges(["ln200", "mimu", "hg9900"])
+    assert ranges["gyro_bias_deg_hr"] == (0.003, 1.0)
+    a = draw_errors(7, 50, ranges)
+    b = draw_errors(7, 5, ranges)
+    assert a[:5] == b  # case i does not depend on how many cases the study has
+    assert draw_errors(8, 5, ranges) != b
+    for key in ERROR_COLUMNS:
+        vals = np.array([d[key] for d in a])
+        lo, hi = ranges[key]
+        assert np.all(vals >= lo) and np.all(vals <= hi)
+    with pytest.raises(StudyError, match="presets must be among"):
+        error_ranges(["ln200", "nope"])
+
+
+def test_reduced_imu_study_two_workers_is_complete_finite_and_reproducible(tmp_path):
+    df, paths = run_imu_study(**SMALL, workers=2, out_dir=tmp_path / "a")
+    assert list(df.case_id) == ["imu-00000", "imu-00001"]
+    assert (df.error == "").all() and df.landed.all()
+    assert np.all(np.isfinite(df[NUMERIC].to_numpy(float)))
+    assert (df.identified_engine == 3).all()
+    table = pd.read_parquet(paths["results"])
+    assert set(NUMERIC + ["landed", "case_id", "imu_seed", "td_speed_error_mps",
+                          "td_fpa_error_deg"]) <= set(table.columns)
+    assert "model fit error" in paths["ranges"].read_text()
+    # The IMU errors must reach the flight: the two units navigate differently.
+    assert df.nav_position_error_m.iloc[0] != df.nav_position_error_m.iloc[1]
+    again, _ = run_imu_study(**SMALL, workers=1, out_dir=tmp_path / "b")
+    assert _rows(again) == _rows(df)
+
+
+def test_dask_local_cluster_gives_the_same_rows_as_local(tmp_path):
+    from dask.distributed import LocalCluster
+
+    local, _ = run_imu_study(**SMALL, workers=1, out_dir=tmp_path / "local")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        remote, _ = run_imu_study(**SMALL, dask_address=cluster.scheduler_address,
+                                  out_dir=tmp_path / "dask")
+    assert _rows(remote) == _rows(local)
+
+
+def _raise_on_case_1(case, config=None):
+    if case["case_id"] == "c1":
+        raise RuntimeError("injected failure")
+    return {"case_id": case["case_id"], "landed": True, "error": "", "x": case["meta"]["x"]}
+
+
+def _die_on_case_1(case, config=None):
+    if case["case_id"] == "c1":
+        os._exit(3)  # a hard worker death, as from a segfault in a native solver
+    return {"case_id": case["case_id"], "landed": True, "error": "", "x": case["meta"]["x"]}
+
+
+CASES = [dict(case_id=f"c{i}", overrides=[], meta=dict(x=i)) for i in range(5)]
+
+
+def test_a_raising_case_is_recorded_and_the_others_run(tmp_path):
+    df = run_study("t", CASES, tmp_path, {}, workers=1, case_fn=_raise_on_case_1,
+                   progress=False)
+    assert list(df.case_id) == [c["case_id"] for c in CASES]
+    assert df.set_index("case_id").loc["c1", "error"] == "RuntimeError: injected failure"
+    assert (df[df.case_id != "c1"].error == "").all()
+
+
+def test_a_case_that_kills_its_worker_is_isolated_and_recorded(tmp_path):
+    df = run_study("t", CASES, tmp_path, {}, workers=2, case_fn=_die_on_case_1,
+                   progress=False)
+    assert sorted(df.case_id) == sorted(c["case_id"] for c in CASES)
+    err = df.set_index("case_id").error
+    assert err["c1"].startswith("worker process died")
+    assert (err.drop("c1") == "").all()  # the cases in flight beside it were re-run
+
+
+def test_existing_rows_need_resume_and_resume_needs_the_same_parameters(tmp_path):
+    run_study("t", CASES[:2], tmp_path, {"a": 1}, workers=1, case_fn=_raise_on_case_1,
+              progress=False)
+    with pytest.raises(StudyError, match="--resume"):
+        run_study("t", CASES, tmp_path, {"a": 1}, workers=1, case_fn=_raise_on_case_1)
+    with pytest.raises(StudyError, match="other parameters"):
+        run_study("t", CASES, tmp_path, {"a": 2}, workers=1, case_fn=_raise_on_case_1,
+                  resume=True)
+
+
+def test_killed_study_resumes_with_every_case_exactly_once(tmp_path):
+    out = tmp_path / "imu"
+    cmd = [sys.executable, "-m", "sim", "study", "imu", "--cases", "4", "--workers", "1",
+           "--method", "simplex", "--backend", "pinv", "--no-plots", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    rows_path = out / ROWS_FILE
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_rows(out)) < 1:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = read_rows(out)
+    assert 1 <= len(before) < 4, "the study must be killed part-way"
+    assert main(cmd[3:] + ["--resume"]) == 0
+    lines = [json.loads(x) for x in rows_path.read_text().splitlines() if x.strip()]
+    ids = [r["case_id"] for r in lines]
+    assert sorted(ids) == [f"imu-{i:05d}" for i in range(4)]  # each exactly once
+    table = pd.read_parquet(out / "results.parquet")
+    assert sorted(table.case_id) == sorted(set(ids))
+    for cid, row in before.items():  # finished rows were kept, not re-flown
+        assert read_rows(out)[cid] == row
+
+
+def test_reduced_maneuver_study_cli_end_to_end(tmp_path, capsys):
+    out = tmp_path / "man"
+    rc = main(["study", "maneuver", "--amps", "0.05", "--lengths", "1.5", "--versions", "2",
+               "--engines", "3", "--method", "simplex", "--workers", "2", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "Least disruptive maneuver" in text and str(out / "summary.md") in text
+    df = pd.read_parquet(out / "results.parquet")
+    assert sorted(df.method) == ["nominal", "none", "simplex", "simplex"]
+    assert (df.error == "").all()
+    runs = df[df.method == "simplex"]
+    assert runs.landed.all() and np.all(np.isfinite(runs.fit_error))
+    assert not df[df.method == "none"].landed.any()  # the failure matters without adaptation
+    assert (out / "fit_error_vs_length.png").stat().st_size > 0
+    assert len(list((out / "designs").glob("*.json"))) == 2
+    # Different versions are different designs (seeded starts), hence different fits.
+    assert runs.fit_error.nunique() == 2
+
+
+def test_study_cli_rejects_bad_input(capsys):
+    assert main(["study", "maneuver", "--amps", "0.5", "--out", "/tmp/never"]) == 2
+    assert "--amps 0.5" in capsys.readouterr().err
+    assert main(["study", "imu", "--cases", "0", "--out", "/tmp/never"]) == 2
+
+
+def test_imu_cases_carry_the_drawn_errors_into_the_config():
+    from sim.config import imu_errors, load_scenario
+
+    c = imu_cases(3, 0, ["ln200", "hg9900"], 1.5, 0.05, 3, "loss", "casadi", "osqp")[2]
+    errs = imu_errors(load_scenario(None, c["overrides"]).imu)
+    assert errs["gyro_bias_radps"] == pytest.approx(
+        c["meta"]["gyro_bias_deg_hr"] * np.pi / 180 / 3600, rel=1e-12)

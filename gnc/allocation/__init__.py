@@ -209,8 +209,7 @@ class Allocator:
             step = self.rate_limit_per_s * self.dt_s
             lo = np.maximum(lo, np.minimum(self.previous - step, hi))
             hi = np.minimum(hi, np.maximum(self.previous + step, lo))
-        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(q)) and np.all(np.isfinite(b))
-                and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        if not np.isfinite(np.concatenate((c, q.ravel(), b, lo, hi))).all():
             return self._fallback(q, b, lo, hi, locked, "invalid_input", n)
         active = ~locked_mask
         t_pref = (0.5 * (lo + hi) if preferred is None else np.asarray(preferred, float))
@@ -224,9 +223,9 @@ class Allocator:
             t_act, detail = self._solver.solve(prob)
         except Exception as exc:  # a solver crash must not take the vehicle down
             t_act, detail = None, f"{type(exc).__name__}: {exc}"
-        ok = t_act is not None and np.all(np.isfinite(t_act))
+        ok = t_act is not None and bool(np.isfinite(t_act).all())
         if ok and self.bounded:
-            ok = bool(np.all(t_act >= prob.lower - 1e-6) and np.all(t_act <= prob.upper + 1e-6))
+            ok = bool((t_act >= prob.lower - 1e-6).all() and (t_act <= prob.upper + 1e-6).all())
             t_act = np.clip(t_act, prob.lower, prob.upper) if ok else t_act
         if not ok:
             return self._fallback(q, b, lo, hi, locked, None, n, detail, prob, active)
@@ -236,7 +235,7 @@ class Allocator:
 
     def _result(self, q, b, c, throttle, status, locked, detail=""):
         achieved = q @ throttle + b
-        err = np.abs(achieved - c) / self.scales if np.all(np.isfinite(c)) else np.full(3, 1.0)
+        err = np.abs(achieved - c) / self.scales if np.isfinite(c).all() else np.full(3, 1.0)
         unmet = tuple(AXES[i] for i in range(3) if err[i] > 1e-3)
         return AllocationResult(throttle, achieved, status, locked, self.backend, unmet, detail)
 

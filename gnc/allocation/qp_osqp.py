@@ -47,21 +47,30 @@ class OsqpBackend:
             for k in range(big.indptr[j], big.indptr[j + 1]):
                 if big.indices[k] < 3:
                     index[big.indices[k], j] = k
-        self._work[n] = (solver, big.data.copy(), index, p)
+        self._work[n] = (solver, big.data.copy(), index, None)
         return self._work[n]
 
     def solve(self, problem: AllocationProblem):
         n = problem.n
         a, y = scaled_rows(problem)
         eps = problem.regularization
-        solver, data, index, _ = self._work.get(n) or self._setup(n, a)
-        data[index] = a
-        # P's first n diagonal entries hold 2 eps (the regulariser); a tiny floor keeps
-        # P positive definite for eps = 0.
-        px = np.r_[np.full(n, 2.0 * max(eps, 1e-12)), np.full(3, 2.0)]
-        q = np.r_[-2.0 * eps * problem.preferred, np.zeros(3)]
-        solver.update(Px=px, Ax=data, q=q, l=np.r_[y, problem.lower],
-                      u=np.r_[y, problem.upper])
+        work = self._work.get(n) or self._setup(n, a)
+        solver, data, index, last = work
+        # np.concatenate, not np.r_: r_ costs ~10 us a call, a tenth of the whole solve.
+        q = np.concatenate((-2.0 * eps * problem.preferred, np.zeros(3)))
+        bounds = dict(q=q, l=np.concatenate((y, problem.lower)),
+                      u=np.concatenate((y, problem.upper)))
+        if last is None or last[1] != eps or not np.array_equal(last[0], a):
+            # New matrices mean a new KKT factorisation; in flight they change only with
+            # the plant model or the lit set, so most steps update vectors alone.
+            data[index] = a
+            # P's first n diagonal entries hold 2 eps (the regulariser); a tiny floor keeps
+            # P positive definite for eps = 0.
+            px = np.r_[np.full(n, 2.0 * max(eps, 1e-12)), np.full(3, 2.0)]
+            solver.update(Px=px, Ax=data, **bounds)
+            self._work[n] = (solver, data, index, (a.copy(), eps))
+        else:
+            solver.update(**bounds)
         res = solver.solve(raise_error=False)
         status = res.info.status
         if res.info.status_val not in (1, 2):  # solved, solved inaccurate

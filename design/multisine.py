@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 METHODS = ("casadi", "simplex", "schroeder")
-OBJECTIVES = ("rpf",)
+OBJECTIVES = ("rpf", "vehicle")
 
 
 class DesignError(ValueError):
@@ -167,11 +167,83 @@ class _CasadiRpf:
         return phases, amps
 
 
+def net_moment_peaks(signals: np.ndarray, arms: np.ndarray) -> np.ndarray:
+    """Peak |net moment| per axis of throttle deviations ``signals`` (n, K) through
+    ``arms`` (2, n) [moment per unit throttle]: the maneuver's push on the vehicle."""
+    return np.abs(np.asarray(arms, float) @ signals).max(axis=1)
+
+
+class _CasadiVehicle:
+    """All inputs' phases at once: minimise the peak net pitch and yaw moment, each input's
+    RPF held under ``rpf_bound`` (epigraph form on the sample grid, unit-rms inputs)."""
+
+    def __init__(self, freqs, t, arms, rpf_bound: float):
+        import casadi as ca
+
+        self.freqs = [np.asarray(f) for f in freqs]
+        n, k = len(freqs), len(t)
+        self.sizes = [len(f) for f in freqs]
+        phis = [ca.SX.sym(f"phi{i}", g) for i, g in enumerate(self.sizes)]
+        a, b = ca.SX.sym("a", n), ca.SX.sym("b", n)
+        m = ca.SX.sym("m")
+        trow = ca.DM(np.asarray(t)[None, :])
+        rows = []
+        for f, phi in zip(self.freqs, phis, strict=True):
+            g = len(f)
+            w = ca.DM(2 * np.pi * f[:, None])
+            rows.append(ca.DM(np.full((1, g), math.sqrt(2.0 / g)))
+                        @ ca.sin(w @ trow + ca.repmat(phi, 1, k)))
+        u = ca.vertcat(*rows)  # (n, K), unit rms
+        mom = ca.DM(np.asarray(arms, float)) @ u  # (2, K)
+        scale = float(np.abs(arms).sum(axis=1).max())  # keeps the constraints O(1)
+        cons = [ca.vec(u - ca.repmat(b, 1, k)), ca.vec(ca.repmat(a, 1, k) - u),
+                ca.vec(m - mom / scale), ca.vec(m + mom / scale),
+                2 * math.sqrt(2) * rpf_bound - (a - b)]
+        x = ca.vertcat(*phis, a, b, m)
+        self.solver = ca.nlpsol("vehicle", "ipopt", {"x": x, "f": m, "g": ca.vertcat(*cons)},
+                                {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                                 "ipopt.max_iter": 500, "ipopt.tol": 1e-8})
+        self.n_g = int(ca.vertcat(*cons).shape[0])
+        self.t, self.arms, self.scale = np.asarray(t), np.asarray(arms, float), scale
+
+    def run(self, phases0: list[np.ndarray]) -> list[np.ndarray]:
+        u = np.array([_signal(InputDesign(f, np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0),
+                              self.t) for f, p in zip(self.freqs, phases0, strict=True)])
+        m0 = net_moment_peaks(u, self.arms).max() / self.scale
+        x0 = np.concatenate([*phases0, u.max(axis=1), u.min(axis=1), [m0]])
+        sol = self.solver(x0=x0, lbg=np.zeros(self.n_g), ubg=np.full(self.n_g, np.inf))
+        x = np.asarray(sol["x"]).ravel()
+        out, at = [], 0
+        for g in self.sizes:
+            out.append(np.mod(x[at: at + g], 2 * np.pi))
+            at += g
+        return out
+
+
+def _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first):
+    """Best joint phases over ``starts`` (the first from the per-input design ``first``)."""
+    nlp = _CasadiVehicle(freqs, t, arms, rpf_bound)
+    best = None
+    for s in range(starts):
+        p0 = first if s == 0 else [rng.uniform(0, 2 * np.pi, len(f)) for f in freqs]
+        phases = nlp.run(p0)
+        ins = [InputDesign(np.asarray(f), np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0)
+               for f, p in zip(freqs, phases, strict=True)]
+        sig = np.array([_signal(i, t) for i in ins])
+        worst_rpf = max(rpf(u) for u in sig)
+        sig /= np.abs(sig).max(axis=1, keepdims=True)
+        peak = float(net_moment_peaks(sig, arms).max())
+        key = (worst_rpf > rpf_bound + 1e-6, peak)
+        if best is None or key < best[0]:
+            best = (key, phases)
+    return best[1]
+
+
 def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
            fmax_hz: float = 12.0, fmin_hz: float | None = None, starts: int = 10,
            seed: int = 0, method: str = "casadi", objective: str = "rpf",
            free_amplitudes: bool = False, min_share: float = 0.5,
-           spectrum=None) -> MultisineDesign:
+           spectrum=None, moment_arms=None, rpf_bound: float = 1.45) -> MultisineDesign:
     """Design an orthogonal multi-sine maneuver.
 
     Parameters
@@ -192,12 +264,20 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         Seeds the random starts (CasADi); for ``simplex``, seed 0 starts from Schroeder's
         phases and any other seed from random phases (a different local minimum).
     method : {"casadi", "simplex", "schroeder"}
-    objective : {"rpf"}
+    objective : {"rpf", "vehicle"}
+        ``rpf``: each input's own peak factor. ``vehicle`` (CasADi only): all phases
+        jointly, minimising the peak net pitch and yaw moment through ``moment_arms``,
+        with every input's RPF held under ``rpf_bound``; starts from the ``rpf`` design.
     free_amplitudes : bool
         Also optimise each input's tone amplitudes (CasADi only), each tone keeping at
         least ``min_share`` of the flat power.
     spectrum : sequence of float, optional
         Relative amplitude of each harmonic of the band (default flat).
+    moment_arms : (2, n_inputs) array, optional
+        Pitch and yaw moment per unit throttle of each input [N m] (``vehicle`` objective;
+        :func:`vehicle_moment_arms` gives the shipped vehicle's).
+    rpf_bound : float
+        Per-input RPF bound of the ``vehicle`` objective.
     """
     if method not in METHODS:
         raise DesignError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
@@ -245,10 +325,33 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
             _, phases, amps = best
         d = InputDesign(np.asarray(f), np.asarray(amps), np.asarray(phases), 0.0)
         inputs.append(InputDesign(d.freqs_hz, d.amplitudes, d.phases_rad, rpf(_signal(d, t))))
+    if objective == "vehicle":
+        if method != "casadi":
+            raise DesignError("objective = 'vehicle' needs method = 'casadi'")
+        arms = vehicle_moment_arms() if moment_arms is None else np.asarray(moment_arms, float)
+        if arms.shape != (2, n_inputs):
+            raise DesignError(f"moment_arms must have shape (2, {n_inputs}), got {arms.shape}")
+        first = [i.phases_rad for i in inputs]
+        phases = _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first)
+        inputs = []
+        for f, p in zip(freqs, phases, strict=True):
+            d = InputDesign(np.asarray(f), np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0)
+            inputs.append(InputDesign(d.freqs_hz, d.amplitudes, p, rpf(_signal(d, t))))
     sig = np.array([_signal(i, t) for i in inputs])
     sig *= amp / np.abs(sig).max(axis=1, keepdims=True)
     return MultisineDesign(float(T_s), float(fs_hz), float(amp), method, objective, int(seed),
                            t, tuple(inputs), sig)
+
+
+def vehicle_moment_arms(vehicle=None) -> np.ndarray:
+    """(2, n) pitch and yaw moment per unit throttle [N m] of a vehicle config (default:
+    the shipped reference vehicle)."""
+    from gnc.config import VehicleConfig
+    from gnc.vehicle import PlantModel, engine_geometry
+
+    v = VehicleConfig() if vehicle is None else vehicle
+    geom = engine_geometry(v)
+    return PlantModel.nominal(geom.n).effectiveness(geom)[1:3]
 
 
 def from_json(data: dict) -> MultisineDesign:

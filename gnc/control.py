@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gnc.config import ControlConfig
-from gnc.fastmath import cross
+from gnc.fastmath import cross, norm
 
 
 @dataclass(frozen=True)
@@ -39,9 +39,9 @@ class Gains:
 
 def pointing_error(desired_body: np.ndarray) -> np.ndarray:
     """Rotation vector [rad] (body axes) that carries body +x onto ``desired_body``."""
-    d = desired_body / np.linalg.norm(desired_body)
+    d = desired_body / norm(desired_body)
     axis = np.array([0.0, -d[2], d[1]])  # +x cross d
-    s = float(np.linalg.norm(axis))
+    s = norm(axis)
     if s < 1e-12:
         return np.zeros(3) if d[0] > 0 else np.array([0.0, math.pi, 0.0])
     return axis / s * math.atan2(s, d[0])
@@ -68,6 +68,7 @@ class AttitudeController:
         self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
         self.integral = np.zeros(3)
         self._prev_dir: np.ndarray | None = None
+        self.last_error = np.zeros(3)  # pointing error of the last step [rad], body axes
 
     def reset_integrator(self) -> None:
         """Zero the integral and forget the last direction (a new phase starts)."""
@@ -88,15 +89,16 @@ class AttitudeController:
         g = self.gains
         d_body = dcm_body_to_inertial.T @ direction_inertial
         err = pointing_error(d_body)
+        self.last_error = err
         if self._prev_dir is None:
             w_des_i = np.zeros(3)
         else:
             # Rate feed-forward of the guidance direction; limited so that a jump of the
             # command (as at the vertical-descent gate) is not read as a fast rotation.
             w_des_i = cross(self._prev_dir, direction_inertial) / self.dt
-            norm = float(np.linalg.norm(w_des_i))
-            if norm > self.feedforward_limit_radps:
-                w_des_i *= self.feedforward_limit_radps / norm
+            rate = norm(w_des_i)
+            if rate > self.feedforward_limit_radps:
+                w_des_i *= self.feedforward_limit_radps / rate
         self._prev_dir = direction_inertial.copy()
         w_des = dcm_body_to_inertial.T @ w_des_i
         self.integral = np.clip(self.integral + err * self.dt, -self.integral_limit_rad_s,

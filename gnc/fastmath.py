@@ -2,8 +2,9 @@
 
 ``scipy.spatial.transform.Rotation`` is the reference everywhere else, and the tests check
 these few functions against it; here a Rotation object (or ``numpy.cross``, which costs
-about 40 us on 3-vectors) per call would cost more than the whole control step. Convention: ``q = (x, y, z, w)`` rotates body vectors into the
-reference frame, as ``Rotation.from_quat(q).apply(v_body)``.
+about 40 us on 3-vectors) per call would cost more than the whole control step.
+Convention: ``q = (x, y, z, w)`` rotates body vectors into the reference frame, as
+``Rotation.from_quat(q).apply(v_body)``.
 """
 
 from __future__ import annotations
@@ -60,3 +61,8 @@ def cross(a, b) -> np.ndarray:
     a0, a1, a2 = a
     b0, b1, b2 = b
     return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
+def norm(v) -> float:
+    """Euclidean norm of a short float vector (``numpy.linalg.norm`` costs ~3 us a call)."""
+    return math.sqrt(float(v @ v))

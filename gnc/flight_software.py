@@ -9,16 +9,16 @@ IMU samples.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
-
-import itertools
 
 from gnc.adaptation import Adaptation, AdaptationConfig
 from gnc.allocation import AllocationResult, Allocator
 from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleConfig
 from gnc.control import AttitudeController
+from gnc.fastmath import dcm, from_rotvec
 from gnc.guidance import GRAVITY_TURN, VERTICAL_DESCENT, Guidance, GuidanceCommand
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -101,6 +101,9 @@ class FlightSoftware:
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = GRAVITY_TURN
+        # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
+        # guidance direction (attitude steps and doublets for flight-test-style checks).
+        self.pointing_offset = None
 
     # -- IMU rate -------------------------------------------------------------------------
     def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
@@ -115,53 +118,17 @@ class FlightSoftware:
         self.adaptation.start(self.nav.time_s)
 
     def _adopt(self, result) -> None:
-        """Replace the plant model by the estimate; lock out engines found failed.
-
-        An engine whose efficiency is below the lockout threshold is shut. If the bias
-        carries that engine's own column (it kept thrusting whatever the command: stuck),
-        that part of the bias leaves with it, since closing the engine removes the thrust.
-        """
-        eff = np.clip(result.theta, 0.0, 1.5)
-        bias = result.bias.copy()
-        col = self.plant.nominal(self.geom.n).effectiveness(self.geom) / self.scales[:, None]
-        failed = eff < self.adaptation.lockout
-        for i in np.nonzero(failed)[0]:
-            c = float(col[:, i] @ bias) / float(col[:, i] @ col[:, i])
-            if c > 0.5:
-                bias -= min(c, 1.0) * col[:, i]
-            eff[i] = 0.0
+        """Replace the plant model by the estimate; lock out engines found failed."""
+        self.plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
+                                           self.adaptation.lockout)
         self.locked_out |= failed
-        self.plant = PlantModel(eff, bias)
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
 
     def _choose_vertical_set(self) -> None:
-        """Pick the engines lit in vertical descent among the healthy ones.
+        self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
+                                          self.locked_out, self.vd_off)
 
-        Of all sets of the planned size, keep those whose hover command (weight, no moment)
-        the pseudo-inverse meets inside the throttle range at the gate mass, and choose the
-        best conditioned (largest smallest singular value of the scaled Q): the set that
-        keeps pitch and yaw controllable within the limits. The planned set wins ties.
-        """
-        n = self.geom.n
-        keep = n - int(self.vd_off.sum())
-        healthy = [i for i in range(n) if not self.locked_out[i]]
-        planned = tuple(i for i in range(n) if not self.vd_off[i])
-        if all(i in healthy for i in planned):
-            return
-        q = self.plant.effectiveness(self.geom) / self.scales[:, None]
-        weight = self.mass_kg * 0.85 * 3.71 / self.scales[0]
-        best = None
-        for combo in itertools.combinations(healthy, min(keep, len(healthy))):
-            qs = q[:, combo]
-            t = np.linalg.pinv(qs) @ np.array([weight, 0.0, 0.0])
-            lo, hi = self.geom.throttle_min[list(combo)], self.geom.throttle_max[list(combo)]
-            ok = np.all(t >= lo + 0.05) and np.all(t <= hi - 0.05)
-            score = (ok, np.linalg.svd(qs, compute_uv=False)[-1])
-            if best is None or score > best[0]:
-                best = (score, combo)
-        self.vd_off = np.ones(n, bool)
-        self.vd_off[list(best[1])] = False
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
         """Engines the flight software keeps lit in the current phase."""
@@ -185,7 +152,11 @@ class FlightSoftware:
             if self.control_cfg.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             lit = self.lit_engines()
-        moment = self.controller.moment_command(cmd.direction, nav.dcm, nav.omega_radps,
+        direction = cmd.direction
+        if self.pointing_offset is not None:
+            rot = nav.dcm @ np.asarray(self.pointing_offset(nav.time_s), float)
+            direction = np.array(dcm(from_rotvec(tuple(rot)))) @ direction
+        moment = self.controller.moment_command(direction, nav.dcm, nav.omega_radps,
                                                 self.mass_kg)
         lower = np.where(lit, self.geom.throttle_min, 0.0)
         upper = np.where(lit, self.geom.throttle_max, 0.0)
@@ -208,3 +179,61 @@ class FlightSoftware:
         self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.g0 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+
+def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_out,
+                        planned_off, gravity_mps2: float = 3.71) -> np.ndarray:
+    """Engines to shut in vertical descent (bool mask), avoiding failed ones.
+
+    Of all sets of the planned size among the healthy engines, keep those whose hover
+    command (weight, no moment) the pseudo-inverse meets inside the throttle range (5 %
+    margin) at 0.85 ``mass_kg`` (about the gate mass when called at a failure), and the best
+    conditioned (largest smallest singular value of the scaled Q) of those: the set that
+    keeps pitch and yaw controllable within the limits. The planned set is kept while it
+    is healthy.
+    """
+    n = geom.n
+    planned_off = np.asarray(planned_off, bool)
+    keep = n - int(planned_off.sum())
+    healthy = [i for i in range(n) if not locked_out[i]]
+    planned = tuple(i for i in range(n) if not planned_off[i])
+    if all(i in healthy for i in planned):
+        return planned_off.copy()
+    q = plant.effectiveness(geom) / scales[:, None]
+    weight = mass_kg * 0.85 * gravity_mps2 / scales[0]
+    best = None
+    for combo in itertools.combinations(healthy, min(keep, len(healthy))):
+        qs = q[:, combo]
+        t = np.linalg.pinv(qs) @ np.array([weight, 0.0, 0.0])
+        lo, hi = geom.throttle_min[list(combo)], geom.throttle_max[list(combo)]
+        ok = np.all(t >= lo + 0.05) and np.all(t <= hi - 0.05)
+        score = (ok, np.linalg.svd(qs, compute_uv=False)[-1])
+        if best is None or score > best[0]:
+            best = (score, combo)
+    off = np.ones(n, bool)
+    off[list(best[1])] = False
+    return off
+
+
+def adopted_plant(theta, bias, geom, scales, lockout_efficiency: float):
+    """The plant model the flight software flies after an estimate, and the engines it shuts.
+
+    An engine whose efficiency is below the lockout threshold is shut (efficiency 0). If
+    the bias carries that engine's own column (it kept thrusting whatever the command:
+    stuck), that part of the bias leaves with it, since closing the engine removes the
+    thrust.
+
+    Returns
+    -------
+    (PlantModel, (n,) bool mask of engines locked out)
+    """
+    eff = np.clip(np.asarray(theta, float), 0.0, 1.5)
+    bias = np.asarray(bias, float).copy()
+    col = PlantModel.nominal(geom.n).effectiveness(geom) / np.asarray(scales)[:, None]
+    failed = eff < lockout_efficiency
+    for i in np.nonzero(failed)[0]:
+        c = float(col[:, i] @ bias) / float(col[:, i] @ col[:, i])
+        if c > 0.5:
+            bias -= min(c, 1.0) * col[:, i]
+        eff[i] = 0.0
+    return PlantModel(eff, bias), failed

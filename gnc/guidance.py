@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gnc.config import GuidanceConfig
+from gnc.fastmath import norm
 from gnc.navigation import NavState
 from gnc.planet import PlanetModel
 
@@ -47,12 +48,12 @@ class GuidanceCommand:
 
 def local_frame(r_m: np.ndarray) -> np.ndarray:
     """Unit local up at inertial position ``r_m``."""
-    return r_m / np.linalg.norm(r_m)
+    return r_m / norm(r_m)
 
 
 def flight_path_angle(r_m: np.ndarray, v_rel_mps: np.ndarray) -> float:
     """Flight-path angle [rad] of planet-relative velocity above the local horizontal."""
-    speed = float(np.linalg.norm(v_rel_mps))
+    speed = norm(v_rel_mps)
     if speed < 1e-9:
         return -0.5 * math.pi
     return math.asin(max(-1.0, min(1.0, float(v_rel_mps @ local_frame(r_m)) / speed)))
@@ -213,8 +214,8 @@ class Guidance:
 
     def _gravity_turn(self, nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h):
         cfg = self.cfg
-        speed = float(np.linalg.norm(v_rel))
-        r = float(np.linalg.norm(nav.r_m))
+        speed = norm(v_rel)
+        r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
         if nav.time_s >= self._next_update_s and h - cfg.gate_altitude_m > 1.0:
             self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
@@ -238,7 +239,7 @@ class Guidance:
         lim = a_t * self._tilt_gt
         a_lat = max(-lim, min(lim, a_lat))
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
-        return GuidanceCommand(GRAVITY_TURN, d / np.linalg.norm(d), thrust, throttle)
+        return GuidanceCommand(GRAVITY_TURN, d / norm(d), thrust, throttle)
 
     def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
         cfg = self.cfg
@@ -249,10 +250,10 @@ class Guidance:
         a_h = a_cmd - a_up * up
         a_up = max(a_up, 0.1)
         tan_max = math.tan(math.acos(self._cos_vd))
-        ah = float(np.linalg.norm(a_h))
+        ah = norm(a_h)
         if ah > a_up * tan_max:
             a_h *= a_up * tan_max / ah
         d = a_up * up + a_h
-        thrust = mass_kg * float(np.linalg.norm(d))
-        return GuidanceCommand(VERTICAL_DESCENT, d / np.linalg.norm(d), thrust,
+        thrust = mass_kg * norm(d)
+        return GuidanceCommand(VERTICAL_DESCENT, d / norm(d), thrust,
                                thrust / max(thrust_full_n, 1e-9))

@@ -65,15 +65,23 @@ class StrapdownNavigator:
 
     def update(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Propagate over one IMU interval of ``dt_s`` seconds."""
-        dth = tuple(float(x) for x in dtheta_rad)
-        half = quat.multiply(self.q, quat.from_rotvec(tuple(0.5 * x for x in dth)))
-        c_mid = np.array(quat.dcm(half))
-        r_mid = self.r + 0.5 * dt_s * self.v
-        v_new = self.v + c_mid @ np.asarray(dv_mps, float) + self.planet.gravity(r_mid) * dt_s
-        self.r = self.r + 0.5 * dt_s * (self.v + v_new)
-        self.v = v_new
+        # Plain floats: this runs at the IMU rate, where numpy's per-call cost dominates.
+        dth = (float(dtheta_rad[0]), float(dtheta_rad[1]), float(dtheta_rad[2]))
+        half = quat.multiply(self.q, quat.from_rotvec((0.5 * dth[0], 0.5 * dth[1],
+                                                        0.5 * dth[2])))
+        c = quat.dcm(half)
+        dvx, dvy, dvz = float(dv_mps[0]), float(dv_mps[1]), float(dv_mps[2])
+        rx, ry, rz = self.r.tolist()
+        vx, vy, vz = self.v.tolist()
+        h = 0.5 * dt_s
+        gx, gy, gz = self.planet.gravity_xyz(rx + h * vx, ry + h * vy, rz + h * vz)
+        nx = vx + c[0][0] * dvx + c[0][1] * dvy + c[0][2] * dvz + gx * dt_s
+        ny = vy + c[1][0] * dvx + c[1][1] * dvy + c[1][2] * dvz + gy * dt_s
+        nz = vz + c[2][0] * dvx + c[2][1] * dvy + c[2][2] * dvz + gz * dt_s
+        self.r = np.array([rx + h * (vx + nx), ry + h * (vy + ny), rz + h * (vz + nz)])
+        self.v = np.array([nx, ny, nz])
         self.q = quat.normalize(quat.multiply(self.q, quat.from_rotvec(dth)))
-        self.omega = np.asarray(dtheta_rad, float) / dt_s
+        self.omega = np.array(dth) / dt_s
         self.time_s += dt_s
 
     def state(self) -> NavState:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from gnc.fastmath import norm
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,16 @@ class PlanetModel:
         return f * r_m * np.array([1 + k * (1 - 5 * zr2), 1 + k * (1 - 5 * zr2),
                                    1 + k * (3 - 5 * zr2)])
 
+    def gravity_xyz(self, x: float, y: float, z: float) -> tuple:
+        """:meth:`gravity` on plain floats (the strapdown hot path)."""
+        r2 = x * x + y * y + z * z
+        r = math.sqrt(r2)
+        zr2 = z * z / r2
+        k = 1.5 * self.j2 * self.radius_m ** 2 / r2
+        f = -self.mu_m3ps2 / (r2 * r)
+        fxy = f * (1 + k * (1 - 5 * zr2))
+        return fxy * x, fxy * y, f * (1 + k * (3 - 5 * zr2)) * z
+
     def omega_vec(self) -> np.ndarray:
         """Planet rotation vector [rad/s], inertial frame."""
         return np.array([0.0, 0.0, self.rotation_radps])
@@ -52,4 +65,4 @@ class PlanetModel:
 
     def altitude(self, r_m: np.ndarray) -> float:
         """Height above the landing site's radius [m]."""
-        return float(np.linalg.norm(r_m)) - self.site_radius_m
+        return norm(r_m) - self.site_radius_m

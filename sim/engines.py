@@ -68,6 +68,7 @@ class Engines:
         self.can_shut_down = can_shut_down
         self.state = np.zeros(geom.n)  # lagged throttle
         self._started = False
+        self._last = None  # (command, lit, failed, output) of the last step
         self._force_per_n = geom.direction
         self._moment_per_n = np.cross(geom.position_m, geom.direction)
         self._flow_per_n = 1.0 / (geom.isp_s * g0_mps2)
@@ -78,6 +79,19 @@ class Engines:
     def step(self, command: np.ndarray, lit: np.ndarray, time_s: float,
              dt_s: float) -> EngineOutput:
         """Thrust over the step that starts at ``time_s``."""
+        failed = self.failed(time_s)
+        if self.lag_s == 0.0 and self._last is not None:
+            # Zero-order hold: the command is held over several physics steps, and without
+            # a lag the output is the same until the command or the failure state changes.
+            cmd0, lit0, failed0, out0 = self._last
+            if failed == failed0 and np.array_equal(command, cmd0) and np.array_equal(lit, lit0):
+                return out0
+        out = self._step(command, lit, failed, dt_s)
+        if self.lag_s == 0.0:
+            self._last = (np.array(command, float), np.array(lit, bool), failed, out)
+        return out
+
+    def _step(self, command, lit, failed: bool, dt_s: float) -> EngineOutput:
         g = self.geom
         lo, hi = g.throttle_min, g.throttle_max
         target = np.where(lit, np.clip(command, lo, hi), 0.0)
@@ -89,7 +103,7 @@ class Engines:
             self.state = target.copy()
         self._started = True
         throttle = self.state.copy()
-        if self.failed(time_s):
+        if failed:
             i = self.fail
             if self.mode == "loss":
                 throttle[i] = 0.0

@@ -18,9 +18,12 @@ def history_frame(history: dict) -> pd.DataFrame:
         if arr.ndim == 1:
             cols[key] = arr
         else:
-            suffix = ("y", "z") if key in ("moment_cmd_nm", "moment_nm") else None
+            suffix = ("y", "z") if key in ("moment_cmd_nm", "moment_nm",
+                                           "pointing_error_rad") else None
             for j in range(arr.shape[1]):
                 name = f"{key}_{suffix[j]}" if suffix else f"{key}_{j + 1}"
+                if key == "pointing_error_rad":
+                    name = f"pointing_error_{suffix[j]}_rad"
                 if key == "omega_radps":
                     name = f"omega_{'xyz'[j]}_radps"
                 cols[name] = arr[:, j]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from gnc.fastmath import cross, dcm
+from gnc.fastmath import cross, dcm, norm
 from gnc.flight_software import FlightSoftware
 from gnc.guidance import VERTICAL_DESCENT
 from gnc.planet import PlanetModel
@@ -55,8 +55,8 @@ def initial_state(scn: Scenario) -> InitialState:
     omega = np.array([0.0, 0.0, pl.rotation_radps])
     v = v_rel + np.cross(omega, r)
     normal = np.cross(r, v_rel)
-    normal /= np.linalg.norm(normal)
-    bx = -v_rel / np.linalg.norm(v_rel)
+    normal /= norm(normal)
+    bx = -v_rel / norm(v_rel)
     by = normal
     bz = np.cross(bx, by)
     q = Rotation.from_matrix(np.column_stack([bx, by, bz])).as_quat()
@@ -89,7 +89,7 @@ class RunResult:
 def _truth_kinematics(s: np.ndarray, omega_planet: np.ndarray, site_radius: float):
     """Altitude, planet-relative velocity, local up and body +x of a truth state."""
     r = s[0:3]
-    rn = float(np.linalg.norm(r))
+    rn = norm(r)
     up = r / rn
     v_rel = s[3:6] - cross(omega_planet, r)
     c = dcm(tuple(s[6:10]))
@@ -100,9 +100,9 @@ def _truth_kinematics(s: np.ndarray, omega_planet: np.ndarray, site_radius: floa
 def conditions(s: np.ndarray, omega_planet: np.ndarray, site_radius: float) -> dict:
     """Flight conditions of a truth state, in the units of the summary."""
     h, v_rel, up, x_b = _truth_kinematics(s, omega_planet, site_radius)
-    speed = float(np.linalg.norm(v_rel))
+    speed = norm(v_rel)
     v_up = float(v_rel @ up)
-    v_h = float(np.linalg.norm(v_rel - v_up * up))
+    v_h = norm(v_rel - v_up * up)
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(x_b @ up)))))
     fpa = math.degrees(math.asin(max(-1.0, min(1.0, v_up / speed)))) if speed > 1e-9 else -90.0
     return dict(altitude_m=h, speed_mps=speed, vertical_speed_mps=-v_up,
@@ -118,11 +118,15 @@ class Simulation:
     history : bool
         Keep the full time histories (plots, ``history.parquet``). Studies turn this off:
         the summary needs only a few scalars, and the logging is a tenth of a run.
+    pointing_offset : callable, optional
+        Test input ``t [s] -> rotation vector [rad]`` (body axes) added to the guidance
+        direction, e.g. an attitude step.
     """
 
-    def __init__(self, scenario: Scenario, history: bool = True):
+    def __init__(self, scenario: Scenario, history: bool = True, pointing_offset=None):
         self.scn = scenario
         self.keep_history = history
+        self.pointing_offset = pointing_offset
 
     def run(self) -> RunResult:
         """Fly to touchdown (or ``sim.max_time_s``) and return summary and histories."""
@@ -144,6 +148,7 @@ class Simulation:
         fsw = FlightSoftware(veh, scn.guidance, scn.control, scn.allocation, scn.adaptation,
                              planet, init.r_m, init.v_mps, init.q, init.omega_radps,
                              init.plane_normal, scn.planet.g0_mps2, imu_dt_s=1.0 / scn.sim.rate_hz)
+        fsw.pointing_offset = self.pointing_offset
 
         s = np.zeros(N_STATE)
         s[0:3], s[3:6], s[6:10], s[10:13], s[13] = (init.r_m, init.v_mps, init.q,
@@ -177,13 +182,14 @@ class Simulation:
                 clip_count += int(eng.clipped.sum())
                 lit_count += int(out.lit.sum())
                 clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
-                log.add(t, s, out, eng, omega_p, planet.site_radius_m)
+                log.add(t, s, out, eng, omega_p, planet.site_radius_m,
+                        fsw.controller.last_error)
             s_new = rk4_step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, params)
             dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
             fsw.on_imu(dv, dth, dt)
-            h_new = float(np.linalg.norm(s_new[0:3])) - planet.site_radius_m
+            h_new = norm(s_new[0:3]) - planet.site_radius_m
             if h_new <= 0.0:
-                h_old = float(np.linalg.norm(s[0:3])) - planet.site_radius_m
+                h_old = norm(s[0:3]) - planet.site_radius_m
                 f = h_old / max(h_old - h_new, 1e-12)
                 s_td = s + f * (s_new - s)
                 touchdown = dict(time_s=t + f * dt, **conditions(s_td, omega_p,
@@ -289,12 +295,12 @@ class _Log:
     def _put(self, key, value):
         self.rows.setdefault(key, []).append(value)
 
-    def add(self, t, s, out, eng, omega_p, site_radius):
+    def add(self, t, s, out, eng, omega_p, site_radius, pointing_error):
         self._put("time_s", t)
         self._put("guidance_throttle", out.guidance.throttle)
         self._put("phase", PHASE_CODES[out.guidance.phase])
-        self._put("nav_position_error_m", float(np.linalg.norm(out.nav.r_m - s[0:3])))
-        self._put("nav_velocity_error_mps", float(np.linalg.norm(out.nav.v_mps - s[3:6])))
+        self._put("nav_position_error_m", norm(out.nav.r_m - s[0:3]))
+        self._put("nav_velocity_error_mps", norm(out.nav.v_mps - s[3:6]))
         if not self.full:
             return
         c = conditions(s, omega_p, site_radius)
@@ -309,6 +315,7 @@ class _Log:
         self._put("moment_cmd_nm", out.moment_cmd_nm[1:].copy())
         self._put("moment_nm", eng.moment_b[1:].copy())
         self._put("omega_radps", s[10:13].copy())
+        self._put("pointing_error_rad", pointing_error[1:].copy())
         # Angle between true and navigated attitude: 2 acos |<q_true, q_nav>|.
         dot = min(1.0, abs(float(np.dot(s[6:10], out.nav.q))))
         self._put("nav_attitude_error_deg", math.degrees(2.0 * math.acos(dot)))

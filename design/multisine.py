@@ -386,15 +386,33 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--starts", type=int, default=10, help="CasADi random starts (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
     p.add_argument("--method", choices=METHODS, default="casadi")
-    p.add_argument("--objective", choices=OBJECTIVES, default="rpf")
+    p.add_argument("--objective", choices=OBJECTIVES, default="rpf",
+                   help="rpf: each input's peak factor; vehicle: also minimise the peak net "
+                        "pitch and yaw moment on the vehicle (CasADi)")
+    p.add_argument("--rpf-bound", type=float, default=1.45,
+                   help="per-input RPF bound of the vehicle objective (default 1.45)")
+    p.add_argument("--vehicle", type=Path, default=None,
+                   help="scenario TOML whose [vehicle] gives the engine moment arms "
+                        "(default: the shipped vehicle)")
     p.add_argument("--free-amplitudes", action="store_true",
                    help="also shape each input's tone amplitudes (CasADi)")
     p.add_argument("--out", type=Path, help="write the design as JSON here")
     p.add_argument("--plot", type=Path, help="write a PNG of the signals here")
     a = p.parse_args(argv)
     try:
+        arms = None
+        if a.objective == "vehicle":
+            from gnc.config import ConfigError, VehicleConfig, build, read_toml
+
+            try:
+                veh = build(VehicleConfig, read_toml(a.vehicle).get("vehicle", {}), "vehicle") \
+                    if a.vehicle else None
+            except ConfigError as exc:
+                raise DesignError(str(exc)) from None
+            arms = vehicle_moment_arms(veh)
         d = design(a.T, a.amp, a.inputs, a.fs, a.fmax, _parse_fmin(a.fmin, a.T), a.starts,
-                   a.seed, a.method, a.objective, a.free_amplitudes)
+                   a.seed, a.method, a.objective, a.free_amplitudes, moment_arms=arms,
+                   rpf_bound=a.rpf_bound)
     except (DesignError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -404,6 +422,10 @@ def main(argv: list[str] | None = None) -> int:
         fr = ", ".join(f"{f:.3g}" for f in inp.freqs_hz)
         print(f"  {i + 1:>5d}  {fr:<34s} {inp.rpf:6.3f}")
     print(f"  worst RPF {max(i.rpf for i in d.inputs):.3f}")
+    if a.objective == "vehicle":
+        peaks = net_moment_peaks(d.signals, arms) / 1e3
+        print(f"  peak net moment at amp {d.amp:g}: pitch {peaks[0]:.1f} kN m, yaw "
+              f"{peaks[1]:.1f} kN m")
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(d.to_json()))

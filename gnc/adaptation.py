@@ -23,6 +23,9 @@ class AdaptationConfig:
     objective: str = param("rpf", choices=("rpf", "vehicle"))
     starts: int = param(10, lo=1, hi=1000)
     seed: int = param(0, lo=0)
+    engine_model_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
+                                      doc="known first-order engine lag the regressors pass "
+                                          "the commands through (0 = off, the paper's model)")
 
 
 # Designs handed over ready-made (a study designs each maneuver once, not once per worker).
@@ -41,19 +44,27 @@ def preload_design(key: tuple, design) -> None:
 
 
 def maneuver_design(T_s: float, amp: float, n_inputs: int, method: str, objective: str,
-                    starts: int, seed: int):
-    """The multisine the lander carries (designed offline; cached across runs)."""
+                    starts: int, seed: int, moment_arms=None):
+    """The multisine the lander carries (designed offline; cached across runs).
+
+    ``moment_arms`` ((2, n) pitch and yaw moment per unit throttle [N m]) is what the
+    ``vehicle`` objective minimises the net moment through; it is part of the cache key.
+    """
     key = (float(T_s), float(amp), int(n_inputs), method, objective, int(starts), int(seed))
-    if key not in _PRELOADED:
-        _PRELOADED[key] = _design(*key)
-    return _PRELOADED[key]
+    arms = None if moment_arms is None or objective != "vehicle" else \
+        tuple(tuple(float(x) for x in row) for row in np.asarray(moment_arms))
+    full = key if arms is None else key + (arms,)
+    if full not in _PRELOADED:
+        _PRELOADED[full] = _design(*key, moment_arms=arms)
+    return _PRELOADED[full]
 
 
-def _design(T_s, amp, n_inputs, method, objective, starts, seed):
+def _design(T_s, amp, n_inputs, method, objective, starts, seed, moment_arms=None):
     from design.multisine import design
 
     return design(T_s, amp, n_inputs=n_inputs, method=method, objective=objective,
-                  starts=starts, seed=seed)
+                  starts=starts, seed=seed,
+                  moment_arms=None if moment_arms is None else np.asarray(moment_arms))
 
 
 class Adaptation:
@@ -99,12 +110,13 @@ class Adaptation:
         if not self.cfg.enabled or self.start_s is not None:
             return
         cfg = self.cfg
-        self.design = maneuver_design(*design_key(cfg, self.n))
+        self.design = maneuver_design(*design_key(cfg, self.n), moment_arms=self.q0[1:3])
         self.start_s = time_s
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
         self._est = SLSFD(freqs, self.dt)
         self._aligner = ImuAligner(self.dt)
         self._seen = 0
+        self._lagged = None
         self.status = "maneuver"
 
     def excitation(self, time_s: float) -> np.ndarray:
@@ -122,7 +134,17 @@ class Adaptation:
             return None
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)
-        self._est.update(regressor(s.throttle, self.q0, self.scales), z)
+        throttle = s.throttle
+        if self.cfg.engine_model_lag_s > 0.0:
+            # The known engine model, run in the time domain on the commands: exact from
+            # the first sample (the engines start the window settled on the pre-maneuver
+            # throttle), where a per-frequency gain holds only in periodic steady state.
+            if self._lagged is None:
+                self._lagged = np.asarray(throttle, float).copy()
+            a = 1.0 - np.exp(-self.dt / self.cfg.engine_model_lag_s)
+            self._lagged = self._lagged + a * (np.asarray(throttle, float) - self._lagged)
+            throttle = self._lagged
+        self._est.update(regressor(throttle, self.q0, self.scales), z)
         self._seen += 1
         if self._seen < self._n_samples:
             return None

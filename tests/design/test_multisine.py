@@ -66,3 +66,19 @@ def test_cli_json_contract_and_determinism(tmp_path, capsys):
     np.testing.assert_allclose(from_json(data).signals, data["signals"])
     assert "RPF" in capsys.readouterr().out
     assert main(["--T", "0.3", "--amp", "0.05"]) == 2
+
+
+def test_vehicle_objective_cuts_the_net_moment_peak_and_keeps_the_rpf_bound():
+    from design.multisine import net_moment_peaks, vehicle_moment_arms
+
+    arms = vehicle_moment_arms()
+    base = design(1.5, 0.05, starts=2)
+    veh = design(1.5, 0.05, starts=2, objective="vehicle", moment_arms=arms, rpf_bound=1.45)
+    assert veh.objective == "vehicle"
+    assert net_moment_peaks(veh.signals, arms).max() < 0.8 * net_moment_peaks(
+        base.signals, arms).max()
+    assert max(i.rpf for i in veh.inputs) <= 1.45 + 1e-6
+    gram = veh.signals @ veh.signals.T  # still orthogonal: same frequencies, new phases
+    assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-9 * np.diag(gram).max()
+    with pytest.raises(DesignError, match="needs method = 'casadi'"):
+        design(1.5, 0.05, method="simplex", objective="vehicle")

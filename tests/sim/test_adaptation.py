@@ -49,3 +49,18 @@ def test_compare_cli_writes_tables(tmp_path, capsys):
     assert len(df) == 6 and set(df.method) == {"none", "ours"}
     assert (tmp_path / "results.md").exists() and (tmp_path / "engine3_loss.png").exists()
     assert "landed 3/3" in capsys.readouterr().out
+
+
+def test_known_engine_lag_in_the_regressors_restores_the_closed_loop_fit():
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    def fly(*sets):
+        scn = load_scenario(None, ["failure.engine=3", "allocation.backend=osqp", *sets])
+        return Simulation(scn, history=False).run().summary
+
+    lagged = fly("vehicle.engine_lag_s=0.03")
+    fixed = fly("vehicle.engine_lag_s=0.03", "adaptation.engine_model_lag_s=0.03")
+    assert lagged["fit_error"] > 0.2  # the paper's model (command = thrust) breaks
+    assert fixed["fit_error"] < 0.06 and fixed["landed"]
+    assert fixed["locked_out_engines"] == [3]

@@ -20,8 +20,8 @@ def main() -> int:
         sim_s = res.summary["flight_time_s"]
         print(f"{backend:<5s} nominal run: {sim_s:.1f} s simulated in {wall:.2f} s wall = "
               f"{sim_s / wall:.0f}x real time")
-    from sim.run import initial_state, planet_model
     from gnc.flight_software import FlightSoftware
+    from sim.run import initial_state, planet_model
 
     scn = load_scenario()
     init = initial_state(scn)

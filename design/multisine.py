@@ -297,8 +297,11 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
     inputs = []
     for f in freqs:
         g = len(f)
-        base = np.full(g, math.sqrt(2.0 / g)) if rel is None else \
-            rel[np.searchsorted(all_k, f)] / np.sqrt(np.sum(rel[np.searchsorted(all_k, f)] ** 2) / 2)
+        if rel is None:
+            base = np.full(g, math.sqrt(2.0 / g))
+        else:
+            r = rel[np.searchsorted(all_k, f)]
+            base = r / np.sqrt(np.sum(r ** 2) / 2)
         ph0 = schroeder_phases(g)
         if method == "schroeder" or g == 1:
             phases, amps = ph0, base

@@ -31,7 +31,8 @@ def _cmd_compare(args) -> int:
 
     methods = tuple(args.methods.split(",")) if args.methods else (
         "none", "paper", "ours", "qp+simplex", "pinv+casadi")
-    df = compare(args.failures, methods, args.out, plots=not args.no_plots)
+    df = compare(args.failures, methods, args.out, plots=not args.no_plots,
+                 overrides=args.set or [])
     cols = ["engine", "mode", "method", "landed", "touchdown_vertical_speed_mps",
             "touchdown_horizontal_speed_mps", "touchdown_pitch_deg", "fit_error"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
@@ -176,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default=None,
                    help="comma list of none,paper,ours,qp+simplex,pinv+casadi (default all)")
     c.add_argument("--out", default="out/compare", help="output directory")
+    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a config value in every case, e.g. imu.preset=ln200")
     c.add_argument("--no-plots", action="store_true")
     c.set_defaults(func=_cmd_compare)
     _study_parser(sub)

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -27,7 +28,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_altitude_m",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "fuel_used_kg", "throttle_clip_fraction", "allocator_fallbacks",
-           "error"]
+           "theta_hat", "error"]
 
 
 def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
@@ -48,12 +49,14 @@ def fly(engine: int, mode: str, method: str, base_overrides=(), maneuver_T_s=1.5
     res = Simulation(load_scenario(None, sets)).run()
     row = dict(engine=engine, mode=mode, method=method, error="")
     row.update({k: res.summary.get(k) for k in COLUMNS if k not in row})
+    # JSON text, so the table stays flat (gnc.linear_analysis --estimates reads it).
+    row["theta_hat"] = json.dumps(res.summary["theta_hat"]) if "theta_hat" in res.summary else ""
     return row, res.history
 
 
 def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex",
                                             "pinv+casadi"), out_dir="out/compare",
-            plots: bool = True) -> pd.DataFrame:
+            plots: bool = True, overrides=()) -> pd.DataFrame:
     """Run the comparison and write ``results.{csv,parquet,md}`` and Figure-6 plots."""
     from sim.plots import plot_trajectory
 
@@ -64,7 +67,7 @@ def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex"
     hist = {}
     for e, m, meth in tqdm(todo, desc="compare", unit="run"):
         try:
-            row, h = fly(e, m, meth)
+            row, h = fly(e, m, meth, base_overrides=tuple(overrides))
             hist[(e, m, meth)] = h
         except Exception as exc:  # a crashed case is recorded, the others go on
             row = dict(engine=e, mode=m, method=meth, landed=False,
@@ -73,7 +76,7 @@ def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex"
     df = pd.DataFrame(rows, columns=COLUMNS)
     df.to_csv(out / "results.csv", index=False)
     df.to_parquet(out / "results.parquet", index=False)
-    (out / "results.md").write_text(df.drop(columns=["error"]).to_markdown(
+    (out / "results.md").write_text(df.drop(columns=["error", "theta_hat"]).to_markdown(
         index=False, floatfmt=".3g") + "\n")
     if plots:
         import matplotlib.pyplot as plt

@@ -60,7 +60,7 @@ def draw_errors(seed: int, n_cases: int, ranges: dict[str, tuple[float, float]])
         rng = np.random.default_rng(child)
         u = rng.random(len(ERROR_COLUMNS))
         vals = {}
-        for x, key in zip(u, ERROR_COLUMNS):
+        for x, key in zip(u, ERROR_COLUMNS, strict=True):
             lo, hi = ranges[key]
             # Log-uniform spans decades evenly (LN-200 to HG9900 is 300x in gyro bias).
             vals[key] = float(np.exp(np.log(lo) + x * (np.log(hi) - np.log(lo)))
@@ -125,7 +125,7 @@ def plot_histograms(df: pd.DataFrame, path: Path) -> None:
 
     ok = df[df["error"] == ""]
     fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4 * len(OUTCOMES), 3.4))
-    for ax, (key, label) in zip(axes, OUTCOMES.items()):
+    for ax, (key, label) in zip(axes, OUTCOMES.items(), strict=True):
         vals = ok[key].astype(float)
         ax.hist(vals[np.isfinite(vals)], bins=30, color="tab:blue", alpha=0.8)
         ax.set_xlabel(label)

@@ -47,7 +47,8 @@ def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None) -
             missing.append(k)
     if missing:
         print(f"designing {len(missing)} maneuvers ...", flush=True)
-        for k, d in zip(missing, map_parallel(_design, missing, workers, dask_address)):
+        made = map_parallel(_design, missing, workers, dask_address)
+        for k, d in zip(missing, made, strict=True):
             p = _design_path(out, k)
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_text(json.dumps(d.to_json()))
@@ -136,7 +137,7 @@ def plot_fit_error(df: pd.DataFrame, path: Path) -> None:
     methods = sorted(runs.method.unique())
     fig, axes = plt.subplots(1, max(len(amps), 1), figsize=(4.2 * max(len(amps), 1), 3.8),
                              sharey=True, squeeze=False)
-    for ax, amp in zip(axes[0], amps):
+    for ax, amp in zip(axes[0], amps, strict=False):
         sub = runs[runs.amp == amp]
         lengths = sorted(sub.T_s.unique())
         width = 0.8 / len(methods)
@@ -194,8 +195,16 @@ def plot_conditions(df: pd.DataFrame, path: Path, method: str) -> None:
                 ax.axhline(float(nominal[key].iloc[0]), color="k", ls="--", lw=1,
                            label="nominal, no failure")
             if len(none) and np.isfinite(none[key].astype(float)).any():
-                ax.axhline(float(none[key].median()), color="tab:orange", ls=":", lw=1.5,
+                # Far off scale, the no-update reference would flatten the boxes: keep the
+                # axes on the adapted runs and print its value instead.
+                lim = ax.get_ylim()
+                ref = float(none[key].median())
+                ax.axhline(ref, color="tab:orange", ls=":", lw=1.5,
                            label="failure, no update (median)")
+                ax.set_ylim(lim)
+                if not lim[0] <= ref <= lim[1]:
+                    ax.text(0.02, 0.9, f"no update: {ref:.3g}", transform=ax.transAxes,
+                            fontsize=7, color="tab:orange")
             ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
             ax.grid(alpha=0.3)
             if c == 0:
@@ -267,8 +276,9 @@ def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 
                      f"{best.method}, amplitude {best.amp:g}, {best.T_s:g} s "
                      f"(fit error median {best.fit_error_median:.3f}, max "
                      f"{best.fit_error_max:.3f}; {int(best.landed)}/{int(best.runs)} landed).")
-    lines += ["", f"References: no adaptation landed {int(refs[refs.method == 'none'].landed.sum())}"
-              f"/{int((refs.method == 'none').sum())}; nominal landed "
+    none = refs[refs.method == "none"]
+    lines += ["", f"References: no adaptation landed {int(none.landed.sum())}"
+              f"/{len(none)}; nominal landed "
               f"{bool(refs[refs.method == 'nominal'].landed.all())}.", "",
               table.drop(columns=["energy"]).to_markdown(index=False, floatfmt=".3g"), ""]
     paths["summary"].write_text("\n".join(lines))

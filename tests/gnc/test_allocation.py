@@ -62,7 +62,8 @@ def test_backends_agree_hold_bounds_and_beat_clipped_pinv():
             pinv = Allocator(backend="pinv", scales=SCALES, weights=W).solve(q, c, lo, hi,
                                                                               bias=bias)
             clipped = np.clip(pinv.throttle, lo, hi)
-            moment_err = lambda t: np.linalg.norm(((q @ t + bias - c) / SCALES)[1:])  # noqa: E731
+            def moment_err(t, q=q, bias=bias, c=c):
+                return np.linalg.norm(((q @ t + bias - c) / SCALES)[1:])
             assert moment_err(r.throttle) <= moment_err(clipped) + 1e-9
     assert worst < 1e-5, worst
 

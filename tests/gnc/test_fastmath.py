@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -24,3 +25,15 @@ def test_rate_is_the_kinematic_equation():
     q_next = fm.multiply(q, fm.from_rotvec(tuple(dt * x for x in w)))
     numeric = (np.array(q_next) - np.array(q)) / dt
     np.testing.assert_allclose(fm.rate(q, w), numeric, atol=1e-6)
+
+
+def test_float_gravity_and_norm_match_the_array_versions():
+    from gnc.fastmath import norm
+    from gnc.planet import PlanetModel
+
+    p = PlanetModel(4.282837e13, 3396190.0, 1.96045e-3, 7.088218e-5, 3393849.0)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        r = rng.normal(size=3) * 3.4e6
+        np.testing.assert_allclose(p.gravity_xyz(*r), p.gravity(r), rtol=1e-14)
+        assert norm(r) == pytest.approx(np.linalg.norm(r), rel=1e-15)

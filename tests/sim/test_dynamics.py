@@ -5,7 +5,14 @@ import pytest
 
 from gnc.planet import PlanetModel
 from sim.config import load_scenario
-from sim.dynamics import N_STATE, BodyParams, angular_momentum_inertial, gravity, potential, rk4_step
+from sim.dynamics import (
+    N_STATE,
+    BodyParams,
+    angular_momentum_inertial,
+    gravity,
+    potential,
+    rk4_step,
+)
 from sim.run import initial_state
 
 MU, RE, J2 = 4.282837e13, 3396190.0, 1.96045e-3

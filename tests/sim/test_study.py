@@ -152,6 +152,13 @@ def test_reduced_maneuver_study_cli_end_to_end(tmp_path, capsys):
     assert len(list((out / "designs").glob("*.json"))) == 2
     # Different versions are different designs (seeded starts), hence different fits.
     assert runs.fit_error.nunique() == 2
+    # The same study again, one worker, from scratch: the same table.
+    out2 = tmp_path / "again"
+    assert main(["study", "maneuver", "--amps", "0.05", "--lengths", "1.5", "--versions", "2",
+                 "--engines", "3", "--method", "simplex", "--workers", "1", "--no-plots",
+                 "--out", str(out2)]) == 0
+    again = pd.read_parquet(out2 / "results.parquet")
+    pd.testing.assert_frame_equal(again, df)
 
 
 def test_study_cli_rejects_bad_input(capsys):

@@ -136,7 +136,7 @@ def test_known_engine_lag_restores_the_fit():
     a = 1 - np.exp(-DT / tau)
     lagged = np.empty_like(thr)
     state = thr[0].copy()
-    for rep in range(2):
+    for _rep in range(2):
         for k in range(len(t)):
             state = state + a * (thr[k] - state)
             lagged[k] = state

@@ -64,3 +64,17 @@ def test_known_engine_lag_in_the_regressors_restores_the_closed_loop_fit():
     assert lagged["fit_error"] > 0.2  # the paper's model (command = thrust) breaks
     assert fixed["fit_error"] < 0.06 and fixed["landed"]
     assert fixed["locked_out_engines"] == [3]
+
+
+def test_a_large_maneuver_does_not_take_attitude_authority_from_the_qp():
+    """Found by the maneuver study: narrowing the QP's range by a 0.3 amplitude left the
+    moments unmet after engine 3 failed, and the vehicle tumbled; the allocator now falls
+    back to the full range (the engines clip the excitation) when attitude axes go unmet."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    scn = load_scenario(None, ["failure.engine=3", "allocation.backend=osqp",
+                               "adaptation.maneuver_amp=0.3", "adaptation.maneuver_T_s=4",
+                               "adaptation.starts=2"])
+    s = Simulation(scn, history=False).run().summary
+    assert s["landed"] and s["touchdown_pitch_deg"] < 1.0

@@ -34,7 +34,8 @@ def _design_path(out: Path, key: tuple) -> Path:
     return out / "designs" / f"{method}_{objective}_T{T:g}_amp{amp:g}_n{n}_s{starts}_v{seed}.json"
 
 
-def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None) -> dict:
+def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None,
+                progress: bool = True) -> dict:
     """The maneuver of every key, read from ``designs/`` or designed (in parallel) and kept."""
     from design.multisine import from_json
 
@@ -46,13 +47,14 @@ def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None) -
         else:
             missing.append(k)
     if missing:
-        print(f"designing {len(missing)} maneuvers ...", flush=True)
-        made = map_parallel(_design, missing, workers, dask_address)
-        for k, d in zip(missing, made, strict=True):
+        def keep(k, d):  # saved as it comes, so an interrupted study keeps its designs
             p = _design_path(out, k)
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_text(json.dumps(d.to_json()))
             found[k] = d
+
+        map_parallel(_design, missing, workers, dask_address, desc="designs",
+                     progress=progress, on_result=keep)
     return found
 
 
@@ -250,7 +252,7 @@ def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 
     params = dict(amps=list(amps), lengths=list(lengths), versions=versions,
                   engines=list(engines), modes=list(modes), methods=list(methods),
                   starts=starts, overrides=list(overrides))
-    designs = designs_for(keys, out, workers, dask_address)
+    designs = designs_for(keys, out, workers, dask_address, progress)
     for c in cases:
         key = c.pop("design_key", None)
         if key is not None:

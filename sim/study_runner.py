@@ -160,18 +160,30 @@ def _run_dask(todo: list[dict], address: str, config, case_fn) -> Iterator[dict]
 
 
 def map_parallel(fn: Callable, items: list, workers: int | None = None,
-                 dask_address: str | None = None) -> list:
-    """``[fn(x) for x in items]`` on local processes or a Dask cluster, in order."""
+                 dask_address: str | None = None, desc: str = "",
+                 progress: bool = True, on_result: Callable | None = None) -> list:
+    """``[fn(x) for x in items]`` on local processes or a Dask cluster, in order, with a
+    progress bar; ``on_result(item, result)`` is called as each one arrives (to save it)."""
     workers = workers or os.cpu_count() or 1
+    bar = dict(total=len(items), desc=desc, disable=not progress)
+
+    def collect(results):
+        out = []
+        for x, r in zip(items, tqdm(results, **bar), strict=True):
+            if on_result is not None:
+                on_result(x, r)
+            out.append(r)
+        return out
+
     if dask_address:
         from dask.distributed import Client
 
         with Client(dask_address) as client:
-            return client.gather(client.map(fn, items, pure=False))
+            return collect(f.result() for f in client.map(fn, items, pure=False))
     if workers == 1 or len(items) <= 1:
-        return [fn(x) for x in items]
+        return collect(fn(x) for x in items)
     with _pool(min(workers, len(items))) as ex:
-        return list(ex.map(fn, items))
+        return collect(ex.map(fn, items))
 
 
 def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *,

@@ -1,0 +1,80 @@
+"""The pitch and yaw loops: controller, sample-and-hold delay, engine lag, allocation gain.
+
+``L(s) = g A(s) C(s) P(s)``, ``P = 1/s^2``, ``C = (kd s^2 + kp s + ki) / s``,
+``A(s) = e^{-s tau} / (lag s + 1)`` (see :mod:`gnc.linear_analysis`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import control
+import numpy as np
+
+from gnc.control import Gains
+
+if TYPE_CHECKING:
+    from gnc.linear.operating_point import Setup
+
+ASSUMED_ENGINE_LAG_S = 0.05
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """Dynamics around the gain: controller, sample-and-hold delay, engine lag."""
+
+    gains: Gains
+    delay_s: float
+    engine_lag_s: float
+    pade_order: int = 4
+
+    @classmethod
+    def from_setup(cls, setup: Setup, engine_lag_s: float | None = None) -> LoopSpec:
+        lag = setup.vehicle.engine_lag_s if engine_lag_s is None else engine_lag_s
+        if engine_lag_s is None and lag == 0.0:
+            lag = ASSUMED_ENGINE_LAG_S
+        delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz
+        return cls(Gains.from_config(setup.control), delay, lag)
+
+
+def unit_loop(spec: LoopSpec) -> control.TransferFunction:
+    """``A C P`` at unit gain [rad/rad]."""
+    g = spec.gains
+    c = control.tf([g.kd, g.kp, g.ki], [1.0, 0.0])
+    p = control.tf([1.0], [1.0, 0.0, 0.0])
+    num, den = control.pade(spec.delay_s, spec.pade_order)
+    a = control.tf(num, den)
+    if spec.engine_lag_s > 0:
+        a = a * control.tf([1.0], [spec.engine_lag_s, 1.0])
+    return a * c * p
+
+
+def loops(spec: LoopSpec, gain_2x2, inertia_ratio: float = 1.0):
+    """Pitch and yaw loops, each broken at its actuator input with the other closed.
+
+    ``L_i = e_ii h - e_ij e_ji h^2 / (1 + e_jj h)``, built in state space (the transfer
+    function algebra of the coupled form is numerically hopeless at this order). Their
+    integrator modes cancel only to rounding, so judge stability by
+    :func:`closed_loop`, not by the poles of ``feedback(L_i, 1)``.
+    """
+    h = control.ss(unit_loop(spec)) * inertia_ratio
+    e = np.asarray(gain_2x2, float)
+    out = []
+    for i, j in ((0, 1), (1, 0)):
+        li = h * e[i, i]
+        if abs(e[i, j] * e[j, i]) > 1e-9:
+            li = li - (e[i, j] * e[j, i]) * (h * control.feedback(h, e[j, j]))
+        out.append(li)
+    return tuple(out)
+
+
+def closed_loop(spec: LoopSpec, gain_2x2, inertia_ratio: float = 1.0):
+    """Both axes closed at once: attitude commands (2) to attitudes (2).
+
+    The two axes have the same dynamics ``h`` (Iyy = Izz), so ``diag(h) E = E diag(h)``
+    and the allocation gain may sit anywhere in the loop.
+    """
+    h = control.ss(unit_loop(spec)) * inertia_ratio
+    g = control.append(h, h) * control.ss([], [], [], np.asarray(gain_2x2, float))
+    return control.feedback(g, np.eye(2))

@@ -1,0 +1,200 @@
+"""Where the loops are linearised, and the allocation there seen as a gain.
+
+Operating points come from a flown history or a constant-throttle model; the allocation
+gain differentiates the flying allocator about the trim of the *true* plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gnc.allocation import Allocator
+from gnc.config import (
+    AllocationConfig,
+    ConfigError,
+    ControlConfig,
+    GuidanceConfig,
+    VehicleConfig,
+    build,
+    read_toml,
+)
+from gnc.flight_software import adopted_plant, vertical_engine_off
+from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+
+MARS_G_MPS2 = 3.71
+PHASES = ("gravity-turn", "vertical")
+MODELS = ("nominal", "true", "estimated")
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The flight-software config sections the analysis needs."""
+
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    allocation: AllocationConfig = field(default_factory=AllocationConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    imu_rate_hz: float = 100.0
+
+
+def load_setup(path: str | Path | None = None) -> Setup:
+    """The gnc sections of a scenario TOML (other sections are the simulation's)."""
+    data = read_toml(path) if path else {}
+    sections = {k: build(cls, data.get(k, {}), k) for k, cls in (
+        ("vehicle", VehicleConfig), ("control", ControlConfig),
+        ("allocation", AllocationConfig), ("guidance", GuidanceConfig))}
+    rate = float(data.get("sim", {}).get("rate_hz", 100.0))
+    return Setup(**sections, imu_rate_hz=rate)
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Where on the trajectory the loops are linearised."""
+
+    time_s: float
+    phase: str
+    mass_kg: float
+    thrust_n: float
+
+
+def operating_points(setup: Setup, times_s, history=None, gt_throttle: float = 0.6,
+                     gate_time_s: float = 51.5) -> list[OperatingPoint]:
+    """Operating points at ``times_s``.
+
+    From a flown history (``time_s``, ``mass_kg``, ``phase``, ``thrust_n`` columns), or
+    else from a model: gravity turn at ``gt_throttle`` on all engines until
+    ``gate_time_s``, then vertical descent at hover thrust (the nominal run's figures).
+    """
+    v = setup.vehicle
+    geom = engine_geometry(v)
+    pts = []
+    if history is not None:
+        t = np.asarray(history["time_s"])
+        for ts in times_s:
+            k = int(np.clip(np.searchsorted(t, ts), 0, len(t) - 1))
+            phase = PHASES[int(np.asarray(history["phase"])[k])]
+            pts.append(OperatingPoint(float(t[k]), phase, float(history["mass_kg"][k]),
+                                      float(history["thrust_n"][k])))
+        return pts
+    thrust_gt = gt_throttle * float(geom.max_thrust_n.sum())
+    mdot = thrust_gt / (v.isp_s * 9.80665)
+    for ts in times_s:
+        if ts < gate_time_s:
+            pts.append(OperatingPoint(float(ts), "gravity-turn", v.mass_kg - mdot * ts,
+                                      thrust_gt))
+        else:
+            m_gate = v.mass_kg - mdot * gate_time_s
+            m = m_gate - m_gate * MARS_G_MPS2 / (v.isp_s * 9.80665) * (ts - gate_time_s)
+            pts.append(OperatingPoint(float(ts), "vertical", m, m * MARS_G_MPS2))
+    return pts
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One engine failure (1-based engine), as in the simulation's ``[failure]``."""
+
+    engine: int = 0
+    mode: str = "loss"
+    efficiency: float = 0.5
+
+    @classmethod
+    def parse(cls, text: str | None) -> Failure:
+        """``engine=3,mode=loss`` (``efficiency=0.5`` for partial)."""
+        if not text:
+            return cls()
+        kv = dict(p.split("=", 1) for p in text.split(",") if "=" in p)
+        f = cls(int(kv.get("engine", 0)), kv.get("mode", "loss"),
+                float(kv.get("efficiency", 0.5)))
+        if f.mode not in ("loss", "stuck", "partial"):
+            raise ConfigError(f"--failure mode={f.mode}: must be loss, stuck or partial")
+        return f
+
+
+def true_plant(n: int, geom, scales, failure: Failure, locked_out) -> PlantModel:
+    """The real vehicle: a stuck engine thrusts in full unless the software shut it."""
+    eff, bias = np.ones(n), np.zeros(3)
+    if failure.engine:
+        i = failure.engine - 1
+        if failure.mode == "partial":
+            eff[i] = failure.efficiency
+        else:
+            eff[i] = 0.0
+            if failure.mode == "stuck" and not locked_out[i]:
+                bias = PlantModel.nominal(n).effectiveness(geom)[:, i] * \
+                    geom.throttle_max[i] / scales
+    return PlantModel(eff, bias)
+
+
+def flown_model(setup: Setup, failure: Failure, model: str, theta_hat=None):
+    """The plant model the software flies, and the engines it has locked out."""
+    geom = engine_geometry(setup.vehicle)
+    scales = reference_scales(setup.vehicle)
+    n = geom.n
+    if model == "nominal" or not failure.engine:
+        return PlantModel.nominal(n), np.zeros(n, bool)
+    if model == "true":
+        truth = true_plant(n, geom, scales, failure, np.zeros(n, bool))
+        theta = np.concatenate([truth.efficiency, truth.bias])
+    elif model == "estimated":
+        if theta_hat is None:
+            raise ConfigError("--model estimated needs the estimate (--estimate FILE)")
+        theta = np.asarray(theta_hat, float)
+    else:
+        raise ConfigError(f"--model {model}: must be one of {', '.join(MODELS)}")
+    return adopted_plant(theta[:n], theta[n:], geom, scales,
+                         setup.allocation.lockout_efficiency)
+
+
+def allocation_gain(setup: Setup, op: OperatingPoint, failure: Failure, model: str,
+                    theta_hat=None):
+    """Trimmed allocation gain: d(true My, Mz) / d(commanded My, Mz), shape (2, 2).
+
+    Returns (E, trimmed, lit): ``trimmed`` is False when no moment command holds the
+    true vehicle's attitude within the throttle limits (a loss of control, not a margin).
+    """
+    v = setup.vehicle
+    geom = engine_geometry(v)
+    scales = reference_scales(v)
+    plant, locked = flown_model(setup, failure, model, theta_hat)
+    off = np.asarray(locked, bool).copy()
+    if op.phase == "vertical":
+        planned = np.zeros(geom.n, bool)
+        planned[[e - 1 for e in v.engines_off_in_vertical]] = True
+        off |= vertical_engine_off(plant, geom, scales, op.mass_kg, locked, planned) \
+            if locked.any() else planned
+    lit = ~off
+    truth = true_plant(geom.n, geom, scales, failure, ~lit)
+    lo = np.where(lit, geom.throttle_min, 0.0)
+    hi = np.where(lit, geom.throttle_max, 0.0)
+    q_model, b_model = plant.effectiveness(geom), plant.bias_vector(scales)
+    q_true, b_true = truth.effectiveness(geom), truth.bias_vector(scales)
+    a = setup.allocation
+
+    def achieved(c):
+        alloc = Allocator(backend=a.backend, scales=scales, weights=np.asarray(a.weights),
+                          regularization=a.regularization)
+        t = alloc.solve(q_model, c, lo, hi, bias=b_model).throttle
+        t = np.clip(t, lo, hi)  # the engines clip what the allocator leaves out of range
+        return q_true @ t + b_true
+
+    # Trim: the moment command the integrators settle on to hold attitude.
+    c = np.array([op.thrust_n, 0.0, 0.0])
+    h = 1e-3 * scales[1]
+    trimmed = False
+    e = np.eye(2)
+    for _ in range(30):
+        m = achieved(c)[1:]
+        e = np.column_stack([(achieved(c + d) - achieved(c - d))[1:] / (2 * h)
+                             for d in (np.array([0, h, 0.0]), np.array([0, 0.0, h]))])
+        if np.linalg.norm(m) < 1e-6 * scales[1]:
+            trimmed = True
+            break
+        if abs(np.linalg.det(e)) < 1e-9:
+            break
+        c[1:] -= np.linalg.solve(e, m)
+        if np.abs(c[1:]).max() > 100 * scales[1]:
+            break
+    return e, trimmed, lit

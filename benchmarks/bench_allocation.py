@@ -46,16 +46,22 @@ def main(argv=None) -> int:
         alloc = Allocator(backend=backend, scales=scales, weights=np.array([1.0, 10, 10]))
         n = args.problems if backend != "cvxpy" else min(args.problems, 300)
         times = np.empty(n)
+        interior = np.zeros(n, bool)
         for k in range(n):
             t0 = time.perf_counter()
-            alloc.solve(q, cmds[k], lo, hi)
+            r = alloc.solve(q, cmds[k], lo, hi)
             times[k] = time.perf_counter() - t0
-        rows[backend] = (np.median(times) * 1e6, np.percentile(times, 99) * 1e6)
+            interior[k] = r.detail == "interior"
+        sat = times[~interior] if (~interior).any() else times
+        rows[backend] = (np.median(times) * 1e6, np.percentile(times, 99) * 1e6,
+                         np.median(sat) * 1e6, interior.mean())
     base = rows["pinv"][0]
-    print(f"{'backend':<8s} {'median [us]':>12s} {'p99 [us]':>10s} {'median / pinv':>14s}")
-    for b, (med, p99) in rows.items():
-        print(f"{b:<8s} {med:12.1f} {p99:10.1f} {med / base:14.2f}")
-    print("(times include the common front end: input checks, lockout, fallback guard)")
+    print(f"{'backend':<8s} {'median [us]':>12s} {'p99 [us]':>10s} {'median / pinv':>14s} "
+          f"{'interior':>9s} {'median, bound active [us]':>26s}")
+    for b, (med, p99, med_sat, frac) in rows.items():
+        print(f"{b:<8s} {med:12.1f} {p99:10.1f} {med / base:14.2f} {frac:9.0%} {med_sat:26.1f}")
+    print("(times include the common front end: input checks, lockout, fallback guard; "
+          "'interior' steps touch no bound and are answered in closed form)")
     return 0
 
 

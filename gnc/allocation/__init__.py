@@ -193,6 +193,7 @@ class Allocator:
         self.bounded = getattr(self._solver, "bounded", True)
         self.previous: np.ndarray | None = None
         self.fallbacks = 0
+        self._interior_key = None  # (A, eps, A^T (A A^T + eps I)^-1) of the last problem
 
     def solve(self, effectiveness, command, lower, upper, bias=None,
               preferred=None) -> AllocationResult:
@@ -219,10 +220,14 @@ class Allocator:
                                  t_pref[active])
         throttle = np.zeros(n)
         detail = ""
-        try:
-            t_act, detail = self._solver.solve(prob)
-        except Exception as exc:  # a solver crash must not take the vehicle down
-            t_act, detail = None, f"{type(exc).__name__}: {exc}"
+        t_act = self._interior(prob) if self.bounded else None
+        if t_act is not None:
+            detail = "interior"
+        else:
+            try:
+                t_act, detail = self._solver.solve(prob)
+            except Exception as exc:  # a solver crash must not take the vehicle down
+                t_act, detail = None, f"{type(exc).__name__}: {exc}"
         ok = t_act is not None and bool(np.isfinite(t_act).all())
         if ok and self.bounded:
             ok = bool((t_act >= prob.lower - 1e-6).all() and (t_act <= prob.upper + 1e-6).all())
@@ -230,8 +235,33 @@ class Allocator:
         if not ok:
             return self._fallback(q, b, lo, hi, locked, None, n, detail, prob, active)
         throttle[active] = t_act
+        if not np.isfinite(q @ throttle + b).all():
+            # Finite throttles whose Q t still overflows (absurd commands into pinv).
+            return self._fallback(q, b, lo, hi, locked, None, n, "overflow", prob, active)
         self.previous = throttle
         return self._result(q, b, c, throttle, "solved", locked, detail)
+
+    def _interior(self, prob: AllocationProblem) -> np.ndarray | None:
+        """The QP's exact solution when no bound is active, else None.
+
+        With ``eps > 0`` the objective is strictly convex; its unconstrained minimiser
+        ``t_pref + A^T (A A^T + eps I)^-1 (y - A t_pref)`` is the constrained one whenever it
+        lies inside the bounds, which is most steps of a flight. The 3 x 3 factor is kept
+        until A changes. Saturated steps go to the backend.
+        """
+        eps = prob.regularization
+        if eps <= 0.0:
+            return None
+        a, y = scaled_rows(prob)
+        key = self._interior_key
+        if key is None or key[1] != eps or key[0].shape != a.shape or \
+                not np.array_equal(key[0], a):
+            gain = a.T @ np.linalg.inv(a @ a.T + eps * np.eye(3))
+            self._interior_key = key = (a.copy(), eps, gain)
+        t = prob.preferred + key[2] @ (y - a @ prob.preferred)
+        if (t >= prob.lower).all() and (t <= prob.upper).all():
+            return t
+        return None
 
     def _result(self, q, b, c, throttle, status, locked, detail=""):
         achieved = q @ throttle + b

@@ -46,15 +46,21 @@ def test_registry_lists_backends_and_refuses_unknown_names():
 
 def test_backends_agree_hold_bounds_and_beat_clipped_pinv():
     allocs = {b: Allocator(backend=b, scales=SCALES, weights=W) for b in BOUNDED}
-    worst = 0.0
+    worst = worst_cvxpy = 0.0
+    flagged = 0
     for q, c, lo, hi, bias, feasible in random_problems(1000):
         res = {b: a.solve(q, c, lo, hi, bias=bias) for b, a in allocs.items()}
         for r in res.values():
             assert r.status == "solved"
             assert np.all(r.throttle >= lo - 1e-9) and np.all(r.throttle <= hi + 1e-9)
-        ref = res["cvxpy"].throttle
-        for b in ("osqp", "daqp"):
-            worst = max(worst, float(np.abs(res[b].throttle - ref).max()))
+        ref = res["daqp"].throttle  # exact active-set solver as the reference
+        worst = max(worst, float(np.abs(res["osqp"].throttle - ref).max()))
+        gap = float(np.abs(res["cvxpy"].throttle - ref).max())
+        if res["cvxpy"].detail in ("optimal", "interior"):
+            worst_cvxpy = max(worst_cvxpy, gap)
+        else:  # Clarabel said so itself: counted, and still close
+            flagged += 1
+            assert gap < 1e-4, (res["cvxpy"].detail, gap)
         r = res["daqp"]
         if feasible:
             np.testing.assert_allclose(r.achieved / SCALES, c / SCALES, atol=1e-6)
@@ -65,7 +71,9 @@ def test_backends_agree_hold_bounds_and_beat_clipped_pinv():
             def moment_err(t, q=q, bias=bias, c=c):
                 return np.linalg.norm(((q @ t + bias - c) / SCALES)[1:])
             assert moment_err(r.throttle) <= moment_err(clipped) + 1e-9
-    assert worst < 1e-5, worst
+    assert worst < 1e-6, worst
+    assert worst_cvxpy < 1e-5, worst_cvxpy
+    assert flagged <= 10, flagged
 
 
 def test_locked_engines_are_zero_and_reported():
@@ -108,12 +116,15 @@ def test_failed_solve_falls_back_and_counts():
     a = Allocator(backend="osqp", scales=SCALES, weights=W)
     good = a.solve(q, [5e5, 0, 0], np.full(8, 0.2), np.ones(8))
     a._solver = _Broken()
-    r = a.solve(q, [5e5, 1e4, 0], np.full(8, 0.2), np.ones(8))
+    # A command that saturates engines, so that the backend (not the interior shortcut)
+    # must answer.
+    saturating = [7.9e5, 2e5, 0]
+    r = a.solve(q, saturating, np.full(8, 0.2), np.ones(8))
     assert r.status == "fallback_previous" and "solver died" in r.detail
     np.testing.assert_allclose(r.throttle, good.throttle)
     b = Allocator(backend="osqp", scales=SCALES, weights=W)
     b._solver = _Broken()
-    r = b.solve(q, [5e5, 1e4, 0], np.full(8, 0.2), np.ones(8))
+    r = b.solve(q, saturating, np.full(8, 0.2), np.ones(8))
     assert r.status == "fallback_pinv" and np.all((r.throttle >= 0.2) & (r.throttle <= 1))
     assert a.fallbacks == 1 and b.fallbacks == 1
 
@@ -150,3 +161,25 @@ def test_pinv_solution_helper_handles_singular_q():
     prob = AllocationProblem(q, np.array([2.0, 1.0, 1.0]), np.zeros(4), np.ones(4),
                              np.zeros(3), np.ones(3), np.ones(3), 0.0, np.zeros(4))
     np.testing.assert_allclose(pinv_solution(prob), 0.5)
+
+
+def test_interior_shortcut_is_the_backends_own_solution():
+    """Most flight steps touch no bound; there the front end answers in closed form. It
+    must be what the QP solver itself returns (checked on the raw backends)."""
+    from gnc.allocation import AllocationProblem, _backend_class
+
+    backends = {b: _backend_class(b)() for b in BOUNDED}
+    alloc = Allocator(backend="osqp", scales=SCALES, weights=W)
+    checked = 0
+    for q, c, lo, hi, bias, _ in random_problems(300):
+        on = hi > 0  # the front end drops locked engines before it builds the problem
+        prob = AllocationProblem(q[:, on], np.asarray(c, float), lo[on], hi[on], bias, W,
+                                 SCALES, 1e-6, 0.5 * (lo[on] + hi[on]))
+        t = alloc._interior(prob)
+        if t is None:
+            continue
+        checked += 1
+        for b, be in backends.items():
+            tb, _ = be.solve(prob)
+            np.testing.assert_allclose(t, tb, atol=1e-6 if b != "cvxpy" else 1e-5)
+    assert checked > 50

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -130,3 +131,17 @@ def test_cli_writes_margins_json_and_plots(tmp_path, capsys):
     assert (tmp_path / "bode.png").stat().st_size > 0 and (tmp_path / "step.png").exists()
     assert main(["--failure", "engine=9,mode=loss", "--out", str(tmp_path)]) == 2
     assert main(["--failure", "engine=3,mode=wobble", "--out", str(tmp_path)]) == 2
+
+
+def test_operating_points_from_a_flown_history_and_another_layout():
+    hist = {"time_s": np.array([0.0, 10.0, 50.0, 53.0]),
+            "mass_kg": np.array([46400.0, 45000.0, 39500.0, 39300.0]),
+            "phase": np.array([0, 0, 0, 1]), "thrust_n": np.array([4.8e5, 4.7e5, 3e5, 1.46e5])}
+    setup = load_setup(None)
+    pts = operating_points(setup, [9.0, 53.0], hist)
+    assert (pts[0].time_s, pts[0].phase, pts[0].mass_kg) == (10.0, "gravity-turn", 45000.0)
+    assert (pts[1].phase, pts[1].thrust_n) == ("vertical", 1.46e5)
+    six = load_setup(Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml")
+    assert six.vehicle.n_engines == 6
+    r = analyse(six, operating_points(six, [20.0])[0])
+    assert r["trimmed"] and len(r["lit_engines"]) == 6 and meets_requirement(r)

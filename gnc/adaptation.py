@@ -20,7 +20,9 @@ class AdaptationConfig:
     maneuver_amp: float = param(0.05, lo=0.0, lo_open=True, hi=0.4,
                                 doc="peak throttle deviation, fraction of full thrust")
     method: str = param("casadi", choices=("casadi", "simplex", "schroeder"))
-    objective: str = param("rpf", choices=("rpf", "vehicle"))
+    objective: str = param("rpf", choices=("rpf", "vehicle"),
+                           doc="vehicle: also minimise the net pitch/yaw moment peak (the "
+                               "joint NLP takes seconds at T = 1.5 s, minutes at T = 4 s)")
     starts: int = param(10, lo=1, hi=1000)
     seed: int = param(0, lo=0)
     engine_model_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",

@@ -173,6 +173,12 @@ def net_moment_peaks(signals: np.ndarray, arms: np.ndarray) -> np.ndarray:
     return np.abs(np.asarray(arms, float) @ signals).max(axis=1)
 
 
+def _flat(freqs_hz, phases_rad) -> InputDesign:
+    """An input with flat, unit-rms amplitudes (RPF not yet filled in)."""
+    f = np.asarray(freqs_hz)
+    return InputDesign(f, np.full(len(f), math.sqrt(2.0 / len(f))), phases_rad, 0.0)
+
+
 class _CasadiVehicle:
     """All inputs' phases at once: minimise the peak net pitch and yaw moment, each input's
     RPF held under ``rpf_bound`` (epigraph form on the sample grid, unit-rms inputs)."""
@@ -207,8 +213,8 @@ class _CasadiVehicle:
         self.t, self.arms, self.scale = np.asarray(t), np.asarray(arms, float), scale
 
     def run(self, phases0: list[np.ndarray]) -> list[np.ndarray]:
-        u = np.array([_signal(InputDesign(f, np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0),
-                              self.t) for f, p in zip(self.freqs, phases0, strict=True)])
+        u = np.array([_signal(_flat(f, p), self.t)
+                      for f, p in zip(self.freqs, phases0, strict=True)])
         m0 = net_moment_peaks(u, self.arms).max() / self.scale
         x0 = np.concatenate([*phases0, u.max(axis=1), u.min(axis=1), [m0]])
         sol = self.solver(x0=x0, lbg=np.zeros(self.n_g), ubg=np.full(self.n_g, np.inf))
@@ -227,8 +233,7 @@ def _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first):
     for s in range(starts):
         p0 = first if s == 0 else [rng.uniform(0, 2 * np.pi, len(f)) for f in freqs]
         phases = nlp.run(p0)
-        ins = [InputDesign(np.asarray(f), np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0)
-               for f, p in zip(freqs, phases, strict=True)]
+        ins = [_flat(f, p) for f, p in zip(freqs, phases, strict=True)]
         sig = np.array([_signal(i, t) for i in ins])
         worst_rpf = max(rpf(u) for u in sig)
         sig /= np.abs(sig).max(axis=1, keepdims=True)
@@ -338,7 +343,7 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         phases = _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first)
         inputs = []
         for f, p in zip(freqs, phases, strict=True):
-            d = InputDesign(np.asarray(f), np.full(len(f), math.sqrt(2.0 / len(f))), p, 0.0)
+            d = _flat(f, p)
             inputs.append(InputDesign(d.freqs_hz, d.amplitudes, p, rpf(_signal(d, t))))
     sig = np.array([_signal(i, t) for i in inputs])
     sig *= amp / np.abs(sig).max(axis=1, keepdims=True)

@@ -210,22 +210,13 @@ def theta_true(scn: Scenario, geom) -> np.ndarray:
     A stuck engine does not respond to its command (efficiency 0) and its full thrust
     shows up in the biases, as the model form of Eq. 10 implies.
     """
-    from gnc.vehicle import PlantModel, reference_scales
+    from gnc.linear.operating_point import true_plant
+    from gnc.vehicle import reference_scales
 
-    n = geom.n
-    eff, bias = np.ones(n), np.zeros(3)
-    f = scn.failure
-    if f.engine:
-        i = f.engine - 1
-        if f.mode == "loss":
-            eff[i] = 0.0
-        elif f.mode == "partial":
-            eff[i] = f.efficiency
-        else:
-            eff[i] = 0.0
-            col = PlantModel.nominal(n).effectiveness(geom)[:, i]
-            bias = col * geom.throttle_max[i] / reference_scales(scn.vehicle)
-    return np.r_[eff, bias]
+    # The same truth the linear analysis uses (it cannot import sim; sim may import it).
+    truth = true_plant(geom.n, geom, reference_scales(scn.vehicle), scn.failure,
+                       np.zeros(geom.n, bool))
+    return truth.theta_all()
 
 
 def _identification(scn: Scenario, fsw, geom) -> dict:

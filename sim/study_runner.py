@@ -242,7 +242,8 @@ def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *
         rows: Iterable[dict] = _run_dask(todo, dask_address, config, case_fn)
     else:
         rows = _run_local(todo, workers, config, case_fn)
-    failed = sum(bool(r.get("error")) for k, r in done.items() if k in set(ids))
+    wanted = set(ids)
+    failed = sum(bool(r.get("error")) for k, r in done.items() if k in wanted)
     with open(out / ROWS_FILE, "a") as f, tqdm(
             total=len(cases), initial=len(cases) - len(todo), desc=f"study {name}",
             unit="case", disable=not progress) as bar:

@@ -113,8 +113,12 @@ class Failure:
         return f
 
 
-def true_plant(n: int, geom, scales, failure: Failure, locked_out) -> PlantModel:
-    """The real vehicle: a stuck engine thrusts in full unless the software shut it."""
+def true_plant(n: int, geom, scales, failure, locked_out) -> PlantModel:
+    """The real vehicle: a stuck engine thrusts in full unless the software shut it.
+
+    ``failure`` has ``engine`` (1-based, 0 = none), ``mode`` and ``efficiency`` (a
+    :class:`Failure` or the simulation's failure config).
+    """
     eff, bias = np.ones(n), np.zeros(3)
     if failure.engine:
         i = failure.engine - 1
@@ -173,9 +177,10 @@ def allocation_gain(setup: Setup, op: OperatingPoint, failure: Failure, model: s
     q_true, b_true = truth.effectiveness(geom), truth.bias_vector(scales)
     a = setup.allocation
 
+    alloc = Allocator(backend=a.backend, scales=scales, weights=np.asarray(a.weights),
+                      regularization=a.regularization)  # no rate limit: stateless here
+
     def achieved(c):
-        alloc = Allocator(backend=a.backend, scales=scales, weights=np.asarray(a.weights),
-                          regularization=a.regularization)
         t = alloc.solve(q_model, c, lo, hi, bias=b_model).throttle
         t = np.clip(t, lo, hi)  # the engines clip what the allocator leaves out of range
         return q_true @ t + b_true

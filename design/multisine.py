@@ -20,7 +20,6 @@ CLI: ``python -m design.multisine --T 1.5 --amp 0.05`` (see ``--help``).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -288,9 +287,8 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         raise DesignError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
     if objective not in OBJECTIVES:
         raise DesignError(f"objective = {objective!r}: must be one of {', '.join(OBJECTIVES)}")
-    if T_s <= 0 or amp <= 0 or fs_hz <= 2 * fmax_hz:
-        raise DesignError(f"need T > 0, amp > 0 and fs > 2 fmax (got T={T_s}, amp={amp}, "
-                          f"fs={fs_hz}, fmax={fmax_hz})")
+    _check_numbers(T_s=T_s, amp=amp, fs_hz=fs_hz, fmax_hz=fmax_hz, starts=starts,
+                   n_inputs=n_inputs, fmin_hz=fmin_hz)
     freqs = assign_frequencies(T_s, n_inputs, fmax_hz, fmin_hz)
     t = np.arange(int(round(T_s * fs_hz))) / fs_hz
     rng = np.random.default_rng(seed)
@@ -351,6 +349,28 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
                            t, tuple(inputs), sig)
 
 
+def _check_numbers(T_s, amp, fs_hz, fmax_hz, starts, n_inputs, fmin_hz=None) -> None:
+    """One-line errors naming the argument (the CLI flag in brackets)."""
+    def need(ok, name, flag, value, what):
+        if not ok:
+            raise DesignError(f"{name} [{flag}] = {value!r}: {what}")
+
+    for name, flag, v in (("T_s", "--T", T_s), ("amp", "--amp", amp), ("fs_hz", "--fs", fs_hz),
+                          ("fmax_hz", "--fmax", fmax_hz)):
+        need(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, name, flag, v,
+             "must be a finite number > 0")
+    need(amp <= 1.0, "amp", "--amp", amp, "must be <= 1 (a fraction of full thrust)")
+    need(fs_hz > 2 * fmax_hz, "fs_hz", "--fs", fs_hz,
+         f"must be > 2 fmax = {2 * fmax_hz:g} Hz (Nyquist)")
+    need(int(starts) == starts and starts >= 1, "starts", "--starts", starts,
+         "must be a whole number >= 1")
+    need(int(n_inputs) == n_inputs and n_inputs >= 1, "n_inputs", "--inputs", n_inputs,
+         "must be a whole number >= 1")
+    if fmin_hz is not None:
+        need(math.isfinite(fmin_hz) and 0 <= fmin_hz < fmax_hz, "fmin_hz", "--fmin", fmin_hz,
+             f"must be finite and in [0, fmax = {fmax_hz:g}) Hz")
+
+
 def vehicle_moment_arms(vehicle=None) -> np.ndarray:
     """(2, n) pitch and yaw moment per unit throttle [N m] of a vehicle config (default:
     the shipped reference vehicle)."""
@@ -360,6 +380,26 @@ def vehicle_moment_arms(vehicle=None) -> np.ndarray:
     v = VehicleConfig() if vehicle is None else vehicle
     geom = engine_geometry(v)
     return PlantModel.nominal(geom.n).effectiveness(geom)[1:3]
+
+
+def check_design(d: MultisineDesign, rtol: float = 1e-9) -> None:
+    """Refuse a design whose sampled signals are not what its tones give (an edited or
+    corrupt file), or whose numbers are not finite.
+
+    Raises
+    ------
+    DesignError
+    """
+    if not (math.isfinite(d.T_s) and d.T_s > 0 and math.isfinite(d.amp) and d.amp > 0
+            and math.isfinite(d.fs_hz) and d.fs_hz > 0):
+        raise DesignError(f"design has T_s={d.T_s}, amp={d.amp}, fs_hz={d.fs_hz}: each must "
+                          "be finite and > 0")
+    if d.signals.shape != (len(d.inputs), d.time_s.size) or not np.isfinite(d.signals).all():
+        raise DesignError(f"design signals have shape {d.signals.shape} or non-finite values")
+    sig = np.array([_signal(i, d.time_s) for i in d.inputs])
+    sig *= d.amp / np.abs(sig).max(axis=1, keepdims=True)
+    if not np.allclose(sig, d.signals, rtol=rtol, atol=rtol * d.amp):
+        raise DesignError("design signals differ from what its tones give (edited?)")
 
 
 def from_json(data: dict) -> MultisineDesign:
@@ -382,7 +422,9 @@ def _parse_fmin(text: str, T_s: float) -> float | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m design.multisine", description=(
+    from gnc.cli import OneLineParser  # the CLI only; the library needs nothing of gnc
+
+    p = OneLineParser(prog="python -m design.multisine", description=(
         "Design orthogonal multi-sine maneuvers with peak-factor optimised phases."))
     p.add_argument("--T", type=float, required=True, help="maneuver length [s]")
     p.add_argument("--amp", type=float, required=True,
@@ -408,6 +450,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", type=Path, help="write a PNG of the signals here")
     a = p.parse_args(argv)
     try:
+        for flag, path in (("--out", a.out), ("--plot", a.plot)):
+            if path is not None and path.is_dir():
+                raise DesignError(f"{flag} {path}: is a directory; give a file name")
         arms = None
         if a.objective == "vehicle":
             from gnc.config import ConfigError, VehicleConfig, build, read_toml
@@ -418,7 +463,13 @@ def main(argv: list[str] | None = None) -> int:
             except ConfigError as exc:
                 raise DesignError(str(exc)) from None
             arms = vehicle_moment_arms(veh)
-        d = design(a.T, a.amp, a.inputs, a.fs, a.fmax, _parse_fmin(a.fmin, a.T), a.starts,
+        _check_numbers(a.T, a.amp, a.fs, a.fmax, a.starts, a.inputs)
+        try:
+            fmin = _parse_fmin(a.fmin, a.T)
+        except ValueError:
+            raise DesignError(f"fmin_hz [--fmin] = {a.fmin!r}: expected a number [Hz] or "
+                              "k/T") from None
+        d = design(a.T, a.amp, a.inputs, a.fs, a.fmax, fmin, a.starts,
                    a.seed, a.method, a.objective, a.free_amplitudes, moment_arms=arms,
                    rpf_bound=a.rpf_bound)
     except (DesignError, ValueError) as exc:
@@ -435,8 +486,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  peak net moment at amp {d.amp:g}: pitch {peaks[0]:.1f} kN m, yaw "
               f"{peaks[1]:.1f} kN m")
     if a.out:
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps(d.to_json()))
+        try:
+            a.out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = a.out.with_name(f".{a.out.name}.tmp")
+            tmp.write_text(json.dumps(d.to_json(), allow_nan=False))
+            tmp.replace(a.out)
+        except OSError as exc:
+            print(f"error: --out {a.out}: cannot write ({exc.strerror or exc})",
+                  file=sys.stderr)
+            return 2
         print(f"  design -> {a.out}")
     if a.plot:
         from design.plots import plot_design

@@ -16,14 +16,16 @@ class AdaptationConfig:
     """Adaptive control allocation (paper Sec. IV-V)."""
 
     enabled: bool = param(True, doc="run the maneuver and re-identify at failure onset")
-    maneuver_T_s: float = param(1.5, lo=0.1, hi=60.0, unit="s")
+    maneuver_T_s: float = param(1.5, lo=0.1, hi=10.0, unit="s",
+                                doc="maneuver length; the smallest that works is (n + 1) / 12 "
+                                    "s for n engines, checked at load")
     maneuver_amp: float = param(0.05, lo=0.0, lo_open=True, hi=0.4,
                                 doc="peak throttle deviation, fraction of full thrust")
     method: str = param("casadi", choices=("casadi", "simplex", "schroeder"))
     objective: str = param("rpf", choices=("rpf", "vehicle"),
                            doc="vehicle: also minimise the net pitch/yaw moment peak (the "
                                "joint NLP takes seconds at T = 1.5 s, minutes at T = 4 s)")
-    starts: int = param(10, lo=1, hi=1000)
+    starts: int = param(10, lo=1, hi=100, doc="CasADi starts (each ~0.1 s at T = 1.5 s)")
     seed: int = param(0, lo=0)
     engine_model_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
                                       doc="known first-order engine lag the regressors pass "
@@ -141,11 +143,14 @@ class Adaptation:
             # The known engine model, run in the time domain on the commands: exact from
             # the first sample (the engines start the window settled on the pre-maneuver
             # throttle), where a per-frequency gain holds only in periodic steady state.
+            # What the IMU sees over an interval is the lagged thrust's mean over it.
+            u = np.asarray(throttle, float)
             if self._lagged is None:
-                self._lagged = np.asarray(throttle, float).copy()
-            a = 1.0 - np.exp(-self.dt / self.cfg.engine_model_lag_s)
-            self._lagged = self._lagged + a * (np.asarray(throttle, float) - self._lagged)
-            throttle = self._lagged
+                self._lagged = u.copy()
+            decay = np.exp(-self.dt / self.cfg.engine_model_lag_s)
+            x0 = self._lagged
+            self._lagged = u + (x0 - u) * decay
+            throttle = u + (x0 - u) * self.cfg.engine_model_lag_s / self.dt * (1.0 - decay)
         self._est.update(regressor(throttle, self.q0, self.scales), z)
         self._seen += 1
         if self._seen < self._n_samples:

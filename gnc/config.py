@@ -115,6 +115,12 @@ def _convert(name: str, value: Any, tp: Any, meta: dict) -> Any:
     return value
 
 
+# Keys that moved, so that an old scenario file gets a pointer rather than "unknown key".
+MOVED_KEYS = {"vehicle.engine_lag_s": "engine_dynamics.lag_s (engine dynamics are the "
+                                      "world's; the flight software's belief is "
+                                      "adaptation.engine_model_lag_s)"}
+
+
 def build(cls: type, data: dict | None, section: str) -> Any:
     """Build and validate a config dataclass from a TOML table.
 
@@ -138,6 +144,9 @@ def build(cls: type, data: dict | None, section: str) -> Any:
     prefix = f"{section}." if section else ""
     unknown = sorted(set(data) - set(fields))
     if unknown:
+        moved = MOVED_KEYS.get(f"{prefix}{unknown[0]}")
+        if moved:
+            raise ConfigError(f"{prefix}{unknown[0]}: moved to {moved}")
         what = "section" if not section else "key"
         raise ConfigError(f"{prefix}{unknown[0]}: unknown {what} (allowed: "
                           f"{', '.join(sorted(fields))})")
@@ -171,6 +180,11 @@ def read_toml(path: str | Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); TOML files must be "
+                          "UTF-8") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path}: cannot be read ({exc.strerror or exc})") from None
 
 
 # ----------------------------------------------------------------------------------------
@@ -193,12 +207,12 @@ def _ring(n: int = 8, radius_m: float = 2.5, x_m: float = -3.0,
 class EngineConfig:
     """One fixed engine. Unset values fall back to the ``[vehicle]`` ones."""
 
-    position_m: tuple[float, ...] = param((-3.0, 0.0, 0.0), length=3, unit="m",
-                                          doc="nozzle position from the CoM, body axes")
+    position_m: tuple[float, ...] = param((-3.0, 0.0, 0.0), length=3, lo=-100.0, hi=100.0,
+                                          unit="m", doc="nozzle position from the CoM, body axes")
     direction: tuple[float, ...] = param((1.0, 0.0, 0.0), length=3, lo=-1.0, hi=1.0,
                                          doc="thrust direction on the vehicle, body axes")
-    max_thrust_n: float | None = param(None, lo=0.0, lo_open=True, unit="N")
-    isp_s: float | None = param(None, lo=0.0, lo_open=True, unit="s")
+    max_thrust_n: float | None = param(None, lo=0.0, lo_open=True, hi=1e8, unit="N")
+    isp_s: float | None = param(None, lo=0.0, lo_open=True, hi=1e4, unit="s")
     throttle_min: float | None = param(None, lo=0.0, hi=1.0)
     throttle_max: float | None = param(None, lo=0.0, hi=1.0, lo_open=True)
 
@@ -217,19 +231,17 @@ class EngineConfig:
 class VehicleConfig:
     """The lander: mass properties, engines, IMU placement."""
 
-    mass_kg: float = param(46400.0, lo=0.0, lo_open=True, unit="kg")
+    mass_kg: float = param(46400.0, lo=0.0, lo_open=True, hi=1e7, unit="kg")
     propellant_kg: float = param(9500.0, lo=0.0, unit="kg")
-    isp_s: float = param(360.0, lo=0.0, lo_open=True, unit="s")
-    engine_max_thrust_n: float = param(100e3, lo=0.0, lo_open=True, unit="N")
+    isp_s: float = param(360.0, lo=0.0, lo_open=True, hi=1e4, unit="s")
+    engine_max_thrust_n: float = param(100e3, lo=0.0, lo_open=True, hi=1e8, unit="N")
     throttle_min: float = param(0.2, lo=0.0, hi=1.0, doc="lowest throttle of a lit engine")
     throttle_max: float = param(1.0, lo=0.0, hi=1.0, lo_open=True)
-    nozzle_diameter_m: float = param(1.0, lo=0.0, lo_open=True, unit="m")
+    nozzle_diameter_m: float = param(1.0, lo=0.0, lo_open=True, hi=50.0, unit="m")
     inertia_full_kgm2: tuple[float, ...] = param((2.9e5, 3.6e5, 3.6e5), length=3, lo=0.0,
-                                                 lo_open=True, unit="kg m^2")
+                                                 lo_open=True, hi=1e12, unit="kg m^2")
     imu_position_m: tuple[float, ...] = param((0.5, 0.2, -0.1), length=3, lo=-50, hi=50,
                                               unit="m")
-    engine_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
-                                doc="first-order throttle lag of the real engines")
     engines_off_in_vertical: tuple[int, ...] = param((2, 3, 6, 7), lo=1, hi=64,
                                                      doc="engines shut at the VD gate")
     engines: tuple[EngineConfig, ...] = field(default_factory=_ring)
@@ -252,6 +264,26 @@ class VehicleConfig:
         if len(self.engines_off_in_vertical) >= n - 2:
             raise ConfigError(f"{section}.engines_off_in_vertical: leaves fewer than 3 lit "
                               "engines")
+        self._check_controllable(section)
+
+    def _check_controllable(self, section: str) -> None:
+        """Thrust, pitch and yaw must each be reachable: the rows [d_x, (r x d)_y,
+        (r x d)_z] of the engines must span three dimensions (engines all at one point,
+        or all on the thrust axis, leave pitch or yaw uncontrollable)."""
+        import numpy as np
+
+        pos = np.array([e.position_m for e in self.engines], float)
+        d = np.array([e.direction for e in self.engines], float)
+        mom = np.cross(pos, d)
+        arms = np.vstack([d[:, 0], mom[:, 1], mom[:, 2]])
+        sv = np.linalg.svd(arms, compute_uv=False)
+        if sv[-1] <= 1e-6 * max(sv[0], 1e-12):
+            lost = "force" if np.allclose(arms[0], 0) else (
+                "pitch" if np.allclose(arms[1], 0) else "yaw" if np.allclose(arms[2], 0)
+                else "pitch and yaw together")
+            raise ConfigError(f"{section}.engines: the positions and directions leave "
+                              f"{lost} uncontrollable (the engines' [Fx, My, Mz] per unit "
+                              "thrust span fewer than 3 dimensions)")
 
     @property
     def n_engines(self) -> int:

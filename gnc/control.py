@@ -87,6 +87,11 @@ class AttitudeController:
         mass_kg : float, estimated mass (for the inertia)
         """
         g = self.gains
+        if not (np.isfinite(direction_inertial).all() and np.isfinite(omega_radps).all()):
+            # A corrupt input must not poison the integrator or the feed-forward memory:
+            # say so with a non-finite command, which the allocator refuses and answers
+            # by holding its previous solution.
+            return np.full(3, np.nan)
         d_body = dcm_body_to_inertial.T @ direction_inertial
         err = pointing_error(d_body)
         self.last_error = err

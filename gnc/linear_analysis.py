@@ -15,7 +15,7 @@ Each loop, broken at the actuator input, is
   analysed with the other one closed (loop at a time).
 - ``tau`` is the sample-and-hold of the flight-software rate (half a period) plus half an
   IMU interval (the rate is the mean over the last interval), by a Pade approximant.
-- ``lag`` is a first-order engine throttle lag: ``vehicle.engine_lag_s`` when the vehicle
+- ``lag`` is a first-order engine throttle lag: ``engine_dynamics.lag_s`` when the scenario
   has one, else 0.05 s (ASSUMED; the paper's engines have none).
 
 ``python -m gnc.linear_analysis [CONFIG.toml] [--time-s 20 | --phase ...] [--failure ...]``.
@@ -26,7 +26,6 @@ a constant-throttle mass model (stated in the output).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -35,6 +34,7 @@ from pathlib import Path
 import control
 import numpy as np
 
+from gnc.cli import OneLineParser
 from gnc.config import ConfigError
 from gnc.linear.loops import ASSUMED_ENGINE_LAG_S, LoopSpec, closed_loop, loops, unit_loop
 from gnc.linear.margins import bandwidth, margins, step_metrics
@@ -45,6 +45,7 @@ from gnc.linear.operating_point import (
     OperatingPoint,
     Setup,
     allocation_gain,
+    flight_end_s,
     load_setup,
     operating_points,
 )
@@ -134,11 +135,32 @@ def sweep(setup: Setup, times_s, history=None, estimates=None, engine_lag_s=None
     return pd.DataFrame(rows)
 
 
+def _read_theta(path: Path, n: int) -> list:
+    """``theta_hat`` (n + 3 finite numbers) of a run's summary.json, or a ConfigError."""
+    try:
+        theta = json.loads(path.read_text()).get("theta_hat")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError) as exc:
+        raise ConfigError(f"--estimate {path}: cannot be read as a summary.json "
+                          f"({type(exc).__name__})") from None
+    if theta is None:
+        raise ConfigError(f"--estimate {path}: has no theta_hat (was the run adapted?)")
+    if not (isinstance(theta, list) and len(theta) == n + 3 and all(
+            isinstance(x, (int, float)) and math.isfinite(x) for x in theta)):
+        raise ConfigError(f"--estimate {path}: theta_hat must be {n + 3} finite numbers")
+    return theta
+
+
 def _read_estimates(path: Path) -> dict:
     """(engine, mode) -> theta_hat from a ``sim compare`` table (method 'ours')."""
     import pandas as pd
 
-    df = pd.read_parquet(path)
+    try:
+        df = pd.read_parquet(path)
+    except Exception as exc:
+        raise ConfigError(f"--estimates {path}: cannot be read as a compare results.parquet "
+                          f"({type(exc).__name__})") from None
+    if not {"engine", "mode", "theta_hat"} <= set(df.columns):
+        raise ConfigError(f"--estimates {path}: lacks engine, mode or theta_hat columns")
     if "method" in df:
         df = df[df.method == "ours"]
     out = {}
@@ -150,7 +172,7 @@ def _read_estimates(path: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m gnc.linear_analysis", description=(
+    p = OneLineParser(prog="python -m gnc.linear_analysis", description=(
         "Linear margins of the pitch and yaw attitude loops (gain, phase and delay margins, "
         "crossovers, bandwidth), nominal or after an engine failure."))
     p.add_argument("config", nargs="?", default=None, help="scenario TOML (default: built-in)")
@@ -178,6 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         setup = load_setup(a.config)
         failure = Failure.parse(a.failure)
+        if a.engine_lag_s is not None and not (math.isfinite(a.engine_lag_s)
+                                               and 0.0 <= a.engine_lag_s <= 1.0):
+            raise ConfigError(f"--engine-lag-s {a.engine_lag_s:g}: must be in [0, 1] s "
+                              "(0 = engines without lag)")
+        if a.time_s is not None and not math.isfinite(a.time_s):
+            raise ConfigError(f"--time-s {a.time_s}: must be a finite time [s]")
         if failure.engine > setup.vehicle.n_engines:
             raise ConfigError(f"--failure engine={failure.engine}: must be in "
                               f"[1, {setup.vehicle.n_engines}]")
@@ -185,18 +213,33 @@ def main(argv: list[str] | None = None) -> int:
         if a.history:
             import pandas as pd
 
-            history = pd.read_parquet(a.history)
+            try:
+                history = pd.read_parquet(a.history)
+            except Exception as exc:  # missing, or not a Parquet history
+                raise ConfigError(f"--history {a.history}: cannot be read as a history "
+                                  f"({type(exc).__name__})") from None
+            missing = {"time_s", "mass_kg", "phase", "thrust_n"} - set(history.columns)
+            if missing:
+                raise ConfigError(f"--history {a.history}: lacks the columns "
+                                  f"{', '.join(sorted(missing))}")
+        if a.out.exists() and not a.out.is_dir():
+            raise ConfigError(f"--out {a.out}: is a file, not a directory")
         a.out.mkdir(parents=True, exist_ok=True)
         if a.sweep:
             return _main_sweep(a, setup, history)
         t = a.time_s if a.time_s is not None else {"gravity-turn": 30.0, "vertical": 53.0,
                                                    None: 20.0}[a.phase]
+        t_end = (float(history["time_s"].max()) if history is not None
+                 else flight_end_s(setup))
+        if not 0.0 <= t <= t_end:
+            raise ConfigError(f"--time-s {t:g}: must be in [0, {t_end:.4g}] s (the flight "
+                              f"{'of --history' if history is not None else 'of the model'})")
         op = operating_points(setup, [t], history)[0]
         theta = None
         if a.model == "estimated":
             if not a.estimate:
                 raise ConfigError("--model estimated needs --estimate summary.json")
-            theta = json.loads(a.estimate.read_text()).get("theta_hat")
+            theta = _read_theta(a.estimate, setup.vehicle.n_engines)
         result = analyse(setup, op, failure, a.model, theta, a.engine_lag_s)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -6,16 +6,19 @@ import argparse
 import sys
 
 from gnc.allocation import UnknownBackendError
+from gnc.cli import OneLineParser
 from gnc.config import ConfigError
-from sim.study_runner import StudyError
+from sim.outputs import OutputError
+from sim.study_runner import StudyError, StudyInterrupted
 
 
 def _cmd_run(args) -> int:
     from sim.config import load_scenario
-    from sim.outputs import summary_table, write_run
+    from sim.outputs import prepare_out_dir, summary_table, write_run
     from sim.run import Simulation
 
     scn = load_scenario(args.config, args.set or [])
+    prepare_out_dir(args.out)  # before the flight: a bad --out fails now, not after it
     result = Simulation(scn).run()
     paths = write_run(result, args.out, plots=not args.no_plots)
     print(f"scenario: {args.config or 'built-in nominal'}  (allocation: "
@@ -23,6 +26,11 @@ def _cmd_run(args) -> int:
     print(summary_table(result.summary))
     for name, p in paths.items():
         print(f"  {name:<16s} -> {p}")
+    if result.summary.get("end_reason") == "non_finite_state":
+        print(f"error: the simulated state became non-finite at t = "
+              f"{result.summary['end_time_s']:.3f} s; the run stopped there (summary: "
+              "landed false, end_reason non_finite_state)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -32,7 +40,8 @@ def _cmd_compare(args) -> int:
     methods = tuple(args.methods.split(",")) if args.methods else (
         "none", "paper", "ours", "qp+simplex", "pinv+casadi")
     df = compare(args.failures, methods, args.out, plots=not args.no_plots,
-                 overrides=args.set or [])
+                 overrides=args.set or [], workers=args.workers, dask_address=args.dask,
+                 resume=args.resume, retry_errors=args.retry_errors)
     cols = ["engine", "mode", "method", "landed", "touchdown_vertical_speed_mps",
             "touchdown_horizontal_speed_mps", "touchdown_pitch_deg", "fit_error"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
@@ -40,6 +49,13 @@ def _cmd_compare(args) -> int:
         sub = df[df.method == m]
         print(f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}")
     print(f"  tables and plots -> {args.out}/ (results.csv, results.parquet, results.md)")
+    errored = df[df.error != ""]
+    if len(errored):
+        first = errored.iloc[0]
+        print(f"error: {len(errored)} of {len(df)} cases crashed (first: engine "
+              f"{first.engine} {first['mode']} {first.method}: {first.error}); see the "
+              f"'error' column of {args.out}/results.csv", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -60,6 +76,16 @@ def _engines(text: str) -> list[int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected e.g. 1-8 or 1,4,5") from None
     return out
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
+    return v
 
 
 def _words(text: str) -> list[str]:
@@ -106,7 +132,7 @@ def _study_parser(sub) -> None:
         p.add_argument("--config", default=None, help="scenario TOML every case starts from")
         p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                        help="override a config value in every case (repeatable)")
-        p.add_argument("--workers", type=int, default=None,
+        p.add_argument("--workers", type=_positive_int, default=None,
                        help="local worker processes (default: all cores)")
         p.add_argument("--dask", default=None, metavar="ADDRESS",
                        help="run on the Dask cluster whose scheduler is at ADDRESS")
@@ -155,7 +181,7 @@ def _study_parser(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m sim", description=(
+    p = OneLineParser(prog="python -m sim", description=(
         "6-DoF Mars powered-descent simulation with engine failures and adaptive control "
         "allocation."))
     sub = p.add_subparsers(dest="command", required=True)
@@ -180,6 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a config value in every case, e.g. imu.preset=ln200")
     c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--workers", type=_positive_int, default=None,
+                   help="local worker processes (default: all cores)")
+    c.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on the Dask cluster whose scheduler is at ADDRESS")
+    c.add_argument("--resume", action="store_true",
+                   help="keep the cases already in --out and run only the missing ones")
+    c.add_argument("--retry-errors", action="store_true",
+                   help="with --resume, also re-run cases recorded with an error")
     c.set_defaults(func=_cmd_compare)
     _study_parser(sub)
     return p
@@ -189,7 +223,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, UnknownBackendError, StudyError) as exc:
+    except StudyInterrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (ConfigError, UnknownBackendError, StudyError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

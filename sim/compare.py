@@ -8,8 +8,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from sim.config import load_scenario
 from sim.run import Simulation
@@ -28,7 +28,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_altitude_m",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "fuel_used_kg", "throttle_clip_fraction", "allocator_fallbacks",
-           "theta_hat", "error"]
+           "imu_seed", "theta_hat", "error"]
 
 
 def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
@@ -38,57 +38,152 @@ def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
     return [(e, m) for m in ("loss", "stuck", "partial") for e in range(1, n_engines + 1)]
 
 
-def fly(engine: int, mode: str, method: str, base_overrides=(), maneuver_T_s=1.5,
-        maneuver_amp=0.05):
-    """One case flown with one method; returns (row, history)."""
+OWNED_KEYS = ("failure.engine", "failure.mode", "allocation.backend", "adaptation.enabled",
+              "adaptation.method", "adaptation.maneuver_T_s", "adaptation.maneuver_amp")
+
+
+def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
+                      maneuver_amp=0.05) -> list[str]:
     backend, enabled, ms = METHODS[method]
-    sets = [f"failure.engine={engine}", f"failure.mode={mode}",
+    return [f"failure.engine={engine}", f"failure.mode={mode}",
             f"allocation.backend={backend}", f"adaptation.enabled={str(enabled).lower()}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
-            f"adaptation.maneuver_amp={maneuver_amp}", *base_overrides]
-    res = Simulation(load_scenario(None, sets)).run()
+            f"adaptation.maneuver_amp={maneuver_amp}"]
+
+
+def _row(engine, mode, method, summary) -> dict:
     row = dict(engine=engine, mode=mode, method=method, error="")
-    row.update({k: res.summary.get(k) for k in COLUMNS if k not in row})
+    row.update({k: summary.get(k) for k in COLUMNS if k not in row})
     # JSON text, so the table stays flat (gnc.linear_analysis --estimates reads it).
-    row["theta_hat"] = json.dumps(res.summary["theta_hat"]) if "theta_hat" in res.summary else ""
-    return row, res.history
+    row["theta_hat"] = json.dumps(summary["theta_hat"]) if "theta_hat" in summary else ""
+    return row
+
+
+def fly(engine: int, mode: str, method: str, base_overrides=(), maneuver_T_s=1.5,
+        maneuver_amp=0.05, config=None):
+    """One case flown with one method; returns (row, history)."""
+    sets = [*_method_overrides(engine, mode, method, maneuver_T_s, maneuver_amp),
+            *base_overrides]
+    res = Simulation(load_scenario(config, sets)).run()
+    return _row(engine, mode, method, res.summary), res.history
+
+
+def compare_case(case: dict, config=None) -> dict:
+    """Study-runner case function: fly one (engine, mode, method), return its row, and keep
+    the history as Parquet when the case asks for it (the plots read it back)."""
+    m = case["meta"]
+    keep = case.get("history_path")
+    res = Simulation(load_scenario(config, case["overrides"]), history=bool(keep)).run()
+    if keep:
+        from sim.outputs import atomic_write, history_frame
+
+        frame = history_frame(res.history)
+        Path(keep).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(Path(keep), lambda p: frame.to_parquet(p, index=False))
+    row = _row(m["engine"], m["mode"], m["method"], res.summary)
+    return {"case_id": case["case_id"], **row, "imu_seed": m.get("imu_seed")}
+
+
+def case_seeds(base_seed: int, n: int) -> list[int]:
+    """IMU seeds of ``n`` failure cases: children of ``base_seed`` (``imu.seed``), so that
+    the cases see independent noise (before, every case replayed the same stream: with all
+    failures at 20 s, "24/24 with LN-200" was one draw)."""
+    return [int(np.random.default_rng(c).integers(0, 2**31 - 1))
+            for c in np.random.SeedSequence(int(base_seed)).spawn(n)]
+
+
+def compare_cases(which: str, methods, overrides=(), out_dir=None, plots: bool = False,
+                  n_engines: int = 8, base_seed: int = 0) -> list[dict]:
+    """The compare study's cases (see :func:`sim.study_runner.run_study`)."""
+    out = []
+    failures = cases(which, n_engines)
+    for (e, m), seed in zip(failures, case_seeds(base_seed, len(failures)), strict=True):
+        for meth in methods:
+            # Each failure case flies its own IMU noise (a child of the seed); the methods
+            # of one case share it, so that they are compared on the same draw.
+            case = dict(case_id=f"e{e}-{m}-{meth}",
+                        overrides=[*_method_overrides(e, m, meth), *overrides,
+                                   f"imu.seed={seed}"],
+                        meta=dict(engine=e, mode=m, method=meth, imu_seed=seed))
+            if plots and out_dir is not None and meth in ("none", "ours"):
+                case["history_path"] = str(Path(out_dir) / "histories" / f"e{e}-{m}-{meth}"
+                                           ".parquet")
+            out.append(case)
+    return out
 
 
 def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex",
                                             "pinv+casadi"), out_dir="out/compare",
-            plots: bool = True, overrides=()) -> pd.DataFrame:
-    """Run the comparison and write ``results.{csv,parquet,md}`` and Figure-6 plots."""
+            plots: bool = True, overrides=(), config=None, workers: int | None = 1,
+            dask_address: str | None = None, resume: bool = False,
+            retry_errors: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Run the comparison on the study runner and write ``results.{csv,parquet,md}`` and
+    Figure-6 plots (no adaptation vs ours, per failure).
+
+    The cases run on ``workers`` local processes or a Dask cluster, each finished case is
+    in ``rows.jsonl`` at once, and ``resume`` completes an interrupted comparison; the
+    table is the same however it was run.
+    """
+    from sim.study_runner import StudyError, refuse_owned_overrides, run_study
+
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise StudyError(f"--methods {','.join(bad)}: each must be one of "
+                         f"{', '.join(METHODS)}")
+    refuse_owned_overrides(overrides, OWNED_KEYS, "compare")
+    base = load_scenario(config, list(overrides))  # a bad --set fails now, not per case
+    out = Path(out_dir)
+    todo = compare_cases(which, methods, tuple(overrides), out, plots, base.vehicle.n_engines,
+                         base.imu.seed)
+    load_scenario(config, todo[0]["overrides"])
+    params = dict(failures=which, methods=list(methods), overrides=list(overrides))
+    df = run_study("compare", todo, out, params, config=config, workers=workers,
+                   dask_address=dask_address, resume=resume, retry_errors=retry_errors,
+                   case_fn=compare_case, progress=progress)
+    df = df.reindex(columns=COLUMNS)
+    df["error"] = df["error"].fillna("")
+    df["theta_hat"] = df["theta_hat"].fillna("")
+    df["landed"] = df["landed"].fillna(False).astype(bool)
+    from sim.outputs import atomic_write
+
+    atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
+    atomic_write(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
+    md = df.drop(columns=["error", "theta_hat"]).to_markdown(index=False, floatfmt=".3g")
+    atomic_write(out / "results.md", lambda p: p.write_text(md + "\n"))
+    if plots:
+        _plots(which, out, base.vehicle.n_engines)
+    return df
+
+
+def _plots(which: str, out: Path, n_engines: int) -> None:
+    import matplotlib.pyplot as plt
+
     from sim.plots import plot_trajectory
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    todo = [(e, m, meth) for e, m in cases(which) for meth in methods]
-    hist = {}
-    for e, m, meth in tqdm(todo, desc="compare", unit="run"):
-        try:
-            row, h = fly(e, m, meth, base_overrides=tuple(overrides))
-            hist[(e, m, meth)] = h
-        except Exception as exc:  # a crashed case is recorded, the others go on
-            row = dict(engine=e, mode=m, method=meth, landed=False,
-                       error=f"{type(exc).__name__}: {exc}")
-        rows.append(row)
-    df = pd.DataFrame(rows, columns=COLUMNS)
-    df.to_csv(out / "results.csv", index=False)
-    df.to_parquet(out / "results.parquet", index=False)
-    (out / "results.md").write_text(df.drop(columns=["error", "theta_hat"]).to_markdown(
-        index=False, floatfmt=".3g") + "\n")
-    if plots:
-        import matplotlib.pyplot as plt
+    for e, m in cases(which, n_engines):
+        pair = [out / "histories" / f"e{e}-{m}-{meth}.parquet" for meth in ("none", "ours")]
+        if not all(p.exists() for p in pair):
+            continue
+        fig, axes = plt.subplots(3, 4, figsize=(16, 9), sharex=True)
+        for col, p in enumerate(pair):
+            plot_trajectory(history_arrays(pd.read_parquet(p)),
+                            axes=axes[:, 2 * col: 2 * col + 2],
+                            label=f"engine {e} {m}: no adaptation (left) vs ours (right)")
+        fig.savefig(out / f"engine{e}_{m}.png", dpi=90)
+        plt.close(fig)
 
-        for e, m in cases(which):
-            pair = [k for k in ((e, m, "none"), (e, m, "ours")) if k in hist]
-            if len(pair) < 2:
-                continue
-            fig, axes = plt.subplots(3, 4, figsize=(16, 9), sharex=True)
-            for col, key in enumerate(pair):
-                plot_trajectory(hist[key], axes=axes[:, 2 * col: 2 * col + 2],
-                                label=f"engine {e} {m}: no adaptation (left) vs ours (right)")
-            fig.savefig(out / f"engine{e}_{m}.png", dpi=90)
-            plt.close(fig)
-    return df
+
+def history_arrays(frame: pd.DataFrame) -> dict:
+    """A history table (``history.parquet``) back into the run's dict of arrays: the
+    per-engine columns ``name_1..name_n`` become one (steps, n) array."""
+    out: dict = {}
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for col in frame.columns:
+        stem, _, idx = col.rpartition("_")
+        if idx.isdigit() and stem:
+            groups.setdefault(stem, []).append((int(idx), col))
+        else:
+            out[col] = frame[col].to_numpy()
+    for stem, cols in groups.items():
+        out[stem] = np.column_stack([frame[c].to_numpy() for _, c in sorted(cols)])
+    return out

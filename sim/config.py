@@ -8,7 +8,6 @@ vehicle and trajectory of ``configs/nominal.toml`` (a test keeps the two identic
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import tomllib
@@ -47,8 +46,8 @@ class PlanetConfig:
 class InitialConfig:
     """Initial state, planet-relative, thrust axis against the velocity."""
 
-    altitude_m: float = param(3559.0, lo=0.0, unit="m", doc="above the reference sphere")
-    speed_mps: float = param(471.0, lo=0.0, lo_open=True, unit="m/s")
+    altitude_m: float = param(3559.0, lo=0.0, hi=2e5, unit="m", doc="above the reference sphere")
+    speed_mps: float = param(471.0, lo=0.0, lo_open=True, hi=1e4, unit="m/s")
     flight_path_angle_deg: float = param(-19.9, lo=-90.0, hi=0.0, unit="deg")
     latitude_deg: float = param(0.0, lo=-90.0, hi=90.0, unit="deg")
     longitude_deg: float = param(0.0, lo=-180.0, hi=360.0, unit="deg")
@@ -91,6 +90,21 @@ class FailureConfig:
 
 
 @dataclass(frozen=True)
+class EngineDynamicsConfig:
+    """The real engines between command and thrust (truth): dead time, slew limit and a
+    first-order lag, in that order, for every engine, failed or not. All 0 is the paper."""
+
+    lag_s: float = param(0.0, lo=0.0, hi=2.0, unit="s", doc="first-order time constant")
+    delay_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
+                           doc="dead time, a multiple of 1 / sim.rate_hz")
+    rate_limit_per_s: float = param(0.0, lo=0.0, hi=1e3, unit="1/s",
+                                    doc="throttle slew limit; 0 = none")
+    lag_spread: float = param(0.0, lo=0.0, hi=0.5,
+                              doc="fractional per-engine dispersion of lag_s (1-sigma)")
+    seed: int = param(0, lo=0, doc="seed of the per-engine lag draw")
+
+
+@dataclass(frozen=True)
 class TouchdownConfig:
     """Landing envelope (defaults: InSight's, as quoted in the paper)."""
 
@@ -106,10 +120,15 @@ class SimConfig:
 
     rate_hz: float = param(100.0, lo=10.0, hi=10000.0, unit="Hz",
                            doc="RK4 step rate, also the IMU sample rate")
-    max_time_s: float = param(150.0, lo=0.0, lo_open=True, unit="s")
+    max_time_s: float = param(150.0, lo=0.0, lo_open=True, hi=1e5, unit="s")
     roll_rcs_gain_radps: float = param(1.0, lo=0.0, unit="1/s",
                                        doc="assumed RCS roll-rate damper (throttles have no "
                                            "roll authority)")
+
+
+# The joint vehicle-objective NLP took ~530 s for 10 starts at T = 4 s; longer ones are
+# refused rather than left to run for an unknown time at a failure.
+VEHICLE_OBJECTIVE_MAX_T_S = 4.0
 
 
 @dataclass(frozen=True)
@@ -125,6 +144,7 @@ class Scenario:
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     failure: FailureConfig = field(default_factory=FailureConfig)
+    engine_dynamics: EngineDynamicsConfig = field(default_factory=EngineDynamicsConfig)
     adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
     sim: SimConfig = field(default_factory=SimConfig)
@@ -145,12 +165,33 @@ class Scenario:
         if self.sim.rate_hz < 100.0:
             raise ConfigError(f"sim.rate_hz = {self.sim.rate_hz:g} is out of range: must be "
                               ">= 100 Hz (IMU rate)")
+        steps = self.engine_dynamics.delay_s * self.sim.rate_hz
+        if abs(steps - round(steps)) > 1e-6:
+            raise ConfigError(f"engine_dynamics.delay_s = {self.engine_dynamics.delay_s:g} "
+                              f"must be a multiple of 1 / sim.rate_hz = "
+                              f"{1.0 / self.sim.rate_hz:g} s")
+        self._check_maneuver()
 
-    def replace(self, **sections: Any) -> Scenario:
-        """A copy with whole sections replaced (validated again)."""
-        new = dataclasses.replace(self, **sections)
-        new.validate()
-        return new
+    def _check_maneuver(self) -> None:
+        """The maneuver must be designable for this vehicle, said at load time rather than
+        at the failure 20 s into the flight: each engine needs its own harmonic of 1/T in
+        [2/T, 12] Hz, so T >= (n + 1) / 12 s."""
+        from design.multisine import DesignError, assign_frequencies
+
+        ad, n = self.adaptation, self.vehicle.n_engines
+        if not ad.enabled:
+            return
+        try:
+            assign_frequencies(ad.maneuver_T_s, n)
+        except DesignError:
+            raise ConfigError(f"adaptation.maneuver_T_s = {ad.maneuver_T_s:g} is out of range: "
+                              f"must be >= {(n + 1) / 12.0:.3g} s for {n} engines (each needs "
+                              "its own harmonic of 1/T in [2/T, 12] Hz)") from None
+        if ad.objective == "vehicle" and ad.maneuver_T_s > VEHICLE_OBJECTIVE_MAX_T_S:
+            raise ConfigError(f"adaptation.maneuver_T_s = {ad.maneuver_T_s:g} is out of range "
+                              f"for objective = 'vehicle': must be <= "
+                              f"{VEHICLE_OBJECTIVE_MAX_T_S:g} s (the joint NLP takes minutes "
+                              "beyond)")
 
 
 def _parse_value(text: str) -> Any:

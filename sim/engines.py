@@ -1,4 +1,12 @@
-"""Engines as they really are: clipping to their throttle range, lag and failures."""
+"""Engines as they really are: clipping to their throttle range, dynamics and failures.
+
+Between the (clipped) command and the thrust each engine has, in this order, a dead time
+(whole physics steps), a slew-rate limit and a first-order lag. The lag is discretised
+exactly for a command held over the step (zero-order hold): the state at the end of the
+step is ``u + (x0 - u) e^{-dt/tau}`` and the thrust applied over the step is the step's
+exact mean ``u + (x0 - u) tau/dt (1 - e^{-dt/tau})``, so the impulse is exact whatever the
+step size.
+"""
 
 from __future__ import annotations
 
@@ -40,8 +48,8 @@ class Engines:
     Parameters
     ----------
     geom : EngineGeometry
-    lag_s : float
-        First-order throttle lag time constant (0 = none) [s].
+    lag_s : float or (n,)
+        First-order throttle lag time constant of every engine, or of each (0 = none) [s].
     g0_mps2 : float
     failure_engine : int
         0-based index of the failed engine, or -1 for none.
@@ -52,14 +60,25 @@ class Engines:
     failure_efficiency : float
     can_shut_down : bool
         Whether a stuck engine still shuts when the flight software closes it.
+    delay_steps : int
+        Dead time in physics steps.
+    rate_limit_per_s : float
+        Throttle slew limit [1/s] (0 = none).
     """
 
-    def __init__(self, geom: EngineGeometry, lag_s: float = 0.0, g0_mps2: float = 9.80665,
+    def __init__(self, geom: EngineGeometry, lag_s=0.0, g0_mps2: float = 9.80665,
                  failure_engine: int = -1, failure_mode: str = "loss",
                  failure_time_s: float = math.inf, failure_efficiency: float = 0.5,
-                 can_shut_down: bool = True):
+                 can_shut_down: bool = True, delay_steps: int = 0,
+                 rate_limit_per_s: float = 0.0):
         self.geom = geom
-        self.lag_s = lag_s
+        self.lags = np.broadcast_to(np.asarray(lag_s, float), (geom.n,)).copy()
+        self.lag_s = float(self.lags.max(initial=0.0))  # 0: no lag on any engine
+        self.delay_steps = int(delay_steps)
+        self.rate = float(rate_limit_per_s)
+        self._queue: list[np.ndarray] = []  # commands waiting out the dead time
+        self._slewed: np.ndarray | None = None
+        self._static = self.lag_s == 0.0 and self.delay_steps == 0 and self.rate == 0.0
         self.g0 = g0_mps2
         self.fail = failure_engine
         self.mode = failure_mode
@@ -77,17 +96,31 @@ class Engines:
         return self.fail >= 0 and time_s >= self.t_fail
 
     def step(self, command: np.ndarray, lit: np.ndarray, time_s: float,
-             dt_s: float) -> EngineOutput:
-        """Thrust over the step that starts at ``time_s``."""
+             dt_s: float, propellant_kg: float = math.inf) -> EngineOutput:
+        """Thrust over the step that starts at ``time_s``.
+
+        ``propellant_kg`` is what is left in the tanks: the engines (a stuck one too)
+        burn at most that over the step, so the mass never falls below the dry mass, and
+        with empty tanks they give no thrust.
+        """
+        out = self._step_full(command, lit, time_s, dt_s)
+        burn = out.mdot_kgps * dt_s
+        if burn <= propellant_kg:
+            return out
+        f = max(propellant_kg, 0.0) / burn  # the last drop: a fraction of the step's thrust
+        return EngineOutput(out.throttle * f, out.thrust_n * f, out.force_b * f,
+                            out.moment_b * f, out.mdot_kgps * f, out.clipped, out.clip_amount)
+
+    def _step_full(self, command, lit, time_s: float, dt_s: float) -> EngineOutput:
         failed = self.failed(time_s)
-        if self.lag_s == 0.0 and self._last is not None:
+        if self._static and self._last is not None:
             # Zero-order hold: the command is held over several physics steps, and without
             # a lag the output is the same until the command or the failure state changes.
             cmd0, lit0, failed0, out0 = self._last
             if failed == failed0 and np.array_equal(command, cmd0) and np.array_equal(lit, lit0):
                 return out0
         out = self._step(command, lit, failed, dt_s)
-        if self.lag_s == 0.0:
+        if self._static:
             self._last = (np.array(command, float), np.array(lit, bool), failed, out)
         return out
 
@@ -97,12 +130,7 @@ class Engines:
         target = np.where(lit, np.clip(command, lo, hi), 0.0)
         clipped = lit & ((command < lo - 1e-9) | (command > hi + 1e-9))
         amount = np.where(clipped, np.abs(command - target), 0.0)
-        if self.lag_s > 0.0 and self._started:
-            self.state = self.state + (target - self.state) * (1.0 - math.exp(-dt_s / self.lag_s))
-        else:
-            self.state = target.copy()
-        self._started = True
-        throttle = self.state.copy()
+        throttle = self._dynamics(target, dt_s)
         if failed:
             i = self.fail
             if self.mode == "loss":
@@ -115,3 +143,33 @@ class Engines:
         return EngineOutput(throttle, thrust, thrust @ self._force_per_n,
                             thrust @ self._moment_per_n, float(thrust @ self._flow_per_n),
                             clipped, amount)
+
+    def _dynamics(self, target: np.ndarray, dt_s: float) -> np.ndarray:
+        """Dead time, slew limit, lag; returns the throttle flown over this step (its exact
+        mean). The engines start settled on their first command."""
+        if self._static:
+            self.state = target.copy()
+            return self.state.copy()
+        if self.delay_steps:
+            self._queue.append(target.copy())
+            # Until the dead time has passed the engines hold their first command.
+            target = self._queue.pop(0) if len(self._queue) > self.delay_steps else \
+                self._queue[0]
+        if self.rate > 0.0:
+            if self._slewed is None:
+                self._slewed = target.copy()
+            step = self.rate * dt_s
+            self._slewed = self._slewed + np.clip(target - self._slewed, -step, step)
+            target = self._slewed
+        if not self._started:
+            self.state = target.copy()
+            self._started = True
+            return self.state.copy()
+        x0 = self.state
+        with np.errstate(divide="ignore", invalid="ignore"):
+            decay = np.where(self.lags > 0, np.exp(-dt_s / np.where(self.lags > 0, self.lags,
+                                                                    1.0)), 0.0)
+            # Mean of u + (x0 - u) e^{-t/tau} over the step; the no-lag engines give u.
+            mean_gain = np.where(self.lags > 0, self.lags / dt_s * (1.0 - decay), 0.0)
+        self.state = target + (x0 - target) * decay
+        return target + (x0 - target) * mean_gain

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -45,23 +47,73 @@ def _jsonable(v):
     return v
 
 
+class OutputError(ValueError):
+    """An output place that cannot be written (the message names it)."""
+
+
+RUN_OUTPUTS = ("summary.json", "history.parquet", "trajectory.png")
+
+
+def prepare_out_dir(out_dir: str | Path, outputs=RUN_OUTPUTS) -> Path:
+    """Check that ``out_dir`` can take a run's outputs *before* the run, and clear the
+    outputs of an earlier run there, so that a failed run never leaves a stale success.
+
+    Raises
+    ------
+    OutputError
+        If ``out_dir`` is a file, or cannot be created or written.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    for name in outputs:
+        p = out / name
+        if p.is_file():
+            p.unlink()
+    return out
+
+
+def atomic_write(path: Path, write) -> None:
+    """``write(tmp_path)`` then rename onto ``path``: a reader sees the old file or the
+    whole new one, never a torn one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_summary(summary: dict, path: Path) -> None:
-    """Write ``summary.json`` (NaN, for events that did not happen, becomes null)."""
-    path.write_text(json.dumps({k: _jsonable(v) for k, v in summary.items()}, indent=2) + "\n")
+    """Write ``summary.json`` atomically (NaN, for events that did not happen, becomes
+    null)."""
+    text = json.dumps({k: _jsonable(v) for k, v in summary.items()}, indent=2) + "\n"
+    atomic_write(Path(path), lambda p: p.write_text(text))
 
 
 def write_run(result, out_dir: str | Path, plots: bool = True) -> dict[str, Path]:
-    """Write summary, history and plots of a run; return the paths written."""
+    """Write history, plots and (last) the summary of a run, each atomically; return the
+    paths written. A summary on disk therefore means the whole run was written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"summary": out / "summary.json", "history": out / "history.parquet"}
-    write_summary(result.summary, paths["summary"])
-    history_frame(result.history).to_parquet(paths["history"], index=False)
+    frame = history_frame(result.history)
+    atomic_write(paths["history"], lambda p: frame.to_parquet(p, index=False))
     if plots:
         from sim.plots import plot_trajectory
 
         paths["trajectory_plot"] = out / "trajectory.png"
-        plot_trajectory(result.history, paths["trajectory_plot"])
+        atomic_write(paths["trajectory_plot"], lambda p: plot_trajectory(result.history, p))
+    write_summary(result.summary, paths["summary"])
     return paths
 
 

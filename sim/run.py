@@ -63,6 +63,15 @@ def initial_state(scn: Scenario) -> InitialState:
     return InitialState(r, v, q, np.zeros(3), normal)
 
 
+def engine_lags(ed, n: int) -> np.ndarray:
+    """Each engine's lag [s]: ``lag_s`` dispersed by ``lag_spread`` (1-sigma, fractional,
+    drawn from ``engine_dynamics.seed``; at least a tenth of ``lag_s``)."""
+    if ed.lag_spread == 0.0 or ed.lag_s == 0.0:
+        return np.full(n, ed.lag_s)
+    rng = np.random.default_rng(np.random.SeedSequence([ed.seed, 14]))
+    return ed.lag_s * np.maximum(0.1, 1.0 + ed.lag_spread * rng.standard_normal(n))
+
+
 def planet_model(scn: Scenario) -> PlanetModel:
     """The flight software's planet knowledge (here: equal to the truth)."""
     p = scn.planet
@@ -137,10 +146,13 @@ class Simulation:
         planet = planet_model(scn)
         omega_p = planet.omega_vec()
         fail = scn.failure
-        engines = Engines(geom, veh.engine_lag_s, scn.planet.g0_mps2,
+        ed = scn.engine_dynamics
+        engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2,
                           failure_engine=fail.engine - 1 if fail.engine else -1,
                           failure_mode=fail.mode, failure_time_s=fail.time_s,
-                          failure_efficiency=fail.efficiency, can_shut_down=fail.can_shut_down)
+                          failure_efficiency=fail.efficiency, can_shut_down=fail.can_shut_down,
+                          delay_steps=int(round(ed.delay_s * scn.sim.rate_hz)),
+                          rate_limit_per_s=ed.rate_limit_per_s)
         imu = Imu(imu_errors(scn.imu), seed=scn.imu.seed)
         params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
@@ -165,6 +177,8 @@ class Simulation:
         fallbacks = 0
         detected = False
         dry_kg = veh.mass_kg - veh.propellant_kg
+        exhausted_s = None
+        end_reason = "max_time"
         for k in range(n_steps):
             t = k * dt
             if k % ratio == 0:
@@ -175,9 +189,9 @@ class Simulation:
                 fallbacks += out.allocation.fallback
                 if gate is None and out.guidance.phase == VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
-            eng = engines.step(out.throttle, out.lit, t, dt)
-            if s[13] <= dry_kg:  # out of propellant
-                eng = engines.step(np.zeros(geom.n), np.zeros(geom.n, bool), t, dt)
+            eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
+            if exhausted_s is None and s[13] - dry_kg <= 1e-6:
+                exhausted_s = t
             if k % ratio == 0:
                 clip_count += int(eng.clipped.sum())
                 lit_count += int(out.lit.sum())
@@ -185,6 +199,11 @@ class Simulation:
                 log.add(t, s, out, eng, omega_p, planet.site_radius_m,
                         fsw.controller.last_error)
             s_new = rk4_step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, params)
+            if not np.isfinite(s_new).all():
+                # h <= 0 is false for NaN: without this the run went on to max_time_s
+                # and wrote a summary that looked valid.
+                end_reason = "non_finite_state"
+                break
             dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
             fsw.on_imu(dv, dth, dt)
             h_new = norm(s_new[0:3]) - planet.site_radius_m
@@ -195,11 +214,17 @@ class Simulation:
                 touchdown = dict(time_s=t + f * dt, **conditions(s_td, omega_p,
                                                                  planet.site_radius_m))
                 s = s_new
+                end_reason = "touchdown"
                 break
             s = s_new
         history = log.arrays()
         summary = _summary(scn, gate, touchdown, s, history, clip_count, lit_count, clip_max,
                            fallbacks, t + dt)
+        summary["end_reason"] = end_reason
+        summary["end_time_s"] = float(t + dt)
+        summary["propellant_exhausted"] = exhausted_s is not None
+        summary["propellant_exhausted_time_s"] = (float(exhausted_s) if exhausted_s is not None
+                                                  else float("nan"))
         summary.update(_identification(scn, fsw, geom))
         return RunResult(summary, history)
 

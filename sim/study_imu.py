@@ -17,7 +17,11 @@ import numpy as np
 import pandas as pd
 
 from sim.config import DATASHEET_UNITS, imu_presets, load_scenario
-from sim.study_runner import StudyError, run_study
+from sim.study_runner import StudyError, refuse_owned_overrides, run_study
+
+# Keys every case sets itself (a --set of them would relabel the cases).
+OWNED_KEYS = ("imu.", "failure.engine", "failure.mode", "adaptation.maneuver_T_s",
+              "adaptation.maneuver_amp", "adaptation.method", "allocation.backend")
 
 # Table columns: datasheet-unit names of the dispersed errors, in the paper's order.
 ERROR_COLUMNS = [ds for ds, _ in DATASHEET_UNITS.values()]
@@ -148,6 +152,7 @@ def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s:
 
     if n_cases < 1:
         raise StudyError(f"--cases = {n_cases}: must be >= 1")
+    refuse_owned_overrides(overrides, OWNED_KEYS, "imu")
     presets = list(presets)
     cases = imu_cases(n_cases, seed, presets, T_s, amp, engine, mode, method, backend,
                       list(overrides))

@@ -18,7 +18,11 @@ import numpy as np
 import pandas as pd
 
 from sim.config import load_scenario
-from sim.study_runner import StudyError, map_parallel, run_study
+from sim.study_runner import StudyError, map_parallel, refuse_owned_overrides, run_study
+
+OWNED_KEYS = ("failure.engine", "failure.mode", "adaptation.enabled", "adaptation.method",
+              "adaptation.maneuver_amp", "adaptation.maneuver_T_s", "adaptation.seed",
+              "adaptation.starts", "allocation.backend")
 
 BACKEND_OF_METHOD = {"casadi": "osqp", "simplex": "pinv"}  # ours / the paper's
 
@@ -34,6 +38,27 @@ def _design_path(out: Path, key: tuple) -> Path:
     return out / "designs" / f"{method}_{objective}_T{T:g}_amp{amp:g}_n{n}_s{starts}_v{seed}.json"
 
 
+def _load_design(path: Path, key: tuple, from_json):
+    """A kept design, refused unless its contents are the design of ``key``: its fields
+    match the key, and its signals are what its tones give (an edited file would
+    otherwise be flown under its old label)."""
+    from design.multisine import DesignError, check_design
+
+    T, amp, n, method, objective, _starts, seed = key
+    try:
+        d = from_json(json.loads(path.read_text()))
+        check_design(d)
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, DesignError) as exc:
+        raise StudyError(f"{path}: not a valid design file ({type(exc).__name__}: {exc}); "
+                         "delete it to have it designed again") from None
+    got = (d.T_s, d.amp, len(d.inputs), d.method, d.objective, d.seed)
+    if got != (T, amp, n, method, objective, seed):
+        raise StudyError(f"{path}: holds the design of T={d.T_s:g} s, amp={d.amp:g}, "
+                         f"{len(d.inputs)} inputs, {d.method}/{d.objective}, seed {d.seed}, "
+                         "not the one its name says; delete it to have it designed again")
+    return d
+
+
 def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None,
                 progress: bool = True) -> dict:
     """The maneuver of every key, read from ``designs/`` or designed (in parallel) and kept."""
@@ -43,7 +68,7 @@ def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None,
     for k in keys:
         p = _design_path(out, k)
         if p.exists():
-            found[k] = from_json(json.loads(p.read_text()))
+            found[k] = _load_design(p, k, from_json)
         else:
             missing.append(k)
     if missing:
@@ -233,6 +258,7 @@ def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 
     bad = [m for m in methods if m not in BACKEND_OF_METHOD]
     if bad:
         raise StudyError(f"--method {','.join(bad)}: must be casadi or simplex")
+    refuse_owned_overrides(overrides, OWNED_KEYS, "maneuver")
     if versions < 1:
         raise StudyError(f"--versions = {versions}: must be >= 1")
     base = load_scenario(config, list(overrides))

@@ -78,19 +78,82 @@ def _clean(v):
     return v
 
 
+def repair_rows(out_dir: str | Path) -> int:
+    """Cut a torn last line (a kill mid-write) off ``rows.jsonl``; returns bytes cut.
+
+    Every row is written with one ``write`` of a whole line, so only the last line can be
+    incomplete, and it has no newline. Left in place, the next row would be appended to
+    it and both lost.
+    """
+    path = Path(out_dir) / ROWS_FILE
+    if not path.exists():
+        return 0
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return 0
+    keep = data.rfind(b"\n") + 1
+    with open(path, "r+b") as f:
+        f.truncate(keep)
+    return len(data) - keep
+
+
 def read_rows(out_dir: str | Path) -> dict[str, dict]:
-    """Rows recorded so far, by case id (a torn last line from a kill is ignored)."""
+    """Rows recorded so far, by case id (a torn last line from a kill is ignored).
+
+    Raises
+    ------
+    StudyError
+        If a complete line is not a JSON row with a ``case_id``.
+    """
     path = Path(out_dir) / ROWS_FILE
     rows: dict[str, dict] = {}
     if not path.exists():
         return rows
-    for line in path.read_text().splitlines():
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StudyError(f"{path}: cannot be read ({exc})") from None
+    lines = text.split("\n")
+    torn = lines.pop()  # "" after a final newline, else a line cut by a kill
+    for i, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
-            continue
+            row = None
+        if not isinstance(row, dict) or not isinstance(row.get("case_id"), str):
+            raise StudyError(f"{path} line {i} is not a study row (JSON with a case_id); "
+                             "remove that line to resume, or choose another --out")
         rows[row["case_id"]] = row  # a re-run (retry) supersedes the earlier row
+    del torn
     return rows
+
+
+def append_row(path: Path, row: dict) -> None:
+    """Append one row as one ``write`` of a whole line (O_APPEND), then fsync-free flush:
+    a kill leaves the file either without the line or with all of it."""
+    line = (json.dumps({k: _clean(v) for k, v in row.items()}) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+    finally:
+        os.close(fd)
+
+
+def refuse_owned_overrides(overrides, owned: tuple[str, ...], study: str) -> None:
+    """A ``--set`` of a key the study itself sets per case would relabel every case
+    (``--set failure.engine=0`` in compare); refuse it.
+
+    ``owned`` holds dotted keys (``failure.engine``) or section prefixes (``imu.``).
+    """
+    for item in overrides or ():
+        key = item.partition("=")[0].strip()
+        for o in owned:
+            if key == o or (o.endswith(".") and key.startswith(o)):
+                raise StudyError(f"--set {key}: the {study} study sets this itself in every "
+                                 f"case; it cannot be overridden (keys it owns: "
+                                 f"{', '.join(owned)})")
 
 
 def _error_row(case: dict, message: str) -> dict:
@@ -106,9 +169,40 @@ def _safe(case_fn: Callable, case: dict, config) -> dict:
         return _error_row(case, f"{type(exc).__name__}: {exc}")
 
 
+def _exit_with_parent(parent_pid: int) -> None:
+    """Worker initializer: end this worker when the study process is gone.
+
+    A study killed with SIGKILL cannot shut its pool down; its spawned workers then wait
+    on their call queue for ever. A daemon thread polls the parent and exits.
+    """
+    import signal
+    import threading
+    import time
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(3)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def _pool(workers: int) -> ProcessPoolExecutor:
     # spawn: workers start clean (no forked solver or plotting state), as on any OS.
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+
+def _shutdown(ex: ProcessPoolExecutor) -> None:
+    """Stop a pool now: cancel what has not started, end the workers."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    ex.shutdown(wait=False, cancel_futures=True)
 
 
 def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict]:
@@ -120,7 +214,8 @@ def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict
     suspects: list[dict] = []
     while pending:
         # At most `workers` cases in flight: when a worker dies, only those are suspects.
-        with _pool(workers) as ex:
+        ex = _pool(workers)
+        try:
             running = {}
             broken = False
             while (pending or running) and not broken:
@@ -136,6 +231,10 @@ def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict
                         suspects.append(case)
                         broken = True
             suspects.extend(running.values())
+        except BaseException:  # Ctrl-C, or the consumer stopped: end the workers now
+            _shutdown(ex)
+            raise
+        ex.shutdown(wait=True)
         # Re-run each suspect alone, so that one bad case cannot take others down.
         for case in suspects:
             with _pool(1) as solo:
@@ -146,10 +245,26 @@ def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict
         suspects = []
 
 
-def _run_dask(todo: list[dict], address: str, config, case_fn) -> Iterator[dict]:
-    from dask.distributed import Client, as_completed
+DASK_CONNECT_TIMEOUT_S = 10.0
 
-    with Client(address) as client:
+
+def connect_dask(address: str):
+    """A Dask client for ``address``, or a one-line :class:`StudyError` within
+    ``DASK_CONNECT_TIMEOUT_S`` when nothing answers there."""
+    from dask.distributed import Client
+
+    try:
+        return Client(address, timeout=f"{DASK_CONNECT_TIMEOUT_S:g}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise StudyError(f"--dask {address}: no Dask scheduler answered within "
+                         f"{DASK_CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}); start one "
+                         "(dask scheduler) or drop --dask to run locally") from None
+
+
+def _run_dask(todo: list[dict], address: str, config, case_fn) -> Iterator[dict]:
+    from dask.distributed import as_completed
+
+    with connect_dask(address) as client:
         futures = {client.submit(_safe, case_fn, c, config, pure=False): c for c in todo}
         for fut in as_completed(futures):
             try:
@@ -176,14 +291,18 @@ def map_parallel(fn: Callable, items: list, workers: int | None = None,
         return out
 
     if dask_address:
-        from dask.distributed import Client
-
-        with Client(dask_address) as client:
+        with connect_dask(dask_address) as client:
             return collect(f.result() for f in client.map(fn, items, pure=False))
     if workers == 1 or len(items) <= 1:
         return collect(fn(x) for x in items)
-    with _pool(min(workers, len(items))) as ex:
-        return collect(ex.map(fn, items))
+    ex = _pool(min(workers, len(items)))
+    try:
+        out = collect(ex.map(fn, items))
+    except BaseException:
+        _shutdown(ex)
+        raise
+    ex.shutdown(wait=True)
+    return out
 
 
 def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *,
@@ -220,19 +339,34 @@ def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *
     if len(set(ids)) != len(ids):
         raise StudyError("case ids must be unique")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out}: is a file, not a directory")
+    if dask_address:
+        connect_dask(dask_address).close()  # fail now, before any folder is made
     manifest = {"study": name, "params": params, "config": config, "n_cases": len(cases)}
     man_path = out / MANIFEST_FILE
     done = read_rows(out)
     if done and not resume:
         raise StudyError(f"{out} already holds {len(done)} rows of a study: pass --resume to "
                          "complete it, or choose another --out")
+    if resume and done and not man_path.exists():
+        raise StudyError(f"--resume: {out} has rows but no {MANIFEST_FILE}, so its "
+                         "parameters cannot be checked; choose another --out")
     if resume and man_path.exists():
-        old = json.loads(man_path.read_text())
+        try:
+            old = json.loads(man_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise StudyError(f"--resume: {man_path} is not a study manifest ({exc}); "
+                             "choose another --out") from None
         if old != json.loads(json.dumps(manifest)):
+            got = old.get("params") if isinstance(old, dict) else old
             raise StudyError(f"--resume: {man_path} was written by a study with other "
-                             f"parameters ({old.get('params')}); use the same ones or "
-                             "another --out")
+                             f"parameters ({got}); use the same ones or another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"--out {out}: cannot be created ({exc.strerror or exc})") from None
+    repair_rows(out)
     man_path.write_text(json.dumps(manifest, indent=2) + "\n")
     if retry_errors:
         done = {k: r for k, r in done.items() if not r.get("error")}
@@ -244,17 +378,33 @@ def run_study(name: str, cases: list[dict], out_dir: str | Path, params: dict, *
         rows = _run_local(todo, workers, config, case_fn)
     wanted = set(ids)
     failed = sum(bool(r.get("error")) for k, r in done.items() if k in wanted)
-    with open(out / ROWS_FILE, "a") as f, tqdm(
-            total=len(cases), initial=len(cases) - len(todo), desc=f"study {name}",
-            unit="case", disable=not progress) as bar:
-        bar.set_postfix(failed=failed)
-        for row in rows:
-            f.write(json.dumps({k: _clean(v) for k, v in row.items()}) + "\n")
-            f.flush()
-            failed += bool(row.get("error"))
+    rows_path = out / ROWS_FILE
+    try:
+        with tqdm(total=len(cases), initial=len(cases) - len(todo), desc=f"study {name}",
+                  unit="case", disable=not progress) as bar:
             bar.set_postfix(failed=failed)
-            bar.update()
+            for row in rows:
+                append_row(rows_path, row)
+                failed += bool(row.get("error"))
+                bar.set_postfix(failed=failed)
+                bar.update()
+    except KeyboardInterrupt:
+        close = getattr(rows, "close", None)
+        if close is not None:
+            close()  # ends the workers
+        raise StudyInterrupted(
+            f"interrupted: the finished cases are in {rows_path}; run the same command "
+            "with --resume to complete the study") from None
+    recorded = read_rows(out)
+    missing = [i for i in ids if i not in recorded]
+    if missing:
+        raise StudyError(f"{len(missing)} of {len(ids)} cases have no row in {rows_path} "
+                         f"(first: {missing[0]}); run again with --resume")
     return results_frame(out, ids)
+
+
+class StudyInterrupted(StudyError):
+    """A study stopped by Ctrl-C; its message says where the partial results are."""
 
 
 def results_frame(out_dir: str | Path, case_ids: list[str]) -> pd.DataFrame:

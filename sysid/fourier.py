@@ -47,6 +47,10 @@ class RecursiveFourier:
     def __init__(self, freqs_hz, dt_s: float, shape=(), forgetting: float = 1.0):
         if not 0.0 < forgetting <= 1.0:
             raise ValueError(f"forgetting = {forgetting}: must be in (0, 1]")
+        if not (np.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"dt_s = {dt_s!r}: must be a finite sample interval > 0 s")
+        if not np.isfinite(np.asarray(freqs_hz, float)).all():
+            raise ValueError("freqs_hz: must be finite")
         self.freqs_hz = np.asarray(freqs_hz, float)
         self.omega = 2.0 * np.pi * self.freqs_hz
         self.dt = float(dt_s)

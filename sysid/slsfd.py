@@ -8,6 +8,19 @@ measurement ``z``, or the stacked form (n_outputs, n_params) and (n_outputs,) of
 frequency-domain fit cannot see constant biases; they are found afterwards by a second,
 time-domain least squares on the residual (a constant regressor per output: the mean), as
 the paper does.
+
+A constant bias drops out of the transform only over whole periods with every sample
+accepted. So the transforms are taken of the data *differenced against the first accepted
+sample* (as SIDPAC's ``rtpid``): ``z_i - z_0 = (x_i - x_0) theta`` holds whatever the bias,
+so a refused sample or a window that is not whole periods no longer lets the bias leak into
+the parameters (over whole periods the difference changes nothing: a constant has no
+harmonic content).
+
+Covariance: ``covariance="paper"`` is Eq. 7 with the pooled residual variance, right for
+white residuals. ``"sandwich"`` (the default) lets the residual variance differ by harmonic
+and output, as coloured (e.g. AR(1)) residuals have it: ``(A^T A)^-1 A^T Omega A (A^T A)^-1``
+with ``Omega`` the residual power of each (harmonic, output), from its real and imaginary
+parts, leverage-corrected (HC2).
 """
 
 from __future__ import annotations
@@ -43,6 +56,7 @@ class SlsfdResult:
     residual_variance : float sigma^2
     n_samples : int accepted samples
     n_rejected : int samples refused as non-finite
+    covariance : str ``"paper"`` (Eq. 7) or ``"sandwich"``, the form of ``cov``
     """
 
     theta: np.ndarray
@@ -54,6 +68,7 @@ class SlsfdResult:
     residual_variance: float
     n_samples: int
     n_rejected: int
+    covariance: str = "paper"
 
     @property
     def theta_all(self) -> np.ndarray:
@@ -67,6 +82,9 @@ def fit_error(theta_hat, theta_true) -> float:
     if a.shape != b.shape:
         raise ValueError(f"theta_hat has shape {a.shape}, theta_true {b.shape}")
     return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+COVARIANCES = ("sandwich", "paper")
 
 
 class SLSFD:
@@ -84,18 +102,36 @@ class SLSFD:
     max_condition : float
         Above this condition number of the stacked regressors ``solve`` reports no
         estimate instead of a wild one.
+    covariance : {"sandwich", "paper"}
+        Form of the parameter covariance (see the module docstring).
     """
 
     def __init__(self, freqs_hz, dt: float, forgetting: float = 1.0,
-                 max_condition: float = 1e6):
-        self.freqs_hz = np.asarray(freqs_hz, float)
+                 max_condition: float = 1e6, covariance: str = "sandwich"):
+        if covariance not in COVARIANCES:
+            raise ValueError(f"covariance = {covariance!r}: must be one of "
+                             f"{', '.join(COVARIANCES)}")
+        self.covariance = covariance
+        self.freqs_hz = np.atleast_1d(np.asarray(freqs_hz, float))
         self.dt = float(dt)
+        if not (np.isfinite(self.dt) and self.dt > 0.0):
+            raise ValueError(f"dt = {dt!r}: must be a finite sample interval > 0 s")
+        if self.freqs_hz.ndim != 1 or self.freqs_hz.size == 0 or not (
+                np.isfinite(self.freqs_hz).all() and (self.freqs_hz > 0).all()):
+            raise ValueError(f"freqs_hz = {self.freqs_hz.tolist()}: must be one or more "
+                             "finite frequencies > 0 Hz")
+        if (self.freqs_hz >= 0.5 / self.dt).any():
+            raise ValueError(f"freqs_hz: max {self.freqs_hz.max():g} Hz must be below the "
+                             f"Nyquist frequency 1 / (2 dt) = {0.5 / self.dt:g} Hz")
+        if not (np.isfinite(max_condition) and max_condition > 1.0):
+            raise ValueError(f"max_condition = {max_condition!r}: must be finite and > 1")
         self.forgetting = forgetting
         self.max_condition = max_condition
         self._x: RecursiveFourier | None = None
         self._z: RecursiveFourier | None = None
         self.n_rejected = 0
         self.n_samples = 0
+        self._pending = 0  # refused samples before the first complete one
 
     def _start(self, n_out: int, n_par: int) -> None:
         self._x = RecursiveFourier(self.freqs_hz, self.dt, (n_out, n_par), self.forgetting)
@@ -105,6 +141,18 @@ class SLSFD:
         self._sum_zz = np.zeros(n_out)
         self._sum_xz = np.zeros((n_out, n_par))
         self._sum_xx = np.zeros((n_out, n_par, n_par))
+        self._x0: np.ndarray | None = None  # first accepted sample (differencing)
+        self._z0: np.ndarray | None = None
+        # Lag-1 sums over pairs of adjacent accepted samples, for the residual's
+        # autocorrelation (the bias standard error under coloured residuals).
+        self._prev: tuple | None = None
+        self._pairs = 0
+        self._p_zz = np.zeros(n_out)
+        self._p_z, self._p_z1 = np.zeros(n_out), np.zeros(n_out)
+        self._p_x, self._p_x1 = np.zeros((n_out, n_par)), np.zeros((n_out, n_par))
+        self._p_xz1 = np.zeros((n_out, n_par))  # x_i z_{i-1}
+        self._p_zx1 = np.zeros((n_out, n_par))  # z_i x_{i-1}
+        self._p_xx1 = np.zeros((n_out, n_par, n_par))  # x_i x_{i-1}^T
 
     def update(self, x, z) -> bool:
         """Add one sample; returns False (and counts a warning) if it was refused.
@@ -115,11 +163,18 @@ class SLSFD:
         x = None if x is None else np.atleast_2d(np.asarray(x, float))
         z = None if z is None else np.atleast_1d(np.asarray(z, float))
         if self._x is None:
-            if x is None or z is None:
-                raise ValueError("the first sample must be complete (it fixes the shapes)")
+            if x is None or z is None or not (np.isfinite(x).all() and np.isfinite(z).all()):
+                # Before the first complete sample the shapes are unknown: count the
+                # refused sample and advance the time index once the transforms exist.
+                self._pending += 1
+                self.n_rejected += 1
+                return False
             if x.shape[0] != z.shape[0]:
                 raise ValueError(f"x has {x.shape[0]} output rows but z has {z.shape[0]}")
             self._start(*x.shape)
+            for _ in range(self._pending):
+                self._x.advance()
+                self._z.advance()
         if (x is None or z is None or x.shape != self._x.shape or z.shape != self._z.shape
                 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(z)))):
             self.n_rejected += 1
@@ -128,14 +183,29 @@ class SLSFD:
                               "n_rejected)", RuntimeWarning, stacklevel=2)
             self._x.advance()
             self._z.advance()
+            self._prev = None
             return False
-        self._x.update(x)
-        self._z.update(z)
+        if self._x0 is None:
+            self._x0, self._z0 = x.copy(), z.copy()
+        self._x.update(x - self._x0)
+        self._z.update(z - self._z0)
         self._sum_x += x
         self._sum_z += z
         self._sum_zz += z * z
         self._sum_xz += x * z[:, None]
         self._sum_xx += x[:, :, None] * x[:, None, :]
+        if self._prev is not None:
+            x1, z1 = self._prev
+            self._pairs += 1
+            self._p_zz += z * z1
+            self._p_z += z
+            self._p_z1 += z1
+            self._p_x += x
+            self._p_x1 += x1
+            self._p_xz1 += x * z1[:, None]
+            self._p_zx1 += x1 * z[:, None]
+            self._p_xx1 += x[:, :, None] * x1[:, None, :]
+        self._prev = (x, z)
         self.n_samples += 1
         return True
 
@@ -177,13 +247,57 @@ class SLSFD:
         resid = y - a @ theta
         sigma2 = float(resid @ resid) / (m - p)
         v_s = vt.T / s
-        cov = sigma2 * (v_s @ v_s.T)
+        if self.covariance == "paper":
+            cov = sigma2 * (v_s @ v_s.T)
+        else:
+            cov = _sandwich(u, v_s, resid)
         # Second stage (time domain): b = mean(z - x theta) per output.
         n = self.n_samples
         bias = (self._sum_z - self._sum_x @ theta) / n
         # Time-domain residual variance of each output, from the running sums.
         sse = (self._sum_zz - 2.0 * self._sum_xz @ theta
                + np.einsum("i,oij,j->o", theta, self._sum_xx, theta) - n * bias**2)
-        bias_se = np.sqrt(np.maximum(sse, 0.0) / max(n - 1, 1) / n)
+        if self.covariance == "paper":
+            bias_se = np.sqrt(np.maximum(sse, 0.0) / max(n - 1, 1) / n)
+        else:
+            bias_se = self._bias_std_err(theta, bias, sse, cov)
         return SlsfdResult(theta, cov, np.sqrt(np.diag(cov)), bias, bias_se, cond, sigma2,
-                           n, self.n_rejected)
+                           n, self.n_rejected, self.covariance)
+
+    def _bias_std_err(self, theta, bias, sse, cov) -> np.ndarray:
+        """Standard error of ``b = mean(z) - mean(x) theta``: the residual mean's, with an
+        AR(1) long-run factor ``(1 + phi) / (1 - phi)`` from the residual's lag-1
+        autocorrelation, plus what the error of theta carries in (``mean(x)`` is large: the
+        throttles sit near 0.6, so this term dominates)."""
+        n = self.n_samples
+        c0 = np.maximum(sse, 0.0) / n
+        phi = np.zeros_like(c0)
+        if self._pairs > 2:
+            c1 = _lag1(self, theta, bias) / self._pairs
+            phi = np.clip(np.divide(c1, c0, out=np.zeros_like(c0), where=c0 > 0), -0.95, 0.95)
+        mean_var = c0 * n / max(n - 1, 1) / n * (1.0 + phi) / (1.0 - phi)
+        xbar = self._sum_x / n
+        carried = np.einsum("oi,ij,oj->o", xbar, cov, xbar)
+        return np.sqrt(mean_var + carried)
+
+
+def _lag1(est: SLSFD, theta, bias) -> np.ndarray:
+    """Sum over adjacent pairs of r_i r_{i-1} per output, r = z - x theta - b."""
+    b = bias
+    return (est._p_zz - est._p_xz1 @ theta - est._p_zx1 @ theta
+            + np.einsum("i,oij,j->o", theta, est._p_xx1, theta)
+            - b * (est._p_z - est._p_x @ theta) - b * (est._p_z1 - est._p_x1 @ theta)
+            + est._pairs * b * b)
+
+
+def _sandwich(u, v_s, resid) -> np.ndarray:
+    """Heteroscedasticity-consistent covariance with one residual power per (harmonic,
+    output): the stacked rows are the real parts of every (harmonic, output), then the
+    imaginary parts in the same order."""
+    half = resid.size // 2
+    lev = np.sum(u * u, axis=1)  # leverage h_ii of each row
+    r2 = resid**2 / np.maximum(1.0 - lev, 1e-3)  # HC2
+    pooled = 0.5 * (r2[:half] + r2[half:])  # Re and Im of the same (harmonic, output)
+    omega = np.concatenate([pooled, pooled])
+    bread = v_s @ u.T  # (A^T A)^-1 A^T = V S^-1 U^T
+    return (bread * omega) @ bread.T

@@ -11,17 +11,31 @@ updates it. The front end here does what is common to all backends: it fixes loc
 (``upper <= 0``) at zero and takes them out of the problem, rejects non-finite input, checks
 the answer, and falls back safely (previous solution, else the clipped pseudo-inverse) when
 a backend fails, saying which.
+
+No backend's word is taken for "solved": every bounded answer is checked against the QP's
+optimality (KKT) conditions in the front end and, where it misses them, polished by an exact
+active-set step on the free engines; an answer that still misses them is a fallback, never
+"solved".
+
+What is a safe fallback? In the control loop the stateful :class:`Allocator` holds its
+previous solution (clipped to today's bounds) when the input is not finite or a backend
+fails: the vehicle keeps the attitude and thrust it had a step ago, which the closed-loop
+test holds to a landing. A one-shot :func:`allocate` has no previous solution; on invalid
+input it returns the preferred (mid-range) throttles with status ``"invalid_input"``,
+which is not an answer to fly, only a finite placeholder.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = ["AllocationProblem", "AllocationResult", "Allocator", "allocate", "register",
-           "available_backends", "UnknownBackendError", "attainable_error"]
+           "available_backends", "UnknownBackendError", "kkt_residual", "polish",
+           "PINV_MIN_SINGULAR"]
 
 
 @dataclass(frozen=True)
@@ -140,27 +154,93 @@ def _backend_class(name: str) -> type:
     return _REGISTRY[name]
 
 
-def attainable_error(problem: AllocationProblem, throttle: np.ndarray) -> np.ndarray:
-    """Scaled, weighted residual ``W S^-1 (Q t + b - c)`` of a throttle vector."""
-    res = problem.effectiveness @ throttle + problem.bias - problem.command
-    return problem.weights * res / problem.scales
-
-
 def scaled_rows(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
     """``(A, y)`` with ``A = W S^-1 Q`` and ``y = W S^-1 (c - b)``: the residual is A t - y."""
     w = problem.weights / problem.scales
     return problem.effectiveness * w[:, None], (problem.command - problem.bias) * w
 
 
-def pinv_solution(problem: AllocationProblem) -> np.ndarray:
-    """The paper's Eq. 11, ``t = Q^T (Q Q^T)^-1 (c - b)``, by a truncated SVD.
+# Smallest singular value of the scaled Q that the pseudo-inverse inverts. Scaled, one
+# engine's column has norm ~1-3, and every healthy lit set of the reference vehicle has a
+# smallest singular value >= 0.26; a relative cutoff alone let an engine at efficiency
+# 1e-5 (three lit) through with a gain of ~9000 throttle per unit command (PX4's allocator
+# after two motor losses). With this floor no gain exceeds 1 / 0.02 = 50.
+PINV_MIN_SINGULAR = 0.02
 
-    The truncation (relative 1e-6) keeps a near-singular Q, as with too few engines, from
-    producing runaway throttles.
+
+def guarded_pinv(q_scaled: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse of the scaled effectiveness with singular values below
+    ``max(1e-6 s_max, PINV_MIN_SINGULAR)`` truncated (relative and absolute guard)."""
+    u, s, vt = np.linalg.svd(q_scaled, full_matrices=False)
+    keep = s > max(1e-6 * (s[0] if s.size else 0.0), PINV_MIN_SINGULAR)
+    return (vt[keep].T / s[keep]) @ u[:, keep].T
+
+
+def pinv_solution(problem: AllocationProblem) -> np.ndarray:
+    """The paper's Eq. 11, ``t = Q^T (Q Q^T)^-1 (c - b)``, by a guarded truncated SVD.
+
+    The truncation (:func:`guarded_pinv`) keeps a near-singular Q, as with too few or too
+    weak engines, from producing runaway throttles.
     """
     q = problem.effectiveness / problem.scales[:, None]
     rhs = (problem.command - problem.bias) / problem.scales
-    return np.linalg.pinv(q, rcond=1e-6) @ rhs
+    return guarded_pinv(q) @ rhs
+
+
+def kkt_residual(problem: AllocationProblem, t: np.ndarray, a=None, y=None) -> float:
+    """Largest violation of the bounded QP's optimality conditions at ``t``.
+
+    With ``g = A^T (A t - y) + eps (t - t_pref)`` (half the gradient), an optimum has
+    ``g_i = 0`` for a free engine, ``g_i >= 0`` at its lower and ``g_i <= 0`` at its upper
+    bound. Returned relative to ``1 + |A^T y|_inf``, so 1e-7 means optimal to solver
+    precision whatever the command's size.
+    """
+    if a is None:
+        a, y = scaled_rows(problem)
+    g = a.T @ (a @ t - y) + problem.regularization * (t - problem.preferred)
+    tol = 1e-9 * (1.0 + np.abs(problem.upper - problem.lower))
+    at_lo = t <= problem.lower + tol
+    at_hi = t >= problem.upper - tol
+    viol = np.where(at_lo & at_hi, 0.0,
+                    np.where(at_lo, np.maximum(-g, 0.0),
+                             np.where(at_hi, np.maximum(g, 0.0), np.abs(g))))
+    return float(viol.max(initial=0.0)) / (1.0 + float(np.abs(a.T @ y).max(initial=0.0)))
+
+
+def polish(problem: AllocationProblem, t: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """Exact answer from an approximate one: an active-set refinement.
+
+    Engines at a bound whose gradient holds them there stay fixed; the others are solved
+    exactly from the reduced normal equations; an engine that leaves its range is fixed at
+    the bound it crossed and the step repeated (the polishing OSQP does, here for any
+    backend). Returns the refined throttles; the caller checks them with
+    :func:`kkt_residual`.
+    """
+    a, y = scaled_rows(problem)
+    lo, hi, eps = problem.lower, problem.upper, problem.regularization
+    t = np.clip(np.asarray(t, float), lo, hi)
+    for _ in range(iterations):
+        g = a.T @ (a @ t - y) + eps * (t - problem.preferred)
+        tol = 1e-9 * (1.0 + np.abs(hi - lo))
+        fixed = ((t <= lo + tol) & (g >= 0.0)) | ((t >= hi - tol) & (g <= 0.0)) | (hi - lo <= 0)
+        free = ~fixed
+        if not free.any():
+            return t
+        af = a[:, free]
+        rhs = af.T @ (y - a[:, fixed] @ t[fixed]) + eps * problem.preferred[free]
+        m = af.T @ af + max(eps, 1e-12) * np.eye(int(free.sum()))
+        tf = np.linalg.solve(m, rhs)
+        new = t.copy()
+        new[free] = tf
+        if (new >= lo - 1e-12).all() and (new <= hi + 1e-12).all():
+            return np.clip(new, lo, hi)
+        # Step towards the reduced optimum up to the first bound met, then fix it.
+        d = new - t
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(d < 0, (lo - t) / d, np.where(d > 0, (hi - t) / d, np.inf))
+        step = float(np.clip(ratio[free].min(initial=1.0), 0.0, 1.0))
+        t = np.clip(t + step * d, lo, hi)
+    return t
 
 
 @dataclass
@@ -189,6 +269,16 @@ class Allocator:
     dt_s: float = 0.02
 
     def __post_init__(self):
+        self.scales = _positive_vector("scales", self.scales)
+        self.weights = _positive_vector("weights", self.weights)
+        if not (math.isfinite(self.regularization) and self.regularization >= 0.0):
+            raise ValueError(f"regularization = {self.regularization!r}: must be finite and "
+                             ">= 0")
+        if not (math.isfinite(self.rate_limit_per_s) and self.rate_limit_per_s >= 0.0):
+            raise ValueError(f"rate_limit_per_s = {self.rate_limit_per_s!r}: must be finite "
+                             "and >= 0 1/s")
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0.0):
+            raise ValueError(f"dt_s = {self.dt_s!r}: must be finite and > 0 s")
         self._solver = _backend_class(self.backend)()
         self.bounded = getattr(self._solver, "bounded", True)
         self.previous: np.ndarray | None = None
@@ -197,27 +287,39 @@ class Allocator:
 
     def solve(self, effectiveness, command, lower, upper, bias=None,
               preferred=None) -> AllocationResult:
-        """Allocate; see :func:`allocate` for the arguments."""
+        """Allocate; see :func:`allocate` for the arguments.
+
+        Raises
+        ------
+        ValueError
+            On arrays of the wrong shape (naming the argument). Non-finite values and
+            ``lower > upper`` are data, not programming errors: they give an
+            ``"invalid_input"`` result holding the previous solution.
+        """
         q = np.asarray(effectiveness, float)
+        if q.ndim != 2 or q.shape[0] != 3 or q.shape[1] < 1:
+            raise ValueError(f"effectiveness has shape {q.shape}: expected (3, n)")
         n = q.shape[1]
-        c = np.asarray(command, float)
-        lo = np.asarray(lower, float).copy()
-        hi = np.asarray(upper, float).copy()
-        b = np.zeros(3) if bias is None else np.asarray(bias, float)
+        c = _vector("command", command, 3)
+        lo = _vector("lower", lower, n).copy()
+        hi = _vector("upper", upper, n).copy()
+        b = np.zeros(3) if bias is None else _vector("bias", bias, 3)
+        pref_in = None if preferred is None else _vector("preferred", preferred, n)
         locked_mask = hi <= 0.0
         locked = tuple(int(i) for i in np.nonzero(locked_mask)[0])
+        if not np.isfinite(np.concatenate((c, q.ravel(), b, lo, hi))).all() or \
+                (lo > hi).any() or (pref_in is not None and not np.isfinite(pref_in).all()):
+            return self._fallback(q, b, lo, hi, locked, "invalid_input", n,
+                                  preferred=pref_in)
         if self.rate_limit_per_s > 0.0 and self.previous is not None:
             step = self.rate_limit_per_s * self.dt_s
             lo = np.maximum(lo, np.minimum(self.previous - step, hi))
             hi = np.minimum(hi, np.maximum(self.previous + step, lo))
-        if not np.isfinite(np.concatenate((c, q.ravel(), b, lo, hi))).all():
-            return self._fallback(q, b, lo, hi, locked, "invalid_input", n)
         active = ~locked_mask
-        t_pref = (0.5 * (lo + hi) if preferred is None else np.asarray(preferred, float))
+        t_pref = (0.5 * (lo + hi) if pref_in is None else pref_in)
         prob = AllocationProblem(q[:, active], c, np.maximum(lo[active], 0.0),
-                                 hi[active], b, np.asarray(self.weights, float),
-                                 np.asarray(self.scales, float), float(self.regularization),
-                                 t_pref[active])
+                                 hi[active], b, self.weights, self.scales,
+                                 float(self.regularization), t_pref[active])
         throttle = np.zeros(n)
         detail = ""
         t_act = self._interior(prob) if self.bounded else None
@@ -228,10 +330,10 @@ class Allocator:
                 t_act, detail = self._solver.solve(prob)
             except Exception as exc:  # a solver crash must not take the vehicle down
                 t_act, detail = None, f"{type(exc).__name__}: {exc}"
-        ok = t_act is not None and bool(np.isfinite(t_act).all())
-        if ok and self.bounded:
-            ok = bool((t_act >= prob.lower - 1e-6).all() and (t_act <= prob.upper + 1e-6).all())
-            t_act = np.clip(t_act, prob.lower, prob.upper) if ok else t_act
+        ok = t_act is not None and bool(np.isfinite(t_act).all()) and t_act.shape == (
+            prob.n,)
+        if ok and self.bounded and detail != "interior":
+            t_act, ok, detail = self._certify(prob, t_act, detail)
         if not ok:
             return self._fallback(q, b, lo, hi, locked, None, n, detail, prob, active)
         throttle[active] = t_act
@@ -239,7 +341,25 @@ class Allocator:
             # Finite throttles whose Q t still overflows (absurd commands into pinv).
             return self._fallback(q, b, lo, hi, locked, None, n, "overflow", prob, active)
         self.previous = throttle
-        return self._result(q, b, c, throttle, "solved", locked, detail)
+        return self._result(q, b, c, throttle, "solved", locked, detail, lo, hi)
+
+    def _certify(self, prob: AllocationProblem, t: np.ndarray, detail: str):
+        """Hold a backend's answer to the bounds and the KKT conditions.
+
+        Every backend answer is polished by an exact active-set step (:func:`polish`): an
+        iterative solver's 1e-9 tolerance still leaves up to 1e-5 in throttle along the
+        nearly flat direction that only ``eps`` curves. Returns ``(throttles, ok, detail)``;
+        ``ok`` is False when neither the polished nor the raw answer is optimal, so that
+        no wrong answer is marked solved.
+        """
+        if not ((t >= prob.lower - 1e-6).all() and (t <= prob.upper + 1e-6).all()):
+            return t, False, f"{detail}; out of bounds"
+        t = np.clip(t, prob.lower, prob.upper)
+        tp = polish(prob, t)
+        r = kkt_residual(prob, tp)
+        if r <= KKT_TOL:
+            return tp, True, detail
+        return t, False, f"{detail}; not optimal (KKT residual {r:.2g})"
 
     def _interior(self, prob: AllocationProblem) -> np.ndarray | None:
         """The QP's exact solution when no bound is active, else None.
@@ -263,27 +383,58 @@ class Allocator:
             return t
         return None
 
-    def _result(self, q, b, c, throttle, status, locked, detail=""):
-        achieved = q @ throttle + b
+    def _result(self, q, b, c, throttle, status, locked, detail="", lo=None, hi=None):
+        # What the engines will fly: an unbounded backend's (pinv's) throttles are clipped
+        # by the engines, so what is achieved, and what is unmet, is that of the clipped
+        # ones (the throttles themselves stay the paper's command).
+        flown = throttle if lo is None or self.bounded else np.clip(
+            throttle, np.where(hi > 0, np.maximum(lo, 0.0), 0.0), np.maximum(hi, 0.0))
+        achieved = q @ flown + b
         err = np.abs(achieved - c) / self.scales if np.isfinite(c).all() else np.full(3, 1.0)
         unmet = tuple(AXES[i] for i in range(3) if err[i] > 1e-3)
         return AllocationResult(throttle, achieved, status, locked, self.backend, unmet, detail)
 
-    def _fallback(self, q, b, lo, hi, locked, status, n, detail="", prob=None, active=None):
+    def _fallback(self, q, b, lo, hi, locked, status, n, detail="", prob=None, active=None,
+                  preferred=None):
         self.fallbacks += 1
+        lo_f = np.where(np.isfinite(lo), lo, 0.0)
+        hi_f = np.where(np.isfinite(hi), hi, 0.0)
+        hi_f = np.maximum(hi_f, 0.0)
+        lo_f = np.clip(lo_f, 0.0, hi_f)
         if self.previous is not None and self.previous.shape == (n,):
-            t = np.clip(self.previous, np.minimum(lo, hi), hi)
+            t = np.clip(self.previous, lo_f, hi_f)
             status = status or "fallback_previous"
-        else:
+        elif prob is not None:
             t = np.zeros(n)
-            if prob is not None:
-                t[active] = np.clip(np.nan_to_num(pinv_solution(prob)), prob.lower, prob.upper)
-            else:
-                t = np.clip(np.where(np.isfinite(lo), lo, 0.0), 0.0, None)
-            t[list(locked)] = 0.0
+            t[active] = np.clip(np.nan_to_num(pinv_solution(prob)), prob.lower, prob.upper)
             status = status or "fallback_pinv"
+        else:
+            # No history and no usable problem: the preferred (mid-range) throttles; see
+            # the module docstring on why this is a placeholder, not a safe answer.
+            pref = preferred if preferred is not None else 0.5 * (lo_f + hi_f)
+            t = np.clip(np.nan_to_num(pref), lo_f, hi_f)
+            status = status or "fallback_pinv"
+        t[list(locked)] = 0.0
         c = prob.command if prob is not None else np.full(3, np.nan)
-        return self._result(q, np.nan_to_num(b), c, t, status, locked, detail)
+        qf = np.nan_to_num(q)
+        return self._result(qf, np.nan_to_num(b), c, t, status, locked, detail)
+
+
+KKT_TOL = 1e-10  # relative, see kkt_residual
+
+
+def _vector(name: str, value, size: int) -> np.ndarray:
+    v = np.asarray(value, float)
+    if v.shape != (size,):
+        raise ValueError(f"{name} has shape {v.shape}: expected ({size},)")
+    return v
+
+
+def _positive_vector(name: str, value) -> np.ndarray:
+    v = np.asarray(value, float)
+    if v.shape != (3,) or not np.isfinite(v).all() or (v <= 0).any():
+        raise ValueError(f"{name} = {v.tolist()}: expected 3 finite values > 0")
+    return v
 
 
 def allocate(effectiveness, command, lower, upper, *, bias=None, weights=None,
@@ -317,8 +468,11 @@ def allocate(effectiveness, command, lower, upper, *, bias=None, weights=None,
     AllocationResult
     """
     q = np.asarray(effectiveness, float)
+    if q.ndim != 2 or q.shape[0] != 3:
+        raise ValueError(f"effectiveness has shape {q.shape}: expected (3, n)")
     if scales is None:
-        scales = np.maximum(np.nan_to_num(np.abs(q)).max(axis=1), 1e-9)
+        big = np.nan_to_num(np.abs(q), nan=0.0, posinf=0.0).max(axis=1)
+        scales = np.where(big > 0, big, 1.0)
     w = np.array([1.0, 10.0, 10.0]) if weights is None else np.asarray(weights, float)
     alloc = Allocator(backend=backend, scales=np.asarray(scales, float), weights=w,
                       regularization=regularization)

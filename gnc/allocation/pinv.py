@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gnc.allocation import AllocationProblem, register
+from gnc.allocation import AllocationProblem, guarded_pinv, register
 
 
 @register("pinv")
@@ -24,6 +24,6 @@ class PinvBackend:
     def solve(self, problem: AllocationProblem):
         q = problem.effectiveness / problem.scales[:, None]
         if self._q is None or q.shape != self._q.shape or not np.array_equal(q, self._q):
-            # Truncation (relative 1e-6) as in gnc.allocation.pinv_solution.
-            self._q, self._pinv = q, np.linalg.pinv(q, rcond=1e-6)
+            # Guarded truncation, as in gnc.allocation.pinv_solution.
+            self._q, self._pinv = q, guarded_pinv(q)
         return self._pinv @ ((problem.command - problem.bias) / problem.scales), ""

@@ -30,10 +30,19 @@ class DaqpBackend:
         empty = np.zeros((0, n))
         model = self._work.get(n)
         if model is None:
-            model = self._work[n] = daqp.Model()
-            model.setup(h, f, empty, hi, lo, np.zeros(n, dtype=np.int32))
+            model = daqp.Model()
+            ret = model.setup(h, f, empty, hi, lo, np.zeros(n, dtype=np.int32))
+            code = ret[0] if isinstance(ret, tuple) else ret
+            if code is not None and int(code) < 0:
+                return None, f"daqp setup failed (code {code})"
+            self._work[n] = model  # cached only once setup has succeeded
         else:
-            model.update(H=h, f=f, bupper=hi, blower=lo)
+            code = model.update(H=h, f=f, bupper=hi, blower=lo)
+            if code is not None and int(code) < 0:
+                # A refused update leaves a workspace that "solves" to NaN with exitflag
+                # 1; drop it so that the next problem sets up afresh.
+                del self._work[n]
+                return None, f"daqp update failed (code {code})"
         x, _, exitflag, _ = model.solve()
         if exitflag < 1:
             return None, f"daqp exitflag {exitflag}"

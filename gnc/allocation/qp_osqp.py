@@ -36,19 +36,26 @@ class OsqpBackend:
 
     def _setup(self, n: int, a: np.ndarray):
         p = sparse.diags(np.r_[np.full(n, 1.0), np.full(3, 2.0)], format="csc")
-        big = sparse.bmat([[sparse.csc_matrix(a), -sparse.eye(3)],
+        # The sparsity pattern comes from the structure (A is dense 3 x n), not from the
+        # values: built from A's values, an exact zero (an engine on z = 0, a zeroed
+        # column) was dropped and its later update landed on another entry.
+        big = sparse.bmat([[sparse.csc_matrix(np.ones((3, n))), -sparse.eye(3)],
                            [sparse.eye(n), None]], format="csc")
-        solver = osqp.OSQP()
-        m = 3 + n
-        solver.setup(p, np.zeros(n + 3), big, np.full(m, -1.0), np.full(m, 1.0), **SETTINGS)
         # Ax holds A's values column by column in CSC order; record where A's sit.
         index = np.full((3, n), -1)
         for j in range(n):
             for k in range(big.indptr[j], big.indptr[j + 1]):
                 if big.indices[k] < 3:
                     index[big.indices[k], j] = k
-        self._work[n] = (solver, big.data.copy(), index, None)
-        return self._work[n]
+        if (index < 0).any():  # cannot happen with a dense pattern; never guess
+            raise RuntimeError("OSQP pattern lost an entry of A")
+        big.data[index] = a
+        solver = osqp.OSQP()
+        m = 3 + n
+        solver.setup(p, np.zeros(n + 3), big, np.full(m, -1.0), np.full(m, 1.0), **SETTINGS)
+        work = (solver, big.data.copy(), index, None)
+        self._work[n] = work  # only once setup has succeeded
+        return work
 
     def solve(self, problem: AllocationProblem):
         n = problem.n
@@ -67,12 +74,32 @@ class OsqpBackend:
             # P's first n diagonal entries hold 2 eps (the regulariser); a tiny floor keeps
             # P positive definite for eps = 0.
             px = np.r_[np.full(n, 2.0 * max(eps, 1e-12)), np.full(3, 2.0)]
-            solver.update(Px=px, Ax=data, **bounds)
-            self._work[n] = (solver, data, index, (a.copy(), eps))
+            code = _update(solver, Px=px, Ax=data, **bounds)
+            # The matrices are in the workspace only if the update took.
+            self._work[n] = (solver, data, index, (a.copy(), eps) if code == 0 else None)
         else:
-            solver.update(**bounds)
+            code = _update(solver, **bounds)
+        if code != 0:
+            # A refused update leaves the old problem in the workspace: solving it would
+            # return the previous throttles marked solved.
+            return None, f"osqp update refused (code {code})"
         res = solver.solve(raise_error=False)
         status = res.info.status
         if res.info.status_val not in (1, 2):  # solved, solved inaccurate
             return None, status
         return np.asarray(res.x[:n]), status
+
+
+def _update(solver, q=None, l=None, u=None, Px=None, Ax=None) -> int:  # noqa: E741
+    """``OSQP.update`` that returns the solver's code (0 = taken); the public method
+    drops it (osqp 1.x)."""
+    raw = getattr(solver, "_solver", None)
+    if raw is None or not hasattr(raw, "update_data_vec"):
+        if l is not None and u is not None and not (np.asarray(l) <= np.asarray(u)).all():
+            return 1
+        solver.update(q=q, l=l, u=u, **({} if Px is None else dict(Px=Px, Ax=Ax)))
+        return 0
+    code = int(raw.update_data_vec(q=q, l=l, u=u) or 0)
+    if code == 0 and Px is not None:
+        code = int(raw.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None) or 0)
+    return code

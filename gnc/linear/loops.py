@@ -31,7 +31,7 @@ class LoopSpec:
 
     @classmethod
     def from_setup(cls, setup: Setup, engine_lag_s: float | None = None) -> LoopSpec:
-        lag = setup.vehicle.engine_lag_s if engine_lag_s is None else engine_lag_s
+        lag = setup.engine_lag_s if engine_lag_s is None else engine_lag_s
         if engine_lag_s is None and lag == 0.0:
             lag = ASSUMED_ENGINE_LAG_S
         delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz

@@ -6,6 +6,7 @@ gain differentiates the flying allocator about the trim of the *true* plant.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,7 @@ class Setup:
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     imu_rate_hz: float = 100.0
+    engine_lag_s: float = 0.0  # the scenario's [engine_dynamics] lag_s (0 = none given)
 
 
 def load_setup(path: str | Path | None = None) -> Setup:
@@ -46,8 +48,21 @@ def load_setup(path: str | Path | None = None) -> Setup:
     sections = {k: build(cls, data.get(k, {}), k) for k, cls in (
         ("vehicle", VehicleConfig), ("control", ControlConfig),
         ("allocation", AllocationConfig), ("guidance", GuidanceConfig))}
-    rate = float(data.get("sim", {}).get("rate_hz", 100.0))
-    return Setup(**sections, imu_rate_hz=rate)
+    sim = data.get("sim", {})
+    if not isinstance(sim, dict):
+        raise ConfigError("sim: expected a table")
+    rate = sim.get("rate_hz", 100.0)
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (
+            100.0 <= rate <= 10000.0):
+        # The simulation's own bounds (sim.config.SimConfig), restated: gnc cannot import
+        # sim, and only the IMU rate matters here.
+        raise ConfigError(f"sim.rate_hz = {rate!r} is out of range: must be in [100, 10000] Hz")
+    ed = data.get("engine_dynamics", {})
+    lag = ed.get("lag_s", 0.0) if isinstance(ed, dict) else None
+    if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not 0.0 <= lag <= 2.0:
+        raise ConfigError(f"engine_dynamics.lag_s = {lag!r} is out of range: must be in "
+                          "[0, 2] s")
+    return Setup(**sections, imu_rate_hz=float(rate), engine_lag_s=float(lag))
 
 
 @dataclass(frozen=True)
@@ -58,6 +73,13 @@ class OperatingPoint:
     phase: str
     mass_kg: float
     thrust_n: float
+
+
+def flight_end_s(setup: Setup, gt_throttle: float = 0.6, gate_time_s: float = 51.5) -> float:
+    """End of the modelled flight [s]: the gate, then the vertical descent from the gate
+    altitude at the descent speed (the model of :func:`operating_points`)."""
+    g = setup.guidance
+    return gate_time_s + g.gate_altitude_m / g.descent_speed_mps
 
 
 def operating_points(setup: Setup, times_s, history=None, gt_throttle: float = 0.6,
@@ -105,9 +127,30 @@ class Failure:
         """``engine=3,mode=loss`` (``efficiency=0.5`` for partial)."""
         if not text:
             return cls()
-        kv = dict(p.split("=", 1) for p in text.split(",") if "=" in p)
-        f = cls(int(kv.get("engine", 0)), kv.get("mode", "loss"),
-                float(kv.get("efficiency", 0.5)))
+        kv = {}
+        for part in text.split(","):
+            key, sep, value = part.partition("=")
+            key = key.strip()
+            if not sep or key not in ("engine", "mode", "efficiency"):
+                raise ConfigError(f"--failure {part!r}: expected key=value with key engine, "
+                                  "mode or efficiency (e.g. engine=3,mode=loss)")
+            kv[key] = value.strip()
+        try:
+            engine = int(kv.get("engine", "0"))
+        except ValueError:
+            raise ConfigError(f"--failure engine={kv['engine']}: expected a whole number "
+                              ">= 1") from None
+        if engine < 1:
+            raise ConfigError(f"--failure engine={engine}: must be >= 1 (engines are "
+                              "numbered from 1)")
+        try:
+            eff = float(kv.get("efficiency", "0.5"))
+        except ValueError:
+            eff = math.nan
+        if not 0.0 <= eff <= 1.0:
+            raise ConfigError(f"--failure efficiency={kv.get('efficiency')}: must be in "
+                              "[0, 1]")
+        f = cls(engine, kv.get("mode", "loss"), eff)
         if f.mode not in ("loss", "stuck", "partial"):
             raise ConfigError(f"--failure mode={f.mode}: must be loss, stuck or partial")
         return f

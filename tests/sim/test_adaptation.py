@@ -59,8 +59,8 @@ def test_known_engine_lag_in_the_regressors_restores_the_closed_loop_fit():
         scn = load_scenario(None, ["failure.engine=3", "allocation.backend=osqp", *sets])
         return Simulation(scn, history=False).run().summary
 
-    lagged = fly("vehicle.engine_lag_s=0.03")
-    fixed = fly("vehicle.engine_lag_s=0.03", "adaptation.engine_model_lag_s=0.03")
+    lagged = fly("engine_dynamics.lag_s=0.03")
+    fixed = fly("engine_dynamics.lag_s=0.03", "adaptation.engine_model_lag_s=0.03")
     assert lagged["fit_error"] > 0.2  # the paper's model (command = thrust) breaks
     assert fixed["fit_error"] < 0.06 and fixed["landed"]
     assert fixed["locked_out_engines"] == [3]

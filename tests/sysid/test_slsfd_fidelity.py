@@ -1,0 +1,118 @@
+"""SLSFD fidelity: no bias leak with refused samples or a partial window, and standard
+errors that hold under white and coloured (AR(1), phi = 0.9) residuals."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sysid import SLSFD
+from sysid.regressors import regressor
+from tests.sysid.test_slsfd import DT, Q0, SCALES, excitation, outputs
+
+THETA = np.r_[1, 1, 0, 1, 1, 1, 1, 0.5]
+BIAS = np.array([0.03, -0.02, 0.01])  # the suite's own biases: non-zero
+
+
+def _fit(thr, z, freqs, refuse=(), covariance="sandwich"):
+    est = SLSFD(freqs, DT, covariance=covariance)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for k in range(len(thr)):
+            if k in refuse:
+                est.update(None, None)
+            else:
+                est.update(regressor(thr[k], Q0, SCALES), z[k])
+    return est.solve()
+
+
+@pytest.mark.parametrize("n_refused", [1, 2, 3, 5])
+def test_refused_samples_with_biases_recover_everything_noise_free(n_refused):
+    t, thr, freqs = excitation(1.5)
+    z = outputs(thr, THETA, BIAS)
+    refuse = set(np.random.default_rng(n_refused).choice(np.arange(1, len(t)), n_refused,
+                                                         replace=False).tolist())
+    r = _fit(thr, z, freqs, refuse)
+    assert r.n_rejected == n_refused
+    np.testing.assert_allclose(r.theta, THETA, atol=1e-9)
+    np.testing.assert_allclose(r.bias, BIAS, atol=1e-9)
+
+
+def test_a_window_of_0_9_T_with_biases_recovers_everything_noise_free():
+    t, thr, freqs = excitation(1.5)
+    n = int(round(0.9 * len(t)))
+    z = outputs(thr, THETA, BIAS)
+    r = _fit(thr[:n], z[:n], freqs)
+    np.testing.assert_allclose(r.theta, THETA, atol=1e-9)
+    np.testing.assert_allclose(r.bias, BIAS, atol=1e-9)
+
+
+def test_the_first_sample_refused_is_no_different():
+    t, thr, freqs = excitation(1.5)
+    z = outputs(thr, THETA, BIAS)
+    r = _fit(thr, z, freqs, refuse={0, 1})
+    np.testing.assert_allclose(r.theta_all, np.r_[THETA, BIAS], atol=1e-9)
+
+
+def _ar1(rng, n, phi, sigma):
+    e = rng.normal(0.0, sigma, (n, 3))
+    if phi == 0.0:
+        return e
+    out = np.empty_like(e)
+    out[0] = e[0] / np.sqrt(1 - phi**2)
+    for k in range(1, n):
+        out[k] = phi * out[k - 1] + e[k]
+    return out * np.sqrt(1 - phi**2)  # the same marginal variance as the white case
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.9])
+def test_standard_errors_are_calibrated_under_white_and_ar1_residuals(phi):
+    """Empirical scatter over 300 seeded repeats / reported standard error, for every
+    parameter (8 efficiencies and 3 biases): within 0.8-1.25."""
+    t, thr, freqs = excitation(1.5)
+    z = outputs(thr, THETA, BIAS)
+    xs = [regressor(thr[k], Q0, SCALES) for k in range(len(t))]
+    rng = np.random.default_rng(20261214 + int(phi * 10))
+    est, se = [], []
+    for _ in range(300):
+        e = _ar1(rng, len(t), phi, 0.005)
+        s = SLSFD(freqs, DT)
+        for k in range(len(t)):
+            s.update(xs[k], z[k] + e[k])
+        r = s.solve()
+        est.append(r.theta_all)
+        se.append(np.r_[r.std_err, r.bias_std_err])
+    ratio = np.std(est, axis=0) / np.sqrt(np.mean(np.square(se), axis=0))
+    assert r.covariance == "sandwich"
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), np.round(ratio, 3)
+
+
+def test_the_papers_pooled_covariance_is_kept_and_misses_under_ar1():
+    """Why the sandwich is the default: the paper's Eq. 7 is off by more than 25 % on some
+    efficiency under AR(1) 0.9 residuals (the issue's finding, up to 38 %)."""
+    t, thr, freqs = excitation(1.5)
+    z = outputs(thr, THETA, BIAS)
+    xs = [regressor(thr[k], Q0, SCALES) for k in range(len(t))]
+    rng = np.random.default_rng(7)
+    est, se = [], []
+    for _ in range(300):
+        e = _ar1(rng, len(t), 0.9, 0.005)
+        s = SLSFD(freqs, DT, covariance="paper")
+        for k in range(len(t)):
+            s.update(xs[k], z[k] + e[k])
+        r = s.solve()
+        est.append(r.theta)
+        se.append(r.std_err)
+    ratio = np.std(est, axis=0) / np.sqrt(np.mean(np.square(se), axis=0))
+    assert r.covariance == "paper"
+    assert ratio.max() > 1.25 or ratio.min() < 0.8
+
+
+@pytest.mark.parametrize("kw", [dict(dt=np.nan), dict(dt=np.inf), dict(dt=0.0),
+                                dict(freqs_hz=[1.0, np.nan]), dict(freqs_hz=[np.inf]),
+                                dict(freqs_hz=[]), dict(freqs_hz=[60.0]),
+                                dict(covariance="robust")])
+def test_bad_construction_is_refused(kw):
+    args = dict(freqs_hz=[1.0, 2.0], dt=DT) | kw
+    with pytest.raises(ValueError):
+        SLSFD(args.pop("freqs_hz"), args.pop("dt"), **args)

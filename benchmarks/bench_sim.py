@@ -20,14 +20,17 @@ def main() -> int:
         sim_s = res.summary["flight_time_s"]
         print(f"{backend:<5s} nominal run: {sim_s:.1f} s simulated in {wall:.2f} s wall = "
               f"{sim_s / wall:.0f}x real time")
-    from gnc.flight_software import FlightSoftware
+    from gnc.flight_software import build_flight_software
     from sim.run import initial_state, planet_model
 
     scn = load_scenario()
     init = initial_state(scn)
-    fsw = FlightSoftware(scn.vehicle, scn.guidance, scn.control, scn.allocation,
-                         scn.adaptation, planet_model(scn), init.r_m, init.v_mps, init.q,
-                         init.omega_radps, init.plane_normal)
+    from sim.maneuvers import maneuver_for
+
+    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
+                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
+                                init.q, init.omega_radps, init.plane_normal,
+                                maneuver=maneuver_for(scn))
     n = 500
     t0 = time.perf_counter()
     for _ in range(n):

@@ -38,6 +38,67 @@ class DesignError(ValueError):
 
 
 @dataclass(frozen=True)
+class ManeuverSpec:
+    """What a maneuver design is asked for: the key of a design wherever it is kept.
+
+    Attributes
+    ----------
+    T_s : float, maneuver length [s]
+    amp : float, peak throttle deviation [-]
+    n_inputs : int, one input per engine
+    method : {"casadi", "simplex", "schroeder"}
+    objective : {"rpf", "vehicle"}
+    starts : int, CasADi starts
+    seed : int
+    moment_arms : tuple of tuples or None
+        (2, n) pitch and yaw moment per unit throttle [N m], for the ``vehicle``
+        objective only (None otherwise, so that it does not split the key).
+    """
+
+    T_s: float
+    amp: float
+    n_inputs: int
+    method: str = "casadi"
+    objective: str = "rpf"
+    starts: int = 10
+    seed: int = 0
+    moment_arms: tuple | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "T_s", float(self.T_s))
+        object.__setattr__(self, "amp", float(self.amp))
+        if self.objective != "vehicle":
+            object.__setattr__(self, "moment_arms", None)
+        elif self.moment_arms is not None:
+            object.__setattr__(self, "moment_arms", tuple(
+                tuple(float(x) for x in row) for row in np.asarray(self.moment_arms)))
+
+    def design(self) -> MultisineDesign:
+        """Design it (seconds with CasADi at T = 1.5 s)."""
+        arms = None if self.moment_arms is None else np.asarray(self.moment_arms)
+        return design(self.T_s, self.amp, n_inputs=self.n_inputs, method=self.method,
+                      objective=self.objective, starts=self.starts, seed=self.seed,
+                      moment_arms=arms)
+
+    def matches(self, d: MultisineDesign) -> bool:
+        """Whether ``d`` is a design of this spec (length, amplitude, inputs, method,
+        objective, seed)."""
+        return (math.isclose(d.T_s, self.T_s) and math.isclose(d.amp, self.amp)
+                and len(d.inputs) == self.n_inputs and d.method == self.method
+                and d.objective == self.objective and d.seed == self.seed)
+
+    def file_name(self) -> str:
+        """A file name made of the spec's fields (a hash of the moment arms if any)."""
+        name = (f"{self.method}_{self.objective}_T{self.T_s:g}_amp{self.amp:g}_n"
+                f"{self.n_inputs}_s{self.starts}_v{self.seed}")
+        if self.moment_arms is not None:
+            import hashlib
+
+            name += "_" + hashlib.sha256(repr(self.moment_arms).encode()).hexdigest()[:10]
+        return name + ".json"
+
+
+@dataclass(frozen=True)
 class InputDesign:
     """One input's tones: frequencies [Hz], relative amplitudes, phases [rad], its RPF."""
 
@@ -278,8 +339,8 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
     spectrum : sequence of float, optional
         Relative amplitude of each harmonic of the band (default flat).
     moment_arms : (2, n_inputs) array, optional
-        Pitch and yaw moment per unit throttle of each input [N m] (``vehicle`` objective;
-        :func:`vehicle_moment_arms` gives the shipped vehicle's).
+        Pitch and yaw moment per unit throttle of each input [N m] (``vehicle`` objective,
+        required there; the CLI reads them from a vehicle TOML).
     rpf_bound : float
         Per-input RPF bound of the ``vehicle`` objective.
     """
@@ -334,7 +395,10 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
     if objective == "vehicle":
         if method != "casadi":
             raise DesignError("objective = 'vehicle' needs method = 'casadi'")
-        arms = vehicle_moment_arms() if moment_arms is None else np.asarray(moment_arms, float)
+        if moment_arms is None:
+            raise DesignError("objective = 'vehicle' needs moment_arms, the (2, n) pitch and "
+                              "yaw moment per unit throttle of each input [N m]")
+        arms = np.asarray(moment_arms, float)
         if arms.shape != (2, n_inputs):
             raise DesignError(f"moment_arms must have shape (2, {n_inputs}), got {arms.shape}")
         first = [i.phases_rad for i in inputs]
@@ -371,9 +435,9 @@ def _check_numbers(T_s, amp, fs_hz, fmax_hz, starts, n_inputs, fmin_hz=None) -> 
              f"must be finite and in [0, fmax = {fmax_hz:g}) Hz")
 
 
-def vehicle_moment_arms(vehicle=None) -> np.ndarray:
+def _cli_vehicle_moment_arms(vehicle=None) -> np.ndarray:
     """(2, n) pitch and yaw moment per unit throttle [N m] of a vehicle config (default:
-    the shipped reference vehicle)."""
+    the shipped reference vehicle). The CLI's only: the library takes arrays."""
     from gnc.config import VehicleConfig
     from gnc.vehicle import PlantModel, engine_geometry
 
@@ -462,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
                     if a.vehicle else None
             except ConfigError as exc:
                 raise DesignError(str(exc)) from None
-            arms = vehicle_moment_arms(veh)
+            arms = _cli_vehicle_moment_arms(veh)
         _check_numbers(a.T, a.amp, a.fs, a.fmax, a.starts, a.inputs)
         try:
             fmin = _parse_fmin(a.fmin, a.T)
@@ -497,9 +561,16 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"  design -> {a.out}")
     if a.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")  # the CLI's choice; the library never picks a backend
+        import matplotlib.pyplot as plt
+
         from design.plots import plot_design
 
-        plot_design(d, a.plot)
+        fig = plot_design(d)
+        fig.savefig(a.plot, dpi=110)
+        plt.close(fig)
         print(f"  plot   -> {a.plot}")
     return 0
 

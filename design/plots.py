@@ -2,16 +2,27 @@
 
 from __future__ import annotations
 
-import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+def plot_design(d, axes=None):
+    """Stacked traces of every input, labelled with its RPF.
 
+    Parameters
+    ----------
+    d : MultisineDesign
+    axes : sequence of n Axes, optional
+        Draw into these instead of a new figure.
 
-def plot_design(d, path=None):
-    """Stacked traces of every input, labelled with its RPF; saves PNG if ``path``."""
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
     n = len(d.inputs)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 1.1 * n + 1), sharex=True)
+    if axes is None:
+        fig, axes = plt.subplots(n, 1, figsize=(8, 1.1 * n + 1), sharex=True)
+    else:
+        fig = axes[0].figure
     for i, ax in enumerate(axes):
         ax.plot(d.time_s, d.signals[i] * 100.0, lw=1.2)
         ax.set_ylabel(f"{i + 1}", rotation=0, labelpad=12)
@@ -21,7 +32,4 @@ def plot_design(d, path=None):
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(f"multisine T = {d.T_s:g} s, peak {d.amp * 100:g} % throttle ({d.method})")
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
     return fig

@@ -1,14 +1,20 @@
-"""On-board adaptation: maneuver at failure onset, SLSFD, plant-model update, lockout."""
+"""On-board adaptation: maneuver at failure onset, SLSFD, plant-model update, lockout.
+
+The maneuver is data the lander carries (a :class:`Maneuver`: designed offline by
+``design/``, handed over by the harness); the flight software never designs it.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from gnc.config import param
 from sysid import SLSFD, NoEstimate, harmonic_frequencies
-from sysid.regressors import ImuAligner, measurement, regressor
+from sysid.regressors import measurement, regressor
 
 
 @dataclass(frozen=True)
@@ -32,43 +38,15 @@ class AdaptationConfig:
                                           "the commands through (0 = off, the paper's model)")
 
 
-# Designs handed over ready-made (a study designs each maneuver once, not once per worker).
-_PRELOADED: dict[tuple, object] = {}
+class Maneuver(Protocol):
+    """What the flight software needs of the multisine it carries
+    (``design.multisine.MultisineDesign`` is one)."""
 
+    T_s: float
+    amp: float
 
-def design_key(cfg: AdaptationConfig, n_inputs: int) -> tuple:
-    """The key under which the maneuver of ``cfg`` is designed and cached."""
-    return (float(cfg.maneuver_T_s), float(cfg.maneuver_amp), int(n_inputs), cfg.method,
-            cfg.objective, int(cfg.starts), int(cfg.seed))
-
-
-def preload_design(key: tuple, design) -> None:
-    """Make ``design`` the maneuver for ``key`` (see :func:`design_key`) in this process."""
-    _PRELOADED[tuple(key)] = design
-
-
-def maneuver_design(T_s: float, amp: float, n_inputs: int, method: str, objective: str,
-                    starts: int, seed: int, moment_arms=None):
-    """The multisine the lander carries (designed offline; cached across runs).
-
-    ``moment_arms`` ((2, n) pitch and yaw moment per unit throttle [N m]) is what the
-    ``vehicle`` objective minimises the net moment through; it is part of the cache key.
-    """
-    key = (float(T_s), float(amp), int(n_inputs), method, objective, int(starts), int(seed))
-    arms = None if moment_arms is None or objective != "vehicle" else \
-        tuple(tuple(float(x) for x in row) for row in np.asarray(moment_arms))
-    full = key if arms is None else key + (arms,)
-    if full not in _PRELOADED:
-        _PRELOADED[full] = _design(*key, moment_arms=arms)
-    return _PRELOADED[full]
-
-
-def _design(T_s, amp, n_inputs, method, objective, starts, seed, moment_arms=None):
-    from design.multisine import design
-
-    return design(T_s, amp, n_inputs=n_inputs, method=method, objective=objective,
-                  starts=starts, seed=seed,
-                  moment_arms=None if moment_arms is None else np.asarray(moment_arms))
+    def value(self, t_s: float) -> np.ndarray:
+        """Throttle deviations (n,) at ``t_s`` since the maneuver began."""
 
 
 class Adaptation:
@@ -80,13 +58,15 @@ class Adaptation:
     nominal_effectiveness : (3, n) nominal Q [N, N m per unit throttle]
     scales : (3,) row scales of the non-dimensional model
     imu_position_m, inertia_full_kgm2, mass_full_kg : vehicle knowledge for Eqs. 15-17
-    imu_dt_s : IMU sample interval
+    imu_dt_s : IMU sample interval [s]
     lockout_efficiency : engines estimated below this are locked out
+    maneuver : Maneuver, optional
+        The multisine the lander carries; needed when ``cfg.enabled``.
     """
 
     def __init__(self, cfg: AdaptationConfig, nominal_effectiveness, scales, imu_position_m,
                  inertia_full_kgm2, mass_full_kg: float, imu_dt_s: float,
-                 lockout_efficiency: float, throttle_min, throttle_max):
+                 lockout_efficiency: float, maneuver: Maneuver | None = None):
         self.cfg = cfg
         self.q0 = np.asarray(nominal_effectiveness, float)
         self.scales = np.asarray(scales, float)
@@ -94,31 +74,39 @@ class Adaptation:
         self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
         self.dt = imu_dt_s
         self.lockout = lockout_efficiency
-        self.tmin, self.tmax = np.asarray(throttle_min), np.asarray(throttle_max)
         self.n = self.q0.shape[1]
-        self.design = None  # loaded at the first failure (cached across runs)
+        if cfg.enabled and maneuver is None:
+            raise ValueError("adaptation is enabled but no maneuver was handed over")
+        if maneuver is not None and not (math.isclose(maneuver.T_s, cfg.maneuver_T_s)
+                                         and math.isclose(maneuver.amp, cfg.maneuver_amp)):
+            raise ValueError(f"the maneuver carried (T {maneuver.T_s:g} s, amp "
+                             f"{maneuver.amp:g}) is not the configured one (T "
+                             f"{cfg.maneuver_T_s:g} s, amp {cfg.maneuver_amp:g})")
+        self.design = maneuver
         self.start_s: float | None = None
         self.done = False
         self.result = None
         self.status = "idle"
         self._est = None
-        self._aligner = None
         self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
 
     @property
     def active(self) -> bool:
         return self.start_s is not None and not self.done
 
-    def start(self, time_s: float) -> None:
-        """Failure detected: begin the maneuver and the estimator (once)."""
+    def start(self, time_s: float, interval: int = 0) -> None:
+        """Failure detected: begin the maneuver and the estimator (once).
+
+        ``interval`` is the first IMU interval of the maneuver; the estimator takes the
+        aligned samples from two intervals later (the five-point stencil needs two flown
+        intervals on either side of a sample).
+        """
         if not self.cfg.enabled or self.start_s is not None:
             return
-        cfg = self.cfg
-        self.design = maneuver_design(*design_key(cfg, self.n), moment_arms=self.q0[1:3])
         self.start_s = time_s
+        self._first = int(interval) + 2
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
         self._est = SLSFD(freqs, self.dt)
-        self._aligner = ImuAligner(self.dt)
         self._seen = 0
         self._lagged = None
         self.status = "maneuver"
@@ -129,12 +117,10 @@ class Adaptation:
             return np.zeros(self.n)
         return self.design.value(time_s - self.start_s)
 
-    def on_imu(self, dv, dtheta, throttle_flown, mass_kg: float):
-        """Feed one IMU interval; returns a new PlantModel-like tuple when the fit is done."""
-        if not self.active:
-            return None
-        s = self._aligner.push(dv, dtheta, throttle_flown)
-        if s is None:
+    def on_sample(self, s, interval: int, mass_kg: float):
+        """Feed one aligned sample (of IMU interval ``interval``); returns the SLSFD
+        estimate when the maneuver's window is complete, else None."""
+        if not self.active or interval < self._first:
             return None
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)

@@ -335,6 +335,62 @@ class ControlConfig:
                           doc="rate of navigation-to-allocation flight software")
 
 
+FAILURE_MODES = ("loss", "stuck", "partial")
+
+
+@dataclass(frozen=True)
+class FailureConfig:
+    """One engine failure, the scenario's ``[failure]``: the one description of a failure.
+
+    The simulation applies it in time (the truth, ``sim.engines``); the flight software's
+    design knowledge of what each mode does to the plant is
+    :meth:`gnc.vehicle.PlantModel.after_failure`. ``engine = 0`` is no failure.
+    Modes: ``loss`` (no thrust), ``stuck`` (full thrust whatever the command), ``partial``
+    (``efficiency`` of the commanded thrust).
+    """
+
+    engine: int = param(0, lo=0, hi=64, doc="1-based engine number, 0 = none")
+    mode: str = param("loss", choices=FAILURE_MODES)
+    efficiency: float = param(0.5, lo=0.0, hi=1.0, doc="thrust fraction for 'partial'")
+    time_s: float = param(20.0, lo=0.0, hi=1e5, unit="s", doc="onset time")
+    can_shut_down: bool = param(True, doc="a stuck engine can still be closed by lockout")
+
+    @classmethod
+    def parse(cls, text: str | None) -> FailureConfig:
+        """``engine=3,mode=loss`` (``efficiency=0.5`` for partial)."""
+        if not text:
+            return cls()
+        kv = {}
+        for part in text.split(","):
+            key, sep, value = part.partition("=")
+            key = key.strip()
+            if not sep or key not in ("engine", "mode", "efficiency"):
+                raise ConfigError(f"--failure {part!r}: expected key=value with key engine, "
+                                  "mode or efficiency (e.g. engine=3,mode=loss)")
+            kv[key] = value.strip()
+        try:
+            engine = int(kv.get("engine", "0"))
+        except ValueError:
+            raise ConfigError(f"--failure engine={kv['engine']}: expected a whole number "
+                              ">= 1") from None
+        if engine < 1:
+            raise ConfigError(f"--failure engine={engine}: must be >= 1 (engines are "
+                              "numbered from 1)")
+        try:
+            eff = float(kv.get("efficiency", "0.5"))
+        except ValueError:
+            eff = math.nan
+        if not 0.0 <= eff <= 1.0:
+            raise ConfigError(f"--failure efficiency={kv.get('efficiency')}: must be in "
+                              "[0, 1]")
+        mode = kv.get("mode", "loss")
+        if mode not in FAILURE_MODES:
+            raise ConfigError(f"--failure mode={mode}: must be one of {', '.join(FAILURE_MODES)}")
+        return cls(engine=engine, mode=mode, efficiency=eff)
+
+
+
+
 @dataclass(frozen=True)
 class AllocationConfig:
     """Control allocation: which backend, and the QP's weights."""

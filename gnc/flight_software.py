@@ -1,10 +1,12 @@
-"""The flight software as one object, stepped by the simulation like the paper's diagram:
+r"""The flight software as one object, stepped by the simulation like the paper's diagram:
 
-    IMU -> navigation -> guidance -> control -> allocation -> throttle commands
+    IMU -> navigation -> detection -> guidance -> control -> allocation -> throttles
+       \-> aligned samples -> detector, adaptation (SLSFD) -> plant model
 
 ``on_imu`` runs at the IMU rate, ``step`` at the flight-software rate. The object knows
-only what a lander would: its config, the planet model, the known initial state and the
-IMU samples.
+only what a lander would: its config, the planet model, the known initial state, the
+maneuver it carries and the IMU samples. Its parts are passed in (:class:`FswParts`);
+:func:`build_flight_software` builds the default set from config.
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ from gnc.adaptation import Adaptation, AdaptationConfig
 from gnc.allocation import AllocationResult, Allocator
 from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleConfig
 from gnc.control import AttitudeController
+from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec
-from gnc.guidance import GRAVITY_TURN, VERTICAL_DESCENT, Guidance, GuidanceCommand
+from gnc.guidance import Guidance, GuidanceCommand, Phase
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
 from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+from sysid.regressors import ImuAligner
 
 
 @dataclass(frozen=True)
@@ -49,50 +53,65 @@ class FswOutput:
     mass_kg: float
 
 
+@dataclass
+class FswParts:
+    """The flight software's parts, built by :func:`build_flight_software` from config or
+    handed in (a test, a new detector, a different navigator).
+
+    Attributes
+    ----------
+    navigator : StrapdownNavigator
+    guidance : Guidance
+    controller : AttitudeController
+    allocator : Allocator
+    adaptation : Adaptation
+    detector : Detector
+    aligner : ImuAligner
+        Owned by the flight software: one stream of aligned samples (Eqs. 15-17) feeds
+        the detector and the adaptation.
+    """
+
+    navigator: StrapdownNavigator
+    guidance: Guidance
+    controller: AttitudeController
+    allocator: Allocator
+    adaptation: Adaptation
+    detector: Detector
+    aligner: ImuAligner
+
+
 class FlightSoftware:
-    """Navigation, guidance, control and allocation of the lander.
+    """Navigation, detection, guidance, control, allocation and adaptation of the lander.
 
     Parameters
     ----------
-    vehicle, guidance, control, allocation, adaptation
-        The flight software's config sections.
+    vehicle : VehicleConfig
+        The flight software's vehicle knowledge.
+    parts : FswParts
     planet : PlanetModel
-        Its planet and site knowledge.
-    r_m, v_mps, q, omega_radps
-        Known initial state (inertial CoM position and velocity, attitude, body rates).
-    plane_normal_planet : (3,)
-        Normal of the target trajectory plane, planet-fixed at t = 0.
-    g0_mps2 : float
-        Standard gravity for Isp.
+    fsw_dt_s : float
+        Flight-software step [s].
+    reset_integrator_at_gate : bool
+        Zero the attitude integrator when the phase changes.
     """
 
-    def __init__(self, vehicle: VehicleConfig, guidance: GuidanceConfig,
-                 control: ControlConfig, allocation: AllocationConfig,
-                 adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
-                 omega_radps, plane_normal_planet, g0_mps2: float = 9.80665,
-                 imu_dt_s: float = 0.01):
+    def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
+                 fsw_dt_s: float, reset_integrator_at_gate: bool = True):
         self.vehicle = vehicle
+        self.parts = parts
+        self.nav = parts.navigator
+        self.guidance = parts.guidance
+        self.controller = parts.controller
+        self.allocator = parts.allocator
+        self.adaptation = parts.adaptation
+        self.detector = parts.detector
+        self.aligner = parts.aligner
+        self.planet = planet
         self.geom = engine_geometry(vehicle)
         self.scales = reference_scales(vehicle)
-        self.g0 = g0_mps2
-        self.nav = StrapdownNavigator(planet, vehicle.imu_position_m, r_m, v_mps, q,
-                                      omega_radps)
-        self.guidance = Guidance(guidance, planet, plane_normal_planet, g0_mps2)
-        self.controller = AttitudeController(control, vehicle.inertia_full_kgm2,
-                                             vehicle.mass_kg)
-        self.control_cfg = control
-        self.dt = 1.0 / control.fsw_hz
-        self.allocator = Allocator(backend=allocation.backend, scales=self.scales,
-                                   weights=np.asarray(allocation.weights),
-                                   regularization=allocation.regularization,
-                                   rate_limit_per_s=allocation.rate_limit_per_s,
-                                   dt_s=self.dt)
+        self.dt = float(fsw_dt_s)
+        self.reset_integrator_at_gate = reset_integrator_at_gate
         self.plant = PlantModel.nominal(self.geom.n)
-        self.adaptation = Adaptation(adaptation, self.plant.effectiveness(self.geom),
-                                     self.scales, vehicle.imu_position_m,
-                                     vehicle.inertia_full_kgm2, vehicle.mass_kg, imu_dt_s,
-                                     allocation.lockout_efficiency, self.geom.throttle_min,
-                                     self.geom.throttle_max)
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
@@ -100,7 +119,9 @@ class FlightSoftware:
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
-        self._phase = GRAVITY_TURN
+        self._phase = Phase.GRAVITY_TURN
+        self._interval = -1  # index of the latest IMU interval
+        self.detections: list[Detection] = []
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -109,13 +130,23 @@ class FlightSoftware:
     def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
         self.nav.update(dv_mps, dtheta_rad, dt_s)
-        result = self.adaptation.on_imu(dv_mps, dtheta_rad, self._held, self.mass_kg)
+        self._interval += 1
+        sample = self.aligner.push(dv_mps, dtheta_rad, self._held)
+        if sample is None:
+            return
+        k = self._interval - 2  # the aligned sample is of interval k (five-point stencil)
+        self.detector.on_sample(sample, k, self.plant, self.mass_kg)
+        result = self.adaptation.on_sample(sample, k, self.mass_kg)
         if result is not None:
             self._adopt(result)
 
-    def on_failure_detected(self) -> None:
-        """A failure was detected (instantly, as in the paper): start the maneuver."""
-        self.adaptation.start(self.nav.time_s)
+    def _detect(self, clock_s: float) -> None:
+        det = self.detector.poll(clock_s)
+        if det is None:
+            return
+        self.detections.append(det)
+        # The maneuver window starts at the next IMU interval.
+        self.adaptation.start(self.nav.time_s, self._interval + 1)
 
     def _adopt(self, result) -> None:
         """Replace the plant model by the estimate; lock out engines found failed."""
@@ -124,21 +155,25 @@ class FlightSoftware:
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
+        self.detector.rearm(self.plant)
 
     def _choose_vertical_set(self) -> None:
         self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
-                                          self.locked_out, self.vd_off)
+                                          self.locked_out, self.vd_off,
+                                          self.planet.surface_gravity_mps2)
 
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
         """Engines the flight software keeps lit in the current phase."""
         lit = ~self.locked_out
-        if self._phase == VERTICAL_DESCENT:
+        if self._phase == Phase.VERTICAL_DESCENT:
             lit &= ~self.vd_off
         return lit
 
-    def step(self) -> FswOutput:
-        """Run guidance, control and allocation once on the latest navigated state."""
+    def step(self, clock_s: float | None = None) -> FswOutput:
+        """Run detection, guidance, control and allocation once on the latest navigated
+        state. ``clock_s`` is the flight computer's clock (default: the navigation time)."""
+        self._detect(self.nav.time_s if clock_s is None else clock_s)
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
@@ -149,7 +184,7 @@ class FlightSoftware:
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if cmd.phase != self._phase:
             self._phase = cmd.phase
-            if self.control_cfg.reset_integrator_at_gate:
+            if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             lit = self.lit_engines()
         direction = cmd.direction
@@ -161,33 +196,80 @@ class FlightSoftware:
         lower = np.where(lit, self.geom.throttle_min, 0.0)
         upper = np.where(lit, self.geom.throttle_max, 0.0)
         excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0)
-        margin = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
-        # Room for the excitation: allocated throttle plus maneuver stays in range.
-        lo_a = np.where(lit, lower + margin, 0.0)
-        hi_a = np.where(lit, np.maximum(upper - margin, lo_a), 0.0)
+        room = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
         bias = self.plant.bias_vector(self.scales)
-        res = self.allocator.solve(q_eff, command, lo_a, hi_a, bias=bias)
-        if margin > 0.0 and self.allocator.bounded and {"My", "Mz"} & set(res.unmet_axes):
-            # Room for the excitation is a preference; control is not. With the narrowed
-            # range the attitude axes cannot be met (a large maneuver after a failure), so
-            # use the full range and let the engines clip the excitation where it must.
-            res = self.allocator.solve(q_eff, command, lower, upper, bias=bias)
+        res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)
         self._held = flown
-        self.mass_kg -= float((flown * flow).sum()) / self.g0 * self.dt
+        self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
 
 
+def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
+                          control: ControlConfig, allocation: AllocationConfig,
+                          adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
+                          omega_radps, plane_normal_planet, imu_dt_s: float = 0.01,
+                          maneuver=None, detector: Detector | None = None) -> FlightSoftware:
+    """The default flight software from its config sections (the factory).
+
+    Parameters
+    ----------
+    vehicle, guidance, control, allocation, adaptation
+        The flight software's config sections.
+    planet : PlanetModel
+        Its planet and site knowledge (gravity, standard gravity).
+    r_m, v_mps, q, omega_radps
+        Known initial state (inertial CoM position [m] and velocity [m/s], attitude
+        quaternion, body rates [rad/s]).
+    plane_normal_planet : (3,)
+        Normal of the target trajectory plane, planet-fixed at t = 0.
+    imu_dt_s : float
+        IMU sample interval [s].
+    maneuver : Maneuver, optional
+        The multisine the lander carries (designed before the flight by the harness with
+        ``design/``); required when adaptation is enabled.
+    detector : Detector, optional
+        Failure detector; default an :class:`OracleDetector` that announces nothing.
+    """
+    geom = engine_geometry(vehicle)
+    scales = reference_scales(vehicle)
+    dt = 1.0 / control.fsw_hz
+    parts = FswParts(
+        navigator=StrapdownNavigator(planet, vehicle.imu_position_m, r_m, v_mps, q,
+                                     omega_radps),
+        guidance=Guidance(guidance, planet, plane_normal_planet),
+        controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
+        allocator=Allocator(backend=allocation.backend, scales=scales,
+                            weights=np.asarray(allocation.weights),
+                            regularization=allocation.regularization,
+                            rate_limit_per_s=allocation.rate_limit_per_s, dt_s=dt),
+        adaptation=Adaptation(adaptation, PlantModel.nominal(geom.n).effectiveness(geom),
+                              scales, vehicle.imu_position_m, vehicle.inertia_full_kgm2,
+                              vehicle.mass_kg, imu_dt_s, allocation.lockout_efficiency,
+                              maneuver),
+        detector=detector if detector is not None else OracleDetector(()),
+        aligner=ImuAligner(imu_dt_s),
+    )
+    return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate)
+
+
+# Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing
+# guess for the hover check below (the nominal flight reaches the gate at ~0.85 of its
+# mass at 20 s).
+GATE_MASS_FRACTION = 0.85
+
+
 def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_out,
-                        planned_off, gravity_mps2: float = 3.71) -> np.ndarray:
+                        planned_off, gravity_mps2: float) -> np.ndarray:
     """Engines to shut in vertical descent (bool mask), avoiding failed ones.
 
     Of all sets of the planned size among the healthy engines, keep those whose hover
     command (weight, no moment) the pseudo-inverse meets inside the throttle range (5 %
-    margin) at 0.85 ``mass_kg`` (about the gate mass when called at a failure), and the best
+    margin) at ``GATE_MASS_FRACTION`` of ``mass_kg`` (about the gate mass when called at a
+    failure) and site gravity ``gravity_mps2`` [m/s^2], and the best
     conditioned (largest smallest singular value of the scaled Q) of those: the set that
     keeps pitch and yaw controllable within the limits. The planned set is kept while it
     is healthy.
@@ -200,7 +282,7 @@ def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_
     if all(i in healthy for i in planned):
         return planned_off.copy()
     q = plant.effectiveness(geom) / scales[:, None]
-    weight = mass_kg * 0.85 * gravity_mps2 / scales[0]
+    weight = mass_kg * GATE_MASS_FRACTION * gravity_mps2 / scales[0]
     best = None
     for combo in itertools.combinations(healthy, min(keep, len(healthy))):
         qs = q[:, combo]

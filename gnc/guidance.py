@@ -12,6 +12,7 @@ tilted at most ``vd_tilt_max_deg`` off vertical to remove horizontal speed.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -22,8 +23,27 @@ from gnc.fastmath import norm
 from gnc.navigation import NavState
 from gnc.planet import PlanetModel
 
-GRAVITY_TURN = "gravity_turn"
-VERTICAL_DESCENT = "vertical_descent"
+
+class Phase(enum.IntEnum):
+    """Flight phase. The integer is the history's ``phase`` code; ``label`` is the CLI's
+    spelling (``--phase gravity-turn``)."""
+
+    GRAVITY_TURN = 0
+    VERTICAL_DESCENT = 1
+
+    @property
+    def label(self) -> str:
+        return {0: "gravity-turn", 1: "vertical"}[int(self)]
+
+    @classmethod
+    def from_label(cls, text: str) -> Phase:
+        for p in cls:
+            if p.label == text:
+                return p
+        raise ValueError(f"phase {text!r}: must be one of {', '.join(PHASE_LABELS)}")
+
+
+PHASE_LABELS = tuple(p.label for p in Phase)
 
 
 @dataclass(frozen=True)
@@ -32,7 +52,7 @@ class GuidanceCommand:
 
     Attributes
     ----------
-    phase : str
+    phase : Phase
     direction : (3,) desired thrust axis (body +x), unit, inertial
     thrust_n : float
         Desired total thrust along body +x [N].
@@ -40,7 +60,7 @@ class GuidanceCommand:
         The same as a mean throttle of the lit engines [-].
     """
 
-    phase: str
+    phase: Phase
     direction: np.ndarray
     thrust_n: float
     throttle: float
@@ -170,12 +190,12 @@ class Guidance:
     """
 
     def __init__(self, cfg: GuidanceConfig, planet: PlanetModel,
-                 plane_normal_planet: np.ndarray, g0_mps2: float = 9.80665):
+                 plane_normal_planet: np.ndarray):
         self.cfg = cfg
         self.planet = planet
         self.normal0 = np.asarray(plane_normal_planet, float)
-        self.g0 = g0_mps2
-        self.phase = GRAVITY_TURN
+        self.g0 = planet.g0_mps2
+        self.phase = Phase.GRAVITY_TURN
         self._throttle: float | None = None
         self._next_update_s = -np.inf
         self._tilt_gt = math.tan(math.radians(cfg.crossrange_tilt_max_deg))
@@ -206,9 +226,9 @@ class Guidance:
         up = local_frame(nav.r_m)
         v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
         h = self.planet.altitude(nav.r_m)
-        if self.phase == GRAVITY_TURN and h <= cfg.gate_altitude_m:
-            self.phase = VERTICAL_DESCENT
-        if self.phase == GRAVITY_TURN:
+        if self.phase == Phase.GRAVITY_TURN and h <= cfg.gate_altitude_m:
+            self.phase = Phase.VERTICAL_DESCENT
+        if self.phase == Phase.GRAVITY_TURN:
             return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h)
         return self._vertical(nav, mass_kg, thrust_full_n, up, v_rel)
 
@@ -239,7 +259,7 @@ class Guidance:
         lim = a_t * self._tilt_gt
         a_lat = max(-lim, min(lim, a_lat))
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
-        return GuidanceCommand(GRAVITY_TURN, d / norm(d), thrust, throttle)
+        return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
 
     def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
         cfg = self.cfg
@@ -255,5 +275,5 @@ class Guidance:
             a_h *= a_up * tan_max / ah
         d = a_up * up + a_h
         thrust = mass_kg * norm(d)
-        return GuidanceCommand(VERTICAL_DESCENT, d / norm(d), thrust,
+        return GuidanceCommand(Phase.VERTICAL_DESCENT, d / norm(d), thrust,
                                thrust / max(thrust_full_n, 1e-9))

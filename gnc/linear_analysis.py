@@ -35,13 +35,12 @@ import control
 import numpy as np
 
 from gnc.cli import OneLineParser
-from gnc.config import ConfigError
+from gnc.config import FAILURE_MODES, ConfigError, FailureConfig
+from gnc.guidance import PHASE_LABELS, Phase
 from gnc.linear.loops import ASSUMED_ENGINE_LAG_S, LoopSpec, closed_loop, loops, unit_loop
 from gnc.linear.margins import bandwidth, margins, step_metrics
 from gnc.linear.operating_point import (
     MODELS,
-    PHASES,
-    Failure,
     OperatingPoint,
     Setup,
     allocation_gain,
@@ -49,9 +48,9 @@ from gnc.linear.operating_point import (
     load_setup,
     operating_points,
 )
-from gnc.linear.plots import plot
+from gnc.linear.plots import bode_figure, step_figure
 
-__all__ = ["ASSUMED_ENGINE_LAG_S", "Failure", "LoopSpec", "OperatingPoint", "Setup",
+__all__ = ["ASSUMED_ENGINE_LAG_S", "FailureConfig", "LoopSpec", "OperatingPoint", "Setup",
            "allocation_gain", "analyse", "bandwidth", "closed_loop", "load_setup", "loops",
            "main", "margins", "meets_requirement", "operating_points", "step_metrics",
            "sweep", "unit_loop"]
@@ -59,16 +58,16 @@ __all__ = ["ASSUMED_ENGINE_LAG_S", "Failure", "LoopSpec", "OperatingPoint", "Set
 REQUIRED_GM_DB, REQUIRED_PM_DEG = 6.0, 45.0
 
 
-NO_FAILURE = Failure()
+NO_FAILURE = FailureConfig()
 
 
-def analyse(setup: Setup, op: OperatingPoint, failure: Failure = NO_FAILURE,
+def analyse(setup: Setup, op: OperatingPoint, failure: FailureConfig = NO_FAILURE,
             model: str = "nominal", theta_hat=None, engine_lag_s: float | None = None,
             mass_estimate_ratio: float = 1.0) -> dict:
     """Margins of both loops at one operating point (a JSON-able dict)."""
     spec = LoopSpec.from_setup(setup, engine_lag_s)
     e, trimmed, lit = allocation_gain(setup, op, failure, model, theta_hat)
-    out = dict(time_s=op.time_s, phase=op.phase, mass_kg=op.mass_kg, model=model,
+    out = dict(time_s=op.time_s, phase=op.phase.label, mass_kg=op.mass_kg, model=model,
                failure_engine=failure.engine, failure_mode=failure.mode if failure.engine else "",
                trimmed=trimmed, lit_engines=[int(i) + 1 for i in np.nonzero(lit)[0]],
                allocation_gain=e.tolist(), delay_s=spec.delay_s,
@@ -81,7 +80,7 @@ def analyse(setup: Setup, op: OperatingPoint, failure: Failure = NO_FAILURE,
     stable = bool(np.all(np.real(control.poles(cl)) < 0))
     for k, (name, loop) in enumerate(zip(("pitch", "yaw"), loops(spec, e, mass_estimate_ratio),
                                          strict=True)):
-        out[name] = margins(loop, stable) | step_metrics(cl[k, k]) | dict(
+        out[name] = margins(loop, stable).as_dict() | step_metrics(cl[k, k]) | dict(
             bandwidth_radps=bandwidth(cl[k, k]))
     return out
 
@@ -109,7 +108,7 @@ def sweep(setup: Setup, times_s, history=None, estimates=None, engine_lag_s=None
 
     def add(op, f, model, theta=None):
         r = analyse(setup, op, f, model, theta, engine_lag_s)
-        row = dict(time_s=op.time_s, phase=op.phase, engine=f.engine,
+        row = dict(time_s=op.time_s, phase=op.phase.label, engine=f.engine,
                    mode=f.mode if f.engine else "", model=model, trimmed=r["trimmed"],
                    meets_6db_45deg=meets_requirement(r))
         for ax in ("pitch", "yaw"):
@@ -120,12 +119,12 @@ def sweep(setup: Setup, times_s, history=None, estimates=None, engine_lag_s=None
 
     from tqdm import tqdm
 
-    todo = [(op, Failure(), "nominal") for op in pts]
+    todo = [(op, NO_FAILURE, "nominal") for op in pts]
     n = setup.vehicle.n_engines
     after = [op for op in pts if op.time_s >= failure_time_s]
-    for mode in ("loss", "stuck", "partial"):
+    for mode in FAILURE_MODES:
         for e in range(1, n + 1):
-            f = Failure(e, mode)
+            f = FailureConfig(engine=e, mode=mode)
             for op in after:
                 todo += [(op, f, "nominal"), (op, f, "true")]
                 if estimates and (e, mode) in estimates:
@@ -178,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("config", nargs="?", default=None, help="scenario TOML (default: built-in)")
     at = p.add_mutually_exclusive_group()
     at.add_argument("--time-s", type=float, default=None, help="trajectory time [s] (default 20)")
-    at.add_argument("--phase", choices=PHASES, default=None,
+    at.add_argument("--phase", choices=PHASE_LABELS, default=None,
                     help="a point in the middle of this phase")
     p.add_argument("--failure", default=None, metavar="engine=3,mode=loss",
                    help="engine failure (modes loss, stuck, partial; efficiency=0.5)")
@@ -199,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         setup = load_setup(a.config)
-        failure = Failure.parse(a.failure)
+        failure = FailureConfig.parse(a.failure)
         if a.engine_lag_s is not None and not (math.isfinite(a.engine_lag_s)
                                                and 0.0 <= a.engine_lag_s <= 1.0):
             raise ConfigError(f"--engine-lag-s {a.engine_lag_s:g}: must be in [0, 1] s "
@@ -227,8 +226,9 @@ def main(argv: list[str] | None = None) -> int:
         a.out.mkdir(parents=True, exist_ok=True)
         if a.sweep:
             return _main_sweep(a, setup, history)
-        t = a.time_s if a.time_s is not None else {"gravity-turn": 30.0, "vertical": 53.0,
-                                                   None: 20.0}[a.phase]
+        t = a.time_s if a.time_s is not None else {
+            None: 20.0, Phase.GRAVITY_TURN.label: 30.0,
+            Phase.VERTICAL_DESCENT.label: 53.0}[a.phase]
         t_end = (float(history["time_s"].max()) if history is not None
                  else flight_end_s(setup))
         if not 0.0 <= t <= t_end:
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"operating point: t = {op.time_s:g} s, {op.phase}, mass {op.mass_kg:.0f} kg "
+    print(f"operating point: t = {op.time_s:g} s, {op.phase.label}, mass {op.mass_kg:.0f} kg "
           f"({'flown history' if history is not None else 'constant-throttle model'}); "
           f"model {a.model}; lit engines {result['lit_engines']}")
     print(f"delay {result['delay_s'] * 1e3:.1f} ms, engine lag {result['engine_lag_s']:g} s, "
@@ -262,9 +262,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{m['phase_margin_deg']:9.2f} {m['gain_crossover_radps']:13.3f} "
                   f"{m['phase_crossover_radps']:13.3f} {m['bandwidth_radps']:11.3f} "
                   f"{m['delay_margin_s']:17.3f} {str(m['stable']):>7s}")
-        paths = plot(setup, result, a.out, a.engine_lag_s)
-        for pth in paths:
-            print(f"  plot    -> {pth}")
+        import matplotlib
+
+        matplotlib.use("Agg")  # the CLI's choice; the library never picks a backend
+        import matplotlib.pyplot as plt
+
+        for name, fig in (("bode.png", bode_figure(setup, result, a.engine_lag_s)),
+                          ("step.png", step_figure(setup, result, a.engine_lag_s))):
+            fig.savefig(a.out / name, dpi=100)
+            plt.close(fig)
+            print(f"  plot    -> {a.out / name}")
     (a.out / "margins.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"  margins -> {a.out / 'margins.json'}")
     return 0

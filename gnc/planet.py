@@ -9,6 +9,13 @@ import numpy as np
 
 from gnc.fastmath import norm
 
+G0_MPS2 = 9.80665  # standard gravity, by definition (Isp in seconds)
+# Mars (the reference planet): gravitational parameter, equatorial radius, J2, rotation.
+MARS_MU_M3PS2 = 4.282837e13
+MARS_RADIUS_M = 3396190.0
+MARS_J2 = 1.96045e-3
+MARS_ROTATION_RADPS = 7.088218e-5
+
 
 @dataclass(frozen=True)
 class PlanetModel:
@@ -33,6 +40,20 @@ class PlanetModel:
     j2: float
     rotation_radps: float
     site_radius_m: float
+    g0_mps2: float = G0_MPS2
+
+    @property
+    def surface_gravity_mps2(self) -> float:
+        """Gravity at the landing site, ``mu / r_site^2`` [m/s^2] (J2 and rotation left
+        out: a sizing figure, 3.71 m/s^2 for Mars)."""
+        return self.mu_m3ps2 / self.site_radius_m ** 2
+
+    @classmethod
+    def mars(cls, site_elevation_m: float = -2341.0) -> PlanetModel:
+        """The reference planet (Mars, the paper's) with a site ``site_elevation_m`` above
+        the reference sphere; ``sim.config.PlanetConfig`` takes its defaults from here."""
+        return cls(MARS_MU_M3PS2, MARS_RADIUS_M, MARS_J2, MARS_ROTATION_RADPS,
+                   MARS_RADIUS_M + site_elevation_m)
 
     def gravity(self, r_m: np.ndarray) -> np.ndarray:
         """Gravitational acceleration [m/s^2] at inertial position ``r_m`` [m]."""

@@ -87,6 +87,40 @@ class PlantModel:
         """B of Eq. 10e in N and N m."""
         return self.bias * scales
 
+    @classmethod
+    def after_failure(cls, failure, geom: EngineGeometry, scales,
+                      locked_out=None) -> PlantModel:
+        """What the GNC team believes a failure does to the plant (design knowledge).
+
+        ``loss``: efficiency 0. ``partial``: efficiency ``failure.efficiency``. ``stuck``:
+        efficiency 0 (it no longer answers its command) and its full thrust in the biases,
+        unless the software has shut it (``locked_out``) and it can be shut
+        (``failure.can_shut_down``), as the model form of Eq. 10 implies.
+
+        Parameters
+        ----------
+        failure : FailureConfig
+            ``engine`` (1-based, 0 = none), ``mode``, ``efficiency``, ``can_shut_down``.
+        geom : EngineGeometry
+        scales : (3,) row scales [N, N m] of the non-dimensional bias
+        locked_out : (n,) bool, optional
+            Engines the flight software has shut (default none).
+        """
+        n = geom.n
+        eff, bias = np.ones(n), np.zeros(3)
+        if failure.engine:
+            i = failure.engine - 1
+            shut = locked_out is not None and bool(np.asarray(locked_out)[i]) and \
+                failure.can_shut_down
+            if failure.mode == "partial":
+                eff[i] = failure.efficiency
+            else:
+                eff[i] = 0.0
+                if failure.mode == "stuck" and not shut:
+                    bias = geom.arms[:, i] * geom.max_thrust_n[i] * geom.throttle_max[i] / \
+                        np.asarray(scales, float)
+        return cls(eff, bias)
+
     def theta_all(self) -> np.ndarray:
         """The 11 (n + 3) parameters of Eq. 23b."""
         return np.concatenate([self.efficiency, self.bias])

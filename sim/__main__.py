@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from gnc.allocation import UnknownBackendError
@@ -220,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Plots are files: the CLI (not the library) picks the non-interactive backend, before
+    # anything imports matplotlib; spawned study workers inherit it.
+    os.environ.setdefault("MPLBACKEND", "Agg")
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -156,21 +156,16 @@ def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex"
 
 
 def _plots(which: str, out: Path, n_engines: int) -> None:
-    import matplotlib.pyplot as plt
-
-    from sim.plots import plot_trajectory
+    from sim.plots import plot_failure_pair, save_figure
 
     for e, m in cases(which, n_engines):
         pair = [out / "histories" / f"e{e}-{m}-{meth}.parquet" for meth in ("none", "ours")]
         if not all(p.exists() for p in pair):
             continue
-        fig, axes = plt.subplots(3, 4, figsize=(16, 9), sharex=True)
-        for col, p in enumerate(pair):
-            plot_trajectory(history_arrays(pd.read_parquet(p)),
-                            axes=axes[:, 2 * col: 2 * col + 2],
-                            label=f"engine {e} {m}: no adaptation (left) vs ours (right)")
-        fig.savefig(out / f"engine{e}_{m}.png", dpi=90)
-        plt.close(fig)
+        none, ours = (history_arrays(pd.read_parquet(p)) for p in pair)
+        save_figure(plot_failure_pair(none, ours, f"engine {e} {m}: no adaptation (left) vs "
+                                                  "ours (right)"),
+                    out / f"engine{e}_{m}.png", dpi=90)
 
 
 def history_arrays(frame: pd.DataFrame) -> dict:

@@ -20,6 +20,7 @@ from gnc.config import (
     AllocationConfig,
     ConfigError,
     ControlConfig,
+    FailureConfig,
     GuidanceConfig,
     VehicleConfig,
     build,
@@ -27,18 +28,25 @@ from gnc.config import (
     read_toml,
     to_dict,
 )
+from gnc.planet import (
+    G0_MPS2,
+    MARS_J2,
+    MARS_MU_M3PS2,
+    MARS_RADIUS_M,
+    MARS_ROTATION_RADPS,
+)
 
 
 @dataclass(frozen=True)
 class PlanetConfig:
     """Mars: gravity with J2, uniform rotation about the inertial +z axis."""
 
-    mu_m3ps2: float = param(4.282837e13, lo=0.0, lo_open=True, unit="m^3/s^2")
-    radius_m: float = param(3396190.0, lo=0.0, lo_open=True, unit="m",
+    mu_m3ps2: float = param(MARS_MU_M3PS2, lo=0.0, lo_open=True, unit="m^3/s^2")
+    radius_m: float = param(MARS_RADIUS_M, lo=0.0, lo_open=True, unit="m",
                             doc="equatorial radius, also the reference sphere for altitude")
-    j2: float = param(1.96045e-3, lo=-0.1, hi=0.1)
-    rotation_radps: float = param(7.088218e-5, lo=-1e-2, hi=1e-2, unit="rad/s")
-    g0_mps2: float = param(9.80665, lo=0.0, lo_open=True, unit="m/s^2",
+    j2: float = param(MARS_J2, lo=-0.1, hi=0.1)
+    rotation_radps: float = param(MARS_ROTATION_RADPS, lo=-1e-2, hi=1e-2, unit="rad/s")
+    g0_mps2: float = param(G0_MPS2, lo=0.0, lo_open=True, unit="m/s^2",
                            doc="standard gravity for Isp")
 
 
@@ -76,17 +84,6 @@ class ImuConfig:
     gyro_bias_radps: float | None = param(None, lo=0.0, unit="rad/s")
     gyro_scale_factor_ppm: float | None = param(None, lo=0.0, hi=1e5, unit="ppm")
     seed: int = param(0, lo=0)
-
-
-@dataclass(frozen=True)
-class FailureConfig:
-    """A single engine failure. ``engine = 0`` is no failure."""
-
-    engine: int = param(0, lo=0, hi=64, doc="1-based engine number, 0 = none")
-    mode: str = param("loss", choices=("loss", "stuck", "partial"))
-    efficiency: float = param(0.5, lo=0.0, hi=1.0, doc="thrust fraction for 'partial'")
-    time_s: float = param(20.0, lo=0.0, unit="s", doc="onset time")
-    can_shut_down: bool = param(True, doc="a stuck engine can still be closed by lockout")
 
 
 @dataclass(frozen=True)
@@ -266,7 +263,7 @@ def scenario_to_dict(scn: Scenario) -> dict:
 
 
 _DEG = math.pi / 180.0
-_G = 9.80665
+_G = G0_MPS2
 # SI key of ImuConfig -> (datasheet key of imu_presets.toml, SI per datasheet unit).
 DATASHEET_UNITS = {
     "accel_noise_mps2_rthz": ("accel_noise_ug_rthz", 1e-6 * _G),

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gnc.config import FailureConfig
+from gnc.planet import G0_MPS2
 from gnc.vehicle import EngineGeometry
 
 
@@ -51,25 +53,19 @@ class Engines:
     lag_s : float or (n,)
         First-order throttle lag time constant of every engine, or of each (0 = none) [s].
     g0_mps2 : float
-    failure_engine : int
-        0-based index of the failed engine, or -1 for none.
-    failure_mode : str
-        ``loss`` (no thrust), ``stuck`` (full thrust whatever the command), ``partial``
-        (``failure_efficiency`` of the commanded thrust).
-    failure_time_s : float
-    failure_efficiency : float
-    can_shut_down : bool
-        Whether a stuck engine still shuts when the flight software closes it.
+        Standard gravity for the propellant flow [m/s^2].
+    failure : FailureConfig, optional
+        The failure applied in time (the truth of ``gnc.config.FailureConfig``'s modes):
+        ``loss`` no thrust, ``stuck`` full thrust whatever the command (shut only by a
+        lockout if ``can_shut_down``), ``partial`` ``efficiency`` of the commanded thrust.
     delay_steps : int
         Dead time in physics steps.
     rate_limit_per_s : float
         Throttle slew limit [1/s] (0 = none).
     """
 
-    def __init__(self, geom: EngineGeometry, lag_s=0.0, g0_mps2: float = 9.80665,
-                 failure_engine: int = -1, failure_mode: str = "loss",
-                 failure_time_s: float = math.inf, failure_efficiency: float = 0.5,
-                 can_shut_down: bool = True, delay_steps: int = 0,
+    def __init__(self, geom: EngineGeometry, lag_s=0.0, g0_mps2: float = G0_MPS2,
+                 failure: FailureConfig | None = None, delay_steps: int = 0,
                  rate_limit_per_s: float = 0.0):
         self.geom = geom
         self.lags = np.broadcast_to(np.asarray(lag_s, float), (geom.n,)).copy()
@@ -80,11 +76,12 @@ class Engines:
         self._slewed: np.ndarray | None = None
         self._static = self.lag_s == 0.0 and self.delay_steps == 0 and self.rate == 0.0
         self.g0 = g0_mps2
-        self.fail = failure_engine
-        self.mode = failure_mode
-        self.t_fail = failure_time_s
-        self.eff = failure_efficiency
-        self.can_shut_down = can_shut_down
+        failure = failure or FailureConfig()
+        self.fail = failure.engine - 1 if failure.engine else -1  # 0-based, -1 = none
+        self.mode = failure.mode
+        self.t_fail = failure.time_s
+        self.eff = failure.efficiency
+        self.can_shut_down = failure.can_shut_down
         self.state = np.zeros(geom.n)  # lagged throttle
         self._started = False
         self._last = None  # (command, lit, failed, output) of the last step

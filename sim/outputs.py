@@ -109,10 +109,11 @@ def write_run(result, out_dir: str | Path, plots: bool = True) -> dict[str, Path
     frame = history_frame(result.history)
     atomic_write(paths["history"], lambda p: frame.to_parquet(p, index=False))
     if plots:
-        from sim.plots import plot_trajectory
+        from sim.plots import plot_trajectory, save_figure
 
         paths["trajectory_plot"] = out / "trajectory.png"
-        atomic_write(paths["trajectory_plot"], lambda p: plot_trajectory(result.history, p))
+        atomic_write(paths["trajectory_plot"],
+                     lambda p: save_figure(plot_trajectory(result.history), p, dpi=110))
     write_summary(result.summary, paths["summary"])
     return paths
 

@@ -1,26 +1,29 @@
-"""Plots of runs. Library code draws on a given or new figure and saves; it never shows."""
+"""Plots of runs and studies: ``(data, axes=None) -> Figure``. They draw and return; the
+caller saves (:func:`save_figure`). No backend is chosen here (the CLIs choose Agg)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 
-def plot_trajectory(history: dict, path: str | Path | None = None, label: str = "",
-                    axes=None, reference: dict | None = None):
+def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
+    """Save ``fig`` as PNG at ``path`` and close it; returns the path."""
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_trajectory(history: dict, label: str = "", axes=None,
+                    reference: dict | None = None):
     """The paper's Figures 2-3: altitude, speed, flight-path angle, pitch, thrust, throttles.
 
     Parameters
     ----------
     history : dict
         Time histories of a run (``RunResult.history``).
-    path : path, optional
-        Save the figure here as PNG.
     label : str
         Title.
     axes : array of 6 Axes, optional
@@ -39,7 +42,8 @@ def plot_trajectory(history: dict, path: str | Path | None = None, label: str = 
     ax = np.ravel(axes)
     t = history["time_s"]
     panels = [("altitude_m", "altitude above site [m]"), ("speed_mps", "planet-rel. speed [m/s]"),
-              ("fpa_deg", "flight-path angle [deg]"), ("pitch_deg", "thrust-axis elevation [deg]")]
+              ("fpa_deg", "flight-path angle [deg]"),
+              ("thrust_elevation_deg", "thrust-axis elevation [deg]")]
     for a, (key, ylabel) in zip(ax[:4], panels, strict=True):
         a.plot(t, history[key], lw=1.4)
         if reference is not None:
@@ -61,7 +65,132 @@ def plot_trajectory(history: dict, path: str | Path | None = None, label: str = 
     if label:
         fig.suptitle(label)
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+    return fig
+
+
+def plot_imu_histograms(df, outcomes: dict):
+    """Histograms of the IMU Monte Carlo's outcomes (``outcomes``: column -> label) over
+    the cases that flew.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    OUTCOMES = outcomes
+    ok = df[df["error"] == ""]
+    fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4 * len(OUTCOMES), 3.4))
+    for ax, (key, label) in zip(axes, OUTCOMES.items(), strict=True):
+        vals = ok[key].astype(float)
+        ax.hist(vals[np.isfinite(vals)], bins=30, color="tab:blue", alpha=0.8)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("cases")
+    fig.suptitle(f"IMU Monte Carlo: {len(ok)} cases flown, {int(ok.landed.sum())} landed")
+    fig.tight_layout()
+    return fig
+
+
+def plot_fit_error(df):
+    """Figure 4: box plots of fit error against maneuver length, one panel per amplitude.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    runs = df[~df.method.isin(["none", "nominal"]) & np.isfinite(df.fit_error.astype(float))]
+    amps = sorted(runs.amp.unique(), reverse=True)
+    methods = sorted(runs.method.unique())
+    fig, axes = plt.subplots(1, max(len(amps), 1), figsize=(4.2 * max(len(amps), 1), 3.8),
+                             sharey=True, squeeze=False)
+    for ax, amp in zip(axes[0], amps, strict=False):
+        sub = runs[runs.amp == amp]
+        lengths = sorted(sub.T_s.unique())
+        width = 0.8 / len(methods)
+        for j, m in enumerate(methods):
+            data = [sub[(sub.T_s == T) & (sub.method == m)].fit_error.values for T in lengths]
+            pos = np.arange(len(lengths)) + (j - (len(methods) - 1) / 2) * width
+            ax.boxplot(data, positions=pos, widths=width * 0.9, whis=(5, 95),
+                       patch_artist=True, boxprops=dict(facecolor=f"C{j}", alpha=0.5),
+                       medianprops=dict(color="red"), flierprops=dict(marker="+",
+                                                                       markeredgecolor="red"))
+            ax.plot([], [], "s", color=f"C{j}", alpha=0.5, label=m)
+        ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
+        ax.set_xlabel("maneuver length [s]")
+        ax.set_title(f"throttle amplitude {amp:g}")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("model fit error (Eq. 23)")
+    axes[0][0].legend()
+    fig.suptitle("Fit error vs maneuver (whiskers 5-95 %)")
+    fig.tight_layout()
+    return fig
+
+
+CONDITIONS = [("vd_start_speed_mps", "gate speed [m/s]"),
+              ("vd_start_fpa_deg", "gate flight-path angle [deg]"),
+              ("vd_start_pitch_deg", "gate pitch off vertical [deg]"),
+              ("touchdown_speed_mps", "TD speed [m/s]"),
+              ("touchdown_fpa_deg", "TD flight-path angle [deg]"),
+              ("touchdown_pitch_deg", "TD pitch off vertical [deg]")]
+
+
+def plot_conditions(df, method: str):
+    """Figure 5: gate and touchdown conditions vs length per amplitude, with references.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    runs = df[df.method == method]
+    amps = sorted(runs.amp.unique(), reverse=True)
+    nominal = df[df.method == "nominal"]
+    none = df[df.method == "none"]
+    fig, axes = plt.subplots(len(CONDITIONS), max(len(amps), 1),
+                             figsize=(3.8 * max(len(amps), 1), 2.1 * len(CONDITIONS)),
+                             sharex=True, squeeze=False)
+    for c, amp in enumerate(amps):
+        sub = runs[runs.amp == amp]
+        lengths = sorted(sub.T_s.unique())
+        for r, (key, label) in enumerate(CONDITIONS):
+            ax = axes[r][c]
+            data = [sub[sub.T_s == T][key].dropna().values for T in lengths]
+            ax.boxplot(data, positions=np.arange(len(lengths)), whis=(5, 95),
+                       medianprops=dict(color="red"), showfliers=False)
+            if len(nominal):
+                ax.axhline(float(nominal[key].iloc[0]), color="k", ls="--", lw=1,
+                           label="nominal, no failure")
+            if len(none) and np.isfinite(none[key].astype(float)).any():
+                # Far off scale, the no-update reference would flatten the boxes: keep the
+                # axes on the adapted runs and print its value instead.
+                lim = ax.get_ylim()
+                ref = float(none[key].median())
+                ax.axhline(ref, color="tab:orange", ls=":", lw=1.5,
+                           label="failure, no update (median)")
+                ax.set_ylim(lim)
+                if not lim[0] <= ref <= lim[1]:
+                    ax.text(0.02, 0.9, f"no update: {ref:.3g}", transform=ax.transAxes,
+                            fontsize=7, color="tab:orange")
+            ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
+            ax.grid(alpha=0.3)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=8)
+            if r == 0:
+                ax.set_title(f"amplitude {amp:g}")
+            if r == len(CONDITIONS) - 1:
+                ax.set_xlabel("maneuver length [s]")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Gate and touchdown conditions ({method}; whiskers 5-95 %)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_failure_pair(none_history: dict, ours_history: dict, label: str):
+    """Figure 6 form: one failure flown without adaptation (left) and with ours (right).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = plt.subplots(3, 4, figsize=(16, 9), sharex=True)
+    for col, h in enumerate((none_history, ours_history)):
+        plot_trajectory(h, axes=axes[:, 2 * col: 2 * col + 2], label=label)
     return fig

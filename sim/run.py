@@ -13,17 +13,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from gnc.detection import OracleDetector
 from gnc.fastmath import cross, dcm, norm
-from gnc.flight_software import FlightSoftware
-from gnc.guidance import VERTICAL_DESCENT
+from gnc.flight_software import build_flight_software
+from gnc.guidance import Phase
 from gnc.planet import PlanetModel
 from gnc.vehicle import engine_geometry
 from sim.config import Scenario, imu_errors
 from sim.dynamics import N_STATE, BodyParams, rk4_step
 from sim.engines import Engines
 from sim.imu import Imu
-
-PHASE_CODES = {"gravity_turn": 0, "vertical_descent": 1}
+from sim.maneuvers import maneuver_for
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ def planet_model(scn: Scenario) -> PlanetModel:
     """The flight software's planet knowledge (here: equal to the truth)."""
     p = scn.planet
     return PlanetModel(p.mu_m3ps2, p.radius_m, p.j2, p.rotation_radps,
-                       p.radius_m + scn.site.elevation_m)
+                       p.radius_m + scn.site.elevation_m, p.g0_mps2)
 
 
 @dataclass
@@ -130,12 +130,17 @@ class Simulation:
     pointing_offset : callable, optional
         Test input ``t [s] -> rotation vector [rad]`` (body axes) added to the guidance
         direction, e.g. an attitude step.
+    maneuver : MultisineDesign, optional
+        The maneuver the lander carries; default: designed from ``[adaptation]``
+        (:func:`sim.maneuvers.maneuver_for`). A study hands over its stored designs.
     """
 
-    def __init__(self, scenario: Scenario, history: bool = True, pointing_offset=None):
+    def __init__(self, scenario: Scenario, history: bool = True, pointing_offset=None,
+                 maneuver=None):
         self.scn = scenario
         self.keep_history = history
         self.pointing_offset = pointing_offset
+        self.maneuver = maneuver
 
     def run(self) -> RunResult:
         """Fly to touchdown (or ``sim.max_time_s``) and return summary and histories."""
@@ -147,19 +152,21 @@ class Simulation:
         omega_p = planet.omega_vec()
         fail = scn.failure
         ed = scn.engine_dynamics
-        engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2,
-                          failure_engine=fail.engine - 1 if fail.engine else -1,
-                          failure_mode=fail.mode, failure_time_s=fail.time_s,
-                          failure_efficiency=fail.efficiency, can_shut_down=fail.can_shut_down,
+        engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2, failure=fail,
                           delay_steps=int(round(ed.delay_s * scn.sim.rate_hz)),
                           rate_limit_per_s=ed.rate_limit_per_s)
         imu = Imu(imu_errors(scn.imu), seed=scn.imu.seed)
         params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
-        fsw = FlightSoftware(veh, scn.guidance, scn.control, scn.allocation, scn.adaptation,
-                             planet, init.r_m, init.v_mps, init.q, init.omega_radps,
-                             init.plane_normal, scn.planet.g0_mps2, imu_dt_s=1.0 / scn.sim.rate_hz)
+        maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
+        # The paper's oracle: the failure is announced at its onset.
+        detector = OracleDetector((fail.time_s,) if fail.engine else ())
+        fsw = build_flight_software(veh, scn.guidance, scn.control, scn.allocation,
+                                    scn.adaptation, planet, init.r_m, init.v_mps, init.q,
+                                    init.omega_radps, init.plane_normal,
+                                    imu_dt_s=1.0 / scn.sim.rate_hz, maneuver=maneuver,
+                                    detector=detector)
         fsw.pointing_offset = self.pointing_offset
 
         s = np.zeros(N_STATE)
@@ -175,19 +182,15 @@ class Simulation:
         clip_count = lit_count = 0
         clip_max = 0.0
         fallbacks = 0
-        detected = False
         dry_kg = veh.mass_kg - veh.propellant_kg
         exhausted_s = None
         end_reason = "max_time"
         for k in range(n_steps):
             t = k * dt
             if k % ratio == 0:
-                if fail.engine and not detected and t >= fail.time_s:
-                    detected = True  # instant detection, as in the paper
-                    fsw.on_failure_detected()
-                out = fsw.step()
+                out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
-                if gate is None and out.guidance.phase == VERTICAL_DESCENT:
+                if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
             eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
             if exhausted_s is None and s[13] - dry_kg <= 1e-6:
@@ -235,13 +238,11 @@ def theta_true(scn: Scenario, geom) -> np.ndarray:
     A stuck engine does not respond to its command (efficiency 0) and its full thrust
     shows up in the biases, as the model form of Eq. 10 implies.
     """
-    from gnc.linear.operating_point import true_plant
-    from gnc.vehicle import reference_scales
+    from gnc.vehicle import PlantModel, reference_scales
 
-    # The same truth the linear analysis uses (it cannot import sim; sim may import it).
-    truth = true_plant(geom.n, geom, reference_scales(scn.vehicle), scn.failure,
-                       np.zeros(geom.n, bool))
-    return truth.theta_all()
+    # The design knowledge of the failure mode, held to the simulated wrench by a test.
+    return PlantModel.after_failure(scn.failure, geom, reference_scales(scn.vehicle)
+                                    ).theta_all()
 
 
 def _identification(scn: Scenario, fsw, geom) -> dict:
@@ -292,7 +293,7 @@ def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks,
         allocator_fallbacks=int(fallbacks),
         allocation_backend=scn.allocation.backend,
     )
-    gt = hist["phase"] == PHASE_CODES["gravity_turn"]
+    gt = hist["phase"] == int(Phase.GRAVITY_TURN)
     if gt.any():
         out["gt_guidance_throttle_min"] = float(hist["guidance_throttle"][gt].min())
         out["gt_guidance_throttle_max"] = float(hist["guidance_throttle"][gt].max())
@@ -314,7 +315,7 @@ class _Log:
     def add(self, t, s, out, eng, omega_p, site_radius, pointing_error):
         self._put("time_s", t)
         self._put("guidance_throttle", out.guidance.throttle)
-        self._put("phase", PHASE_CODES[out.guidance.phase])
+        self._put("phase", int(out.guidance.phase))
         self._put("nav_position_error_m", norm(out.nav.r_m - s[0:3]))
         self._put("nav_velocity_error_mps", norm(out.nav.v_mps - s[3:6]))
         if not self.full:
@@ -322,7 +323,7 @@ class _Log:
         c = conditions(s, omega_p, site_radius)
         for key, v in c.items():
             self._put(key, v)
-        self._put("pitch_deg", 90.0 - c["tilt_deg"])
+        self._put("thrust_elevation_deg", 90.0 - c["tilt_deg"])
         self._put("mass_kg", s[13])
         self._put("thrust_n", float(eng.thrust_n.sum()))
         self._put("throttle_cmd", out.throttle.copy())

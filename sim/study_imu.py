@@ -121,26 +121,6 @@ def range_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame.from_dict(rows, orient="index", columns=["min", "mean", "max"])
 
 
-def plot_histograms(df: pd.DataFrame, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ok = df[df["error"] == ""]
-    fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4 * len(OUTCOMES), 3.4))
-    for ax, (key, label) in zip(axes, OUTCOMES.items(), strict=True):
-        vals = ok[key].astype(float)
-        ax.hist(vals[np.isfinite(vals)], bins=30, color="tab:blue", alpha=0.8)
-        ax.set_xlabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("cases")
-    fig.suptitle(f"IMU Monte Carlo: {len(ok)} cases flown, {int(ok.landed.sum())} landed")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s: float = 1.5,
                   amp: float = 0.05, engine: int = 3, mode: str = "loss", seed: int = 0,
                   method: str = "casadi", backend: str = "osqp", out_dir="out/study_imu",
@@ -148,7 +128,7 @@ def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s:
                   dask_address: str | None = None, resume: bool = False,
                   retry_errors: bool = False, plots: bool = True, progress: bool = True):
     """Run the IMU Monte Carlo and write its tables and plots; returns (table, paths)."""
-    from gnc.adaptation import design_key, maneuver_design
+    from sim.maneuvers import maneuver_for
 
     if n_cases < 1:
         raise StudyError(f"--cases = {n_cases}: must be >= 1")
@@ -157,10 +137,9 @@ def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s:
     cases = imu_cases(n_cases, seed, presets, T_s, amp, engine, mode, method, backend,
                       list(overrides))
     base = load_scenario(config, cases[0]["overrides"])  # validates before any case flies
-    key = design_key(base.adaptation, base.vehicle.n_engines)
-    d = maneuver_design(*key)  # designed once here, handed to every worker
+    d = maneuver_for(base)  # designed once here, handed to every worker
     for c in cases:
-        c["designs"] = [(key, d)]
+        c["maneuver"] = d
     params = dict(cases=n_cases, presets=presets, T_s=T_s, amp=amp, engine=engine, mode=mode,
                   seed=seed, method=method, backend=backend, overrides=list(overrides))
     df = run_study("imu", cases, out_dir, params, config=config, workers=workers,
@@ -183,6 +162,8 @@ def run_imu_study(n_cases: int = 2000, presets=("ln200", "mimu", "hg9900"), T_s:
     paths["ranges"].write_text(head + "Min / mean / max (Tables 3/5 form)\n\n"
                                + rng.to_markdown(floatfmt=".3g") + "\n")
     if plots:
-        paths["histograms"] = out / "histograms.png"
-        plot_histograms(df, paths["histograms"])
+        from sim.plots import plot_imu_histograms, save_figure
+
+        paths["histograms"] = save_figure(plot_imu_histograms(df, OUTCOMES),
+                                          out / "histograms.png")
     return df, paths

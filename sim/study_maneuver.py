@@ -11,13 +11,13 @@ and kept in ``designs/`` so that a resumed study does not redo them.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from sim.config import load_scenario
+from sim.maneuvers import DesignStore, ManeuverSpec, StoreError
 from sim.study_runner import StudyError, map_parallel, refuse_owned_overrides, run_study
 
 OWNED_KEYS = ("failure.engine", "failure.mode", "adaptation.enabled", "adaptation.method",
@@ -27,56 +27,30 @@ OWNED_KEYS = ("failure.engine", "failure.mode", "adaptation.enabled", "adaptatio
 BACKEND_OF_METHOD = {"casadi": "osqp", "simplex": "pinv"}  # ours / the paper's
 
 
-def _design(key: tuple):
-    from gnc.adaptation import _design as make
-
-    return make(*key)
+def _design(spec: ManeuverSpec):
+    return spec.design()
 
 
-def _design_path(out: Path, key: tuple) -> Path:
-    T, amp, n, method, objective, starts, seed = key
-    return out / "designs" / f"{method}_{objective}_T{T:g}_amp{amp:g}_n{n}_s{starts}_v{seed}.json"
-
-
-def _load_design(path: Path, key: tuple, from_json):
-    """A kept design, refused unless its contents are the design of ``key``: its fields
-    match the key, and its signals are what its tones give (an edited file would
-    otherwise be flown under its old label)."""
-    from design.multisine import DesignError, check_design
-
-    T, amp, n, method, objective, _starts, seed = key
-    try:
-        d = from_json(json.loads(path.read_text()))
-        check_design(d)
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, DesignError) as exc:
-        raise StudyError(f"{path}: not a valid design file ({type(exc).__name__}: {exc}); "
-                         "delete it to have it designed again") from None
-    got = (d.T_s, d.amp, len(d.inputs), d.method, d.objective, d.seed)
-    if got != (T, amp, n, method, objective, seed):
-        raise StudyError(f"{path}: holds the design of T={d.T_s:g} s, amp={d.amp:g}, "
-                         f"{len(d.inputs)} inputs, {d.method}/{d.objective}, seed {d.seed}, "
-                         "not the one its name says; delete it to have it designed again")
-    return d
-
-
-def designs_for(keys: list[tuple], out: Path, workers=None, dask_address=None,
+def designs_for(specs: list[ManeuverSpec], out: Path, workers=None, dask_address=None,
                 progress: bool = True) -> dict:
-    """The maneuver of every key, read from ``designs/`` or designed (in parallel) and kept."""
-    from design.multisine import from_json
-
+    """The maneuver of every spec, from the study's :class:`DesignStore` (``designs/``) or
+    designed (in parallel) and kept as each arrives, so an interrupted study keeps its
+    designs. A kept file that is not the design of its spec is refused."""
+    store = DesignStore(Path(out) / "designs")
     found, missing = {}, []
-    for k in keys:
-        p = _design_path(out, k)
-        if p.exists():
-            found[k] = _load_design(p, k, from_json)
+    for spec in specs:
+        try:
+            d = store.get(spec)
+        except StoreError as exc:
+            raise StudyError(str(exc)) from None
+        if d is None:
+            missing.append(spec)
         else:
-            missing.append(k)
+            found[spec] = d
     if missing:
-        def keep(k, d):  # saved as it comes, so an interrupted study keeps its designs
-            p = _design_path(out, k)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_text(json.dumps(d.to_json()))
-            found[k] = d
+        def keep(spec, d):
+            store.put(spec, d)
+            found[spec] = d
 
         map_parallel(_design, missing, workers, dask_address, desc="designs",
                      progress=progress, on_result=keep)
@@ -101,7 +75,8 @@ def maneuver_cases(amps, lengths, versions: int, engines, modes, methods, n_engi
         for amp in amps:
             for T in lengths:
                 for v in range(versions):
-                    key = (float(T), float(amp), n_engines, method, "rpf", starts, v)
+                    key = ManeuverSpec(float(T), float(amp), n_engines, method, "rpf",
+                                       starts, v)
                     keys.append(key)
                     for engine in engines:
                         for mode in modes:
@@ -152,101 +127,6 @@ def least_disruptive(table: pd.DataFrame):
     return ok.sort_values(["energy", "vd_pitch_median_deg"]).iloc[0]
 
 
-def plot_fit_error(df: pd.DataFrame, path: Path) -> None:
-    """Figure 4: box plots of fit error against maneuver length, one panel per amplitude."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    runs = df[~df.method.isin(["none", "nominal"]) & np.isfinite(df.fit_error.astype(float))]
-    amps = sorted(runs.amp.unique(), reverse=True)
-    methods = sorted(runs.method.unique())
-    fig, axes = plt.subplots(1, max(len(amps), 1), figsize=(4.2 * max(len(amps), 1), 3.8),
-                             sharey=True, squeeze=False)
-    for ax, amp in zip(axes[0], amps, strict=False):
-        sub = runs[runs.amp == amp]
-        lengths = sorted(sub.T_s.unique())
-        width = 0.8 / len(methods)
-        for j, m in enumerate(methods):
-            data = [sub[(sub.T_s == T) & (sub.method == m)].fit_error.values for T in lengths]
-            pos = np.arange(len(lengths)) + (j - (len(methods) - 1) / 2) * width
-            ax.boxplot(data, positions=pos, widths=width * 0.9, whis=(5, 95),
-                       patch_artist=True, boxprops=dict(facecolor=f"C{j}", alpha=0.5),
-                       medianprops=dict(color="red"), flierprops=dict(marker="+",
-                                                                       markeredgecolor="red"))
-            ax.plot([], [], "s", color=f"C{j}", alpha=0.5, label=m)
-        ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
-        ax.set_xlabel("maneuver length [s]")
-        ax.set_title(f"throttle amplitude {amp:g}")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("model fit error (Eq. 23)")
-    axes[0][0].legend()
-    fig.suptitle("Fit error vs maneuver (whiskers 5-95 %)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-CONDITIONS = [("vd_start_speed_mps", "gate speed [m/s]"),
-              ("vd_start_fpa_deg", "gate flight-path angle [deg]"),
-              ("vd_start_pitch_deg", "gate pitch off vertical [deg]"),
-              ("touchdown_speed_mps", "TD speed [m/s]"),
-              ("touchdown_fpa_deg", "TD flight-path angle [deg]"),
-              ("touchdown_pitch_deg", "TD pitch off vertical [deg]")]
-
-
-def plot_conditions(df: pd.DataFrame, path: Path, method: str) -> None:
-    """Figure 5: gate and touchdown conditions vs length per amplitude, with references."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    runs = df[df.method == method]
-    amps = sorted(runs.amp.unique(), reverse=True)
-    nominal = df[df.method == "nominal"]
-    none = df[df.method == "none"]
-    fig, axes = plt.subplots(len(CONDITIONS), max(len(amps), 1),
-                             figsize=(3.8 * max(len(amps), 1), 2.1 * len(CONDITIONS)),
-                             sharex=True, squeeze=False)
-    for c, amp in enumerate(amps):
-        sub = runs[runs.amp == amp]
-        lengths = sorted(sub.T_s.unique())
-        for r, (key, label) in enumerate(CONDITIONS):
-            ax = axes[r][c]
-            data = [sub[sub.T_s == T][key].dropna().values for T in lengths]
-            ax.boxplot(data, positions=np.arange(len(lengths)), whis=(5, 95),
-                       medianprops=dict(color="red"), showfliers=False)
-            if len(nominal):
-                ax.axhline(float(nominal[key].iloc[0]), color="k", ls="--", lw=1,
-                           label="nominal, no failure")
-            if len(none) and np.isfinite(none[key].astype(float)).any():
-                # Far off scale, the no-update reference would flatten the boxes: keep the
-                # axes on the adapted runs and print its value instead.
-                lim = ax.get_ylim()
-                ref = float(none[key].median())
-                ax.axhline(ref, color="tab:orange", ls=":", lw=1.5,
-                           label="failure, no update (median)")
-                ax.set_ylim(lim)
-                if not lim[0] <= ref <= lim[1]:
-                    ax.text(0.02, 0.9, f"no update: {ref:.3g}", transform=ax.transAxes,
-                            fontsize=7, color="tab:orange")
-            ax.set_xticks(np.arange(len(lengths)), [f"{T:g}" for T in lengths])
-            ax.grid(alpha=0.3)
-            if c == 0:
-                ax.set_ylabel(label, fontsize=8)
-            if r == 0:
-                ax.set_title(f"amplitude {amp:g}")
-            if r == len(CONDITIONS) - 1:
-                ax.set_xlabel("maneuver length [s]")
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"Gate and touchdown conditions ({method}; whiskers 5-95 %)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 2.0, 1.7, 1.5),
                        versions: int = 10, engines=tuple(range(1, 9)), modes=("loss",),
                        methods=("casadi",), starts: int = 10, out_dir="out/study_maneuver",
@@ -282,7 +162,7 @@ def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 
     for c in cases:
         key = c.pop("design_key", None)
         if key is not None:
-            c["designs"] = [(key, designs[key])]
+            c["maneuver"] = designs[key]
             c["meta"]["design_worst_rpf"] = max(i.rpf for i in designs[key].inputs)
     df = run_study("maneuver", cases, out, params, config=config, workers=workers,
                    dask_address=dask_address, resume=resume, retry_errors=retry_errors,
@@ -311,9 +191,11 @@ def run_maneuver_study(amps=(0.3, 0.2, 0.1, 0.05), lengths=(4.0, 3.5, 3.0, 2.5, 
               table.drop(columns=["energy"]).to_markdown(index=False, floatfmt=".3g"), ""]
     paths["summary"].write_text("\n".join(lines))
     if plots:
-        paths["fit_error_plot"] = out / "fit_error_vs_length.png"
-        plot_fit_error(df, paths["fit_error_plot"])
+        from sim.plots import plot_conditions, plot_fit_error, save_figure
+
+        paths["fit_error_plot"] = save_figure(plot_fit_error(df),
+                                              out / "fit_error_vs_length.png")
         for m in methods:
-            paths[f"conditions_plot_{m}"] = out / f"conditions_{m}.png"
-            plot_conditions(df, paths[f"conditions_plot_{m}"], m)
+            paths[f"conditions_plot_{m}"] = save_figure(plot_conditions(df, m),
+                                                        out / f"conditions_{m}.png")
     return df, paths

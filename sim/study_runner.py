@@ -47,19 +47,18 @@ def fly_case(case: dict, config: str | None = None) -> dict:
     ----------
     case : dict
         ``case_id``, ``overrides`` (``section.key=value`` strings), ``meta`` (columns copied
-        into the row) and optionally ``designs``: ``[(key, MultisineDesign), ...]``.
+        into the row) and optionally ``maneuver``: the ready-made ``MultisineDesign`` the
+        lander carries (a study designs each maneuver once, not once per case).
     config : str, optional
         Scenario TOML that the overrides apply to (default: built-in).
     """
-    from gnc.adaptation import preload_design
     from sim.config import load_scenario
     from sim.run import Simulation
 
     row = {"case_id": case["case_id"], **case.get("meta", {})}
     try:
-        for key, d in case.get("designs", ()):
-            preload_design(key, d)
-        res = Simulation(load_scenario(config, case["overrides"]), history=False).run()
+        res = Simulation(load_scenario(config, case["overrides"]), history=False,
+                         maneuver=case.get("maneuver")).run()
         for k in SUMMARY_COLUMNS:
             row[k] = res.summary.get(k, math.nan)
         row["locked_out_engines"] = ",".join(map(str, res.summary["locked_out_engines"]))

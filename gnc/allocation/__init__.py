@@ -27,14 +27,17 @@ which is not an answer to fly, only a finite placeholder.
 
 from __future__ import annotations
 
+import enum
 import importlib
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-__all__ = ["AllocationProblem", "AllocationResult", "Allocator", "allocate", "register",
-           "available_backends", "UnknownBackendError", "kkt_residual", "polish",
+__all__ = ["AllocationProblem", "AllocationResult", "AllocationStatus", "Allocator",
+           "AllocationBackend", "BackendSolution", "BackendStatus", "BACKENDS", "allocate",
+           "register", "available_backends", "UnknownBackendError", "kkt_residual", "polish",
            "PINV_MIN_SINGULAR"]
 
 
@@ -71,6 +74,69 @@ class AllocationProblem:
         return self.effectiveness.shape[1]
 
 
+class BackendStatus(enum.StrEnum):
+    """What a backend says of one solve."""
+
+    SOLVED = "solved"  # an answer (the front end still checks it)
+    FAILED = "failed"  # the solver ran and has no answer (iteration limit, numerics)
+    REFUSED = "refused"  # the solver would not take the data (setup or update rejected)
+
+
+@dataclass(frozen=True)
+class BackendSolution:
+    """A backend's answer to one :class:`AllocationProblem`.
+
+    Attributes
+    ----------
+    status : BackendStatus
+    x : (n,) throttles of the engines in the problem [-], or None without an answer
+    detail : str
+        The solver's own words (its status text or exit flag).
+    """
+
+    status: BackendStatus
+    x: np.ndarray | None = None
+    detail: str = ""
+
+    @property
+    def found(self) -> bool:
+        return self.status == BackendStatus.SOLVED and self.x is not None
+
+
+class AllocationBackend(Protocol):
+    """The contract of an allocation backend (one module each, see :data:`BACKENDS`).
+
+    A backend keeps its own workspace between calls (set up once, then updated), solves
+    the problem it is given over the engines that take part, and says honestly whether it
+    has an answer. Bounds, KKT optimality and fallbacks are the front end's
+    (:class:`Allocator`), so a backend stays small.
+
+    Attributes
+    ----------
+    name : str
+        Registered name (set by :func:`register`).
+    bounded : bool
+        Whether answers respect the throttle bounds (the pseudo-inverse does not).
+    exact : bool
+        Whether answers are exact (an active-set method) and need no polish.
+    """
+
+    name: str
+    bounded: bool
+    exact: bool
+
+    def solve(self, problem: AllocationProblem) -> BackendSolution: ...
+
+
+class AllocationStatus(enum.StrEnum):
+    """Status of an allocation; compares equal to its string value."""
+
+    SOLVED = "solved"
+    FALLBACK_PREVIOUS = "fallback_previous"  # the previous solution, clipped to the bounds
+    FALLBACK_PINV = "fallback_pinv"  # the clipped pseudo-inverse (no previous solution)
+    INVALID_INPUT = "invalid_input"  # non-finite input or lower > upper: refused
+
+
 @dataclass(frozen=True)
 class AllocationResult:
     """Throttles and what they achieve.
@@ -79,8 +145,8 @@ class AllocationResult:
     ----------
     throttle : (n,) throttles for all engines (locked ones at 0) [-]
     achieved : (3,) Q t + b [N, N m]
-    status : str
-        ``"solved"``, or why the answer is a fallback (``"fallback_previous"``,
+    status : AllocationStatus
+        ``SOLVED`` (``"solved"``), or why the answer is a fallback (``"fallback_previous"``,
         ``"fallback_pinv"``) or the input was refused (``"invalid_input"``).
     locked : tuple of int
         0-based indices of engines held at 0.
@@ -93,7 +159,7 @@ class AllocationResult:
 
     throttle: np.ndarray
     achieved: np.ndarray
-    status: str
+    status: AllocationStatus
     locked: tuple = ()
     backend: str = ""
     unmet_axes: tuple = ()
@@ -101,7 +167,7 @@ class AllocationResult:
 
     @property
     def fallback(self) -> bool:
-        return self.status != "solved"
+        return self.status != AllocationStatus.SOLVED
 
 
 class UnknownBackendError(ValueError):
@@ -109,13 +175,15 @@ class UnknownBackendError(ValueError):
 
 
 _REGISTRY: dict[str, type] = {}
-# Backends living in their own modules, imported on first use so that a missing optional
-# solver only matters to whoever asks for it.
-_MODULES = {"pinv": "gnc.allocation.pinv", "osqp": "gnc.allocation.qp_osqp",
-            "daqp": "gnc.allocation.qp_daqp", "cvxpy": "gnc.allocation.qp_cvxpy"}
-_INSTALL = {"osqp": "pip install osqp", "daqp": "pip install daqp",
-            "cvxpy": "pip install cvxpy clarabel"}
-BACKEND_NAMES = tuple(_MODULES)
+# name -> (module, install hint): each backend lives in its own module, imported on first
+# use, so that a missing optional solver only matters to whoever asks for it.
+BACKENDS = {
+    "pinv": ("gnc.allocation.pinv", ""),
+    "osqp": ("gnc.allocation.qp_osqp", "pip install osqp"),
+    "daqp": ("gnc.allocation.qp_daqp", "pip install daqp"),
+    "cvxpy": ("gnc.allocation.qp_cvxpy", "pip install cvxpy clarabel"),
+}
+BACKEND_NAMES = tuple(BACKENDS)
 AXES = ("Fx", "My", "Mz")
 
 
@@ -131,7 +199,7 @@ def register(name: str):
 def available_backends() -> list[str]:
     """Names of the backends that can be used on this machine."""
     out = []
-    for name in _MODULES:
+    for name in BACKENDS:
         try:
             _backend_class(name)
         except UnknownBackendError:
@@ -141,16 +209,16 @@ def available_backends() -> list[str]:
 
 
 def _backend_class(name: str) -> type:
-    if name not in _REGISTRY and name in _MODULES:
+    if name not in _REGISTRY and name in BACKENDS:
+        module, hint = BACKENDS[name]
         try:
-            importlib.import_module(_MODULES[name])
+            importlib.import_module(module)
         except ImportError as exc:
             raise UnknownBackendError(f"allocation backend {name!r} needs a missing package "
-                                      f"({exc.name}); install it with: {_INSTALL[name]}"
-                                      ) from None
+                                      f"({exc.name}); install it with: {hint}") from None
     if name not in _REGISTRY:
         raise UnknownBackendError(f"unknown allocation backend {name!r}; registered: "
-                                  f"{', '.join(sorted(_MODULES))}")
+                                  f"{', '.join(sorted(BACKENDS))}")
     return _REGISTRY[name]
 
 
@@ -281,13 +349,21 @@ class Allocator:
             raise ValueError(f"dt_s = {self.dt_s!r}: must be finite and > 0 s")
         self._solver = _backend_class(self.backend)()
         self.bounded = getattr(self._solver, "bounded", True)
+        self.exact = getattr(self._solver, "exact", False)
         self.previous: np.ndarray | None = None
         self.fallbacks = 0
         self._interior_key = None  # (A, eps, A^T (A A^T + eps I)^-1) of the last problem
 
-    def solve(self, effectiveness, command, lower, upper, bias=None,
-              preferred=None) -> AllocationResult:
+    def solve(self, effectiveness, command, lower, upper, bias=None, preferred=None,
+              room: float = 0.0) -> AllocationResult:
         """Allocate; see :func:`allocate` for the arguments.
+
+        ``room`` [-] is the excitation-room policy of the maneuver: the throttles are first
+        allocated inside ``[lower + room, upper - room]``, so that a maneuver of that
+        amplitude added on top stays in range; room is a preference, control is not, so
+        when that leaves pitch or yaw unmet the full range is used (the engines then clip
+        the excitation). Either way the allocator's state (the previous solution the rate
+        limit and the fallback use, the fallback count) is committed once per call.
 
         Raises
         ------
@@ -296,6 +372,25 @@ class Allocator:
             ``lower > upper`` are data, not programming errors: they give an
             ``"invalid_input"`` result holding the previous solution.
         """
+        if room > 0.0:
+            lo = np.asarray(lower, float)
+            hi = np.asarray(upper, float)
+            lit = hi > 0.0
+            lo_a = np.where(lit, lo + room, 0.0)
+            hi_a = np.where(lit, np.maximum(hi - room, lo_a), 0.0)
+            res = self._solve(effectiveness, command, lo_a, hi_a, bias, preferred)
+            if self.bounded and {"My", "Mz"} & set(res.unmet_axes):
+                res = self._solve(effectiveness, command, lower, upper, bias, preferred)
+        else:
+            res = self._solve(effectiveness, command, lower, upper, bias, preferred)
+        if res.fallback:
+            self.fallbacks += 1
+        else:
+            self.previous = res.throttle
+        return res
+
+    def _solve(self, effectiveness, command, lower, upper, bias, preferred
+               ) -> AllocationResult:
         q = np.asarray(effectiveness, float)
         if q.ndim != 2 or q.shape[0] != 3 or q.shape[1] < 1:
             raise ValueError(f"effectiveness has shape {q.shape}: expected (3, n)")
@@ -309,7 +404,7 @@ class Allocator:
         locked = tuple(int(i) for i in np.nonzero(locked_mask)[0])
         if not np.isfinite(np.concatenate((c, q.ravel(), b, lo, hi))).all() or \
                 (lo > hi).any() or (pref_in is not None and not np.isfinite(pref_in).all()):
-            return self._fallback(q, b, lo, hi, locked, "invalid_input", n,
+            return self._fallback(q, b, lo, hi, locked, AllocationStatus.INVALID_INPUT, n,
                                   preferred=pref_in)
         if self.rate_limit_per_s > 0.0 and self.previous is not None:
             step = self.rate_limit_per_s * self.dt_s
@@ -327,7 +422,9 @@ class Allocator:
             detail = "interior"
         else:
             try:
-                t_act, detail = self._solver.solve(prob)
+                sol = self._solver.solve(prob)
+                t_act = sol.x if sol.found else None
+                detail = sol.detail or sol.status.value
             except Exception as exc:  # a solver crash must not take the vehicle down
                 t_act, detail = None, f"{type(exc).__name__}: {exc}"
         ok = t_act is not None and bool(np.isfinite(t_act).all()) and t_act.shape == (
@@ -340,21 +437,22 @@ class Allocator:
         if not np.isfinite(q @ throttle + b).all():
             # Finite throttles whose Q t still overflows (absurd commands into pinv).
             return self._fallback(q, b, lo, hi, locked, None, n, "overflow", prob, active)
-        self.previous = throttle
-        return self._result(q, b, c, throttle, "solved", locked, detail, lo, hi)
+        return self._result(q, b, c, throttle, AllocationStatus.SOLVED, locked, detail, lo, hi)
 
     def _certify(self, prob: AllocationProblem, t: np.ndarray, detail: str):
         """Hold a backend's answer to the bounds and the KKT conditions.
 
-        Every backend answer is polished by an exact active-set step (:func:`polish`): an
-        iterative solver's 1e-9 tolerance still leaves up to 1e-5 in throttle along the
-        nearly flat direction that only ``eps`` curves. Returns ``(throttles, ok, detail)``;
-        ``ok`` is False when neither the polished nor the raw answer is optimal, so that
-        no wrong answer is marked solved.
+        An answer that misses the optimality conditions is polished by an exact active-set
+        step (:func:`polish`): an iterative solver's 1e-9 tolerance still leaves up to 1e-5
+        in throttle along the nearly flat direction that only ``eps`` curves. Returns
+        ``(throttles, ok, detail)``; ``ok`` is False when neither the polished nor the raw
+        answer is optimal, so that no wrong answer is marked solved.
         """
         if not ((t >= prob.lower - 1e-6).all() and (t <= prob.upper + 1e-6).all()):
             return t, False, f"{detail}; out of bounds"
         t = np.clip(t, prob.lower, prob.upper)
+        if self.exact and kkt_residual(prob, t) <= KKT_TOL:
+            return t, True, detail  # an active-set solver's answer is exact: no polish
         tp = polish(prob, t)
         r = kkt_residual(prob, tp)
         if r <= KKT_TOL:
@@ -396,24 +494,23 @@ class Allocator:
 
     def _fallback(self, q, b, lo, hi, locked, status, n, detail="", prob=None, active=None,
                   preferred=None):
-        self.fallbacks += 1
         lo_f = np.where(np.isfinite(lo), lo, 0.0)
         hi_f = np.where(np.isfinite(hi), hi, 0.0)
         hi_f = np.maximum(hi_f, 0.0)
         lo_f = np.clip(lo_f, 0.0, hi_f)
         if self.previous is not None and self.previous.shape == (n,):
             t = np.clip(self.previous, lo_f, hi_f)
-            status = status or "fallback_previous"
+            status = status or AllocationStatus.FALLBACK_PREVIOUS
         elif prob is not None:
             t = np.zeros(n)
             t[active] = np.clip(np.nan_to_num(pinv_solution(prob)), prob.lower, prob.upper)
-            status = status or "fallback_pinv"
+            status = status or AllocationStatus.FALLBACK_PINV
         else:
             # No history and no usable problem: the preferred (mid-range) throttles; see
             # the module docstring on why this is a placeholder, not a safe answer.
             pref = preferred if preferred is not None else 0.5 * (lo_f + hi_f)
             t = np.clip(np.nan_to_num(pref), lo_f, hi_f)
-            status = status or "fallback_pinv"
+            status = status or AllocationStatus.FALLBACK_PINV
         t[list(locked)] = 0.0
         c = prob.command if prob is not None else np.full(3, np.nan)
         qf = np.nan_to_num(q)

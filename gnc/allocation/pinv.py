@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from gnc.allocation import AllocationProblem, guarded_pinv, register
+from gnc.allocation import (
+    AllocationProblem,
+    BackendSolution,
+    BackendStatus,
+    guarded_pinv,
+    register,
+)
 
 
 @register("pinv")
@@ -16,6 +22,7 @@ class PinvBackend:
     """
 
     bounded = False
+    exact = True
 
     def __init__(self):
         self._q = None
@@ -26,4 +33,5 @@ class PinvBackend:
         if self._q is None or q.shape != self._q.shape or not np.array_equal(q, self._q):
             # Guarded truncation, as in gnc.allocation.pinv_solution.
             self._q, self._pinv = q, guarded_pinv(q)
-        return self._pinv @ ((problem.command - problem.bias) / problem.scales), ""
+        x = self._pinv @ ((problem.command - problem.bias) / problem.scales)
+        return BackendSolution(BackendStatus.SOLVED, x)

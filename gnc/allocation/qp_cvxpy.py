@@ -9,12 +9,22 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
-from gnc.allocation import AllocationProblem, register, scaled_rows
+from gnc.allocation import (
+    AllocationProblem,
+    BackendSolution,
+    BackendStatus,
+    register,
+    scaled_rows,
+)
 
 
 @register("cvxpy")
 class CvxpyBackend:
+    """Clarabel through cvxpy; "optimal_inaccurate" answers are left to the front end's KKT
+    check and polish, which either make them exact or turn them into a fallback."""
+
     bounded = True
+    exact = False
 
     def __init__(self):
         self._work: dict[int, tuple] = {}
@@ -41,5 +51,5 @@ class CvxpyBackend:
         prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12,
                    tol_feas=1e-12, max_iter=200)
         if prob.status not in ("optimal", "optimal_inaccurate") or t.value is None:
-            return None, prob.status
-        return np.asarray(t.value), prob.status
+            return BackendSolution(BackendStatus.FAILED, None, str(prob.status))
+        return BackendSolution(BackendStatus.SOLVED, np.asarray(t.value), str(prob.status))

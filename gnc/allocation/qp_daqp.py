@@ -8,7 +8,13 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
-from gnc.allocation import AllocationProblem, register, scaled_rows
+from gnc.allocation import (
+    AllocationProblem,
+    BackendSolution,
+    BackendStatus,
+    register,
+    scaled_rows,
+)
 
 
 @register("daqp")
@@ -16,6 +22,7 @@ class DaqpBackend:
     """One DAQP workspace per number of active engines, updated in place each step."""
 
     bounded = True
+    exact = True  # an active-set method: its answer needs no polish, only the KKT check
 
     def __init__(self):
         self._work: dict[int, daqp.Model] = {}
@@ -34,7 +41,8 @@ class DaqpBackend:
             ret = model.setup(h, f, empty, hi, lo, np.zeros(n, dtype=np.int32))
             code = ret[0] if isinstance(ret, tuple) else ret
             if code is not None and int(code) < 0:
-                return None, f"daqp setup failed (code {code})"
+                return BackendSolution(BackendStatus.REFUSED, None,
+                                       f"daqp setup failed (code {code})")
             self._work[n] = model  # cached only once setup has succeeded
         else:
             code = model.update(H=h, f=f, bupper=hi, blower=lo)
@@ -42,8 +50,9 @@ class DaqpBackend:
                 # A refused update leaves a workspace that "solves" to NaN with exitflag
                 # 1; drop it so that the next problem sets up afresh.
                 del self._work[n]
-                return None, f"daqp update failed (code {code})"
+                return BackendSolution(BackendStatus.REFUSED, None,
+                                       f"daqp update failed (code {code})")
         x, _, exitflag, _ = model.solve()
         if exitflag < 1:
-            return None, f"daqp exitflag {exitflag}"
-        return np.asarray(x, float), "solved"
+            return BackendSolution(BackendStatus.FAILED, None, f"daqp exitflag {exitflag}")
+        return BackendSolution(BackendStatus.SOLVED, np.asarray(x, float), "solved")

@@ -15,7 +15,13 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from gnc.allocation import AllocationProblem, register, scaled_rows
+from gnc.allocation import (
+    AllocationProblem,
+    BackendSolution,
+    BackendStatus,
+    register,
+    scaled_rows,
+)
 
 # delta (polishing) and sigma (ADMM) regularise the KKT system by 1e-6 by default, the same
 # size as eps here: with those defaults OSQP lands up to 0.1 off in throttle along the flat
@@ -30,6 +36,7 @@ class OsqpBackend:
     """OSQP workspace per number of active engines; only the data change between steps."""
 
     bounded = True
+    exact = False
 
     def __init__(self):
         self._work: dict[int, tuple] = {}
@@ -82,12 +89,14 @@ class OsqpBackend:
         if code != 0:
             # A refused update leaves the old problem in the workspace: solving it would
             # return the previous throttles marked solved.
-            return None, f"osqp update refused (code {code})"
+            return BackendSolution(BackendStatus.REFUSED, None,
+                                   f"osqp update refused (code {code})")
         res = solver.solve(raise_error=False)
         status = res.info.status
         if res.info.status_val not in (1, 2):  # solved, solved inaccurate
-            return None, status
-        return np.asarray(res.x[:n]), status
+            return BackendSolution(BackendStatus.FAILED, None, status)
+        # "solved inaccurate" too: the front end's KKT check and polish decide.
+        return BackendSolution(BackendStatus.SOLVED, np.asarray(res.x[:n]), status)
 
 
 def _update(solver, q=None, l=None, u=None, Px=None, Ax=None) -> int:  # noqa: E741

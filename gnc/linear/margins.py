@@ -2,13 +2,53 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import control
 import numpy as np
 
 
-def margins(loop, stable: bool | None = None) -> dict:
+@dataclass(frozen=True)
+class LoopMargins:
+    """Margins of a loop broken at the actuator input.
+
+    Attributes
+    ----------
+    gain_margin_db : float
+        How much the loop gain may rise [dB] (inf: no upper phase crossover).
+    gain_reduction_margin_db : float
+        How much it may fall [dB] (the PID loop on a double integrator is conditionally
+        stable; inf if no lower crossover).
+    phase_margin_deg : float
+    phase_crossover_radps, low_phase_crossover_radps : float
+        Frequencies of the upper and lower gain margins [rad/s].
+    gain_crossover_radps : float
+    delay_margin_s : float
+        Phase margin over gain crossover [s].
+    stable : bool
+        Closed-loop stability.
+    """
+
+    gain_margin_db: float
+    gain_reduction_margin_db: float
+    phase_margin_deg: float
+    phase_crossover_radps: float
+    low_phase_crossover_radps: float
+    gain_crossover_radps: float
+    delay_margin_s: float
+    stable: bool
+
+    def as_dict(self) -> dict:
+        """Plain data (``margins.json``)."""
+        return dataclasses.asdict(self)
+
+    def __getitem__(self, key: str):  # read like the JSON it is written as
+        return getattr(self, key)
+
+
+def margins(loop, stable: bool | None = None) -> LoopMargins:
     """Margins of a loop broken at the actuator input.
 
     The PID loop around a double integrator is conditionally stable (its phase starts at
@@ -36,11 +76,12 @@ def margins(loop, stable: bool | None = None) -> dict:
     else:
         pm, wgc = math.inf, math.nan
     delay = math.radians(pm) / wgc if np.isfinite(pm) and wgc > 0 else math.inf
-    return dict(gain_margin_db=20 * math.log10(gm_up) if np.isfinite(gm_up) else math.inf,
-                gain_reduction_margin_db=-20 * math.log10(gm_down) if gm_down > 0
-                else math.inf, phase_margin_deg=pm, phase_crossover_radps=float(w_up),
-                low_phase_crossover_radps=float(w_down), gain_crossover_radps=wgc,
-                delay_margin_s=float(delay), stable=stable)
+    return LoopMargins(
+        gain_margin_db=20 * math.log10(gm_up) if np.isfinite(gm_up) else math.inf,
+        gain_reduction_margin_db=-20 * math.log10(gm_down) if gm_down > 0 else math.inf,
+        phase_margin_deg=pm, phase_crossover_radps=float(w_up),
+        low_phase_crossover_radps=float(w_down), gain_crossover_radps=wgc,
+        delay_margin_s=float(delay), stable=bool(stable))
 
 
 def _refine(f, a: float, b: float, iters: int = 50) -> float:

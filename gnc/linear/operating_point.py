@@ -6,7 +6,6 @@ gain differentiates the flying allocator about the trim of the *true* plant.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,16 +16,20 @@ from gnc.config import (
     AllocationConfig,
     ConfigError,
     ControlConfig,
+    FailureConfig,
     GuidanceConfig,
     VehicleConfig,
     build,
     read_toml,
 )
 from gnc.flight_software import adopted_plant, vertical_engine_off
+from gnc.guidance import Phase
+from gnc.planet import G0_MPS2, PlanetModel
 from gnc.vehicle import PlantModel, engine_geometry, reference_scales
 
-MARS_G_MPS2 = 3.71
-PHASES = ("gravity-turn", "vertical")
+# The reference planet's site gravity and standard gravity (this analysis reads only the
+# flight software's sections; the planet is the reference one, stated).
+MARS_G_MPS2 = PlanetModel.mars().surface_gravity_mps2
 MODELS = ("nominal", "true", "estimated")
 
 
@@ -70,7 +73,7 @@ class OperatingPoint:
     """Where on the trajectory the loops are linearised."""
 
     time_s: float
-    phase: str
+    phase: Phase
     mass_kg: float
     thrust_n: float
 
@@ -97,85 +100,24 @@ def operating_points(setup: Setup, times_s, history=None, gt_throttle: float = 0
         t = np.asarray(history["time_s"])
         for ts in times_s:
             k = int(np.clip(np.searchsorted(t, ts), 0, len(t) - 1))
-            phase = PHASES[int(np.asarray(history["phase"])[k])]
+            phase = Phase(int(np.asarray(history["phase"])[k]))
             pts.append(OperatingPoint(float(t[k]), phase, float(history["mass_kg"][k]),
                                       float(history["thrust_n"][k])))
         return pts
     thrust_gt = gt_throttle * float(geom.max_thrust_n.sum())
-    mdot = thrust_gt / (v.isp_s * 9.80665)
+    mdot = thrust_gt / (v.isp_s * G0_MPS2)
     for ts in times_s:
         if ts < gate_time_s:
-            pts.append(OperatingPoint(float(ts), "gravity-turn", v.mass_kg - mdot * ts,
+            pts.append(OperatingPoint(float(ts), Phase.GRAVITY_TURN, v.mass_kg - mdot * ts,
                                       thrust_gt))
         else:
             m_gate = v.mass_kg - mdot * gate_time_s
-            m = m_gate - m_gate * MARS_G_MPS2 / (v.isp_s * 9.80665) * (ts - gate_time_s)
-            pts.append(OperatingPoint(float(ts), "vertical", m, m * MARS_G_MPS2))
+            m = m_gate - m_gate * MARS_G_MPS2 / (v.isp_s * G0_MPS2) * (ts - gate_time_s)
+            pts.append(OperatingPoint(float(ts), Phase.VERTICAL_DESCENT, m, m * MARS_G_MPS2))
     return pts
 
 
-@dataclass(frozen=True)
-class Failure:
-    """One engine failure (1-based engine), as in the simulation's ``[failure]``."""
-
-    engine: int = 0
-    mode: str = "loss"
-    efficiency: float = 0.5
-
-    @classmethod
-    def parse(cls, text: str | None) -> Failure:
-        """``engine=3,mode=loss`` (``efficiency=0.5`` for partial)."""
-        if not text:
-            return cls()
-        kv = {}
-        for part in text.split(","):
-            key, sep, value = part.partition("=")
-            key = key.strip()
-            if not sep or key not in ("engine", "mode", "efficiency"):
-                raise ConfigError(f"--failure {part!r}: expected key=value with key engine, "
-                                  "mode or efficiency (e.g. engine=3,mode=loss)")
-            kv[key] = value.strip()
-        try:
-            engine = int(kv.get("engine", "0"))
-        except ValueError:
-            raise ConfigError(f"--failure engine={kv['engine']}: expected a whole number "
-                              ">= 1") from None
-        if engine < 1:
-            raise ConfigError(f"--failure engine={engine}: must be >= 1 (engines are "
-                              "numbered from 1)")
-        try:
-            eff = float(kv.get("efficiency", "0.5"))
-        except ValueError:
-            eff = math.nan
-        if not 0.0 <= eff <= 1.0:
-            raise ConfigError(f"--failure efficiency={kv.get('efficiency')}: must be in "
-                              "[0, 1]")
-        f = cls(engine, kv.get("mode", "loss"), eff)
-        if f.mode not in ("loss", "stuck", "partial"):
-            raise ConfigError(f"--failure mode={f.mode}: must be loss, stuck or partial")
-        return f
-
-
-def true_plant(n: int, geom, scales, failure, locked_out) -> PlantModel:
-    """The real vehicle: a stuck engine thrusts in full unless the software shut it.
-
-    ``failure`` has ``engine`` (1-based, 0 = none), ``mode`` and ``efficiency`` (a
-    :class:`Failure` or the simulation's failure config).
-    """
-    eff, bias = np.ones(n), np.zeros(3)
-    if failure.engine:
-        i = failure.engine - 1
-        if failure.mode == "partial":
-            eff[i] = failure.efficiency
-        else:
-            eff[i] = 0.0
-            if failure.mode == "stuck" and not locked_out[i]:
-                bias = PlantModel.nominal(n).effectiveness(geom)[:, i] * \
-                    geom.throttle_max[i] / scales
-    return PlantModel(eff, bias)
-
-
-def flown_model(setup: Setup, failure: Failure, model: str, theta_hat=None):
+def flown_model(setup: Setup, failure: FailureConfig, model: str, theta_hat=None):
     """The plant model the software flies, and the engines it has locked out."""
     geom = engine_geometry(setup.vehicle)
     scales = reference_scales(setup.vehicle)
@@ -183,7 +125,7 @@ def flown_model(setup: Setup, failure: Failure, model: str, theta_hat=None):
     if model == "nominal" or not failure.engine:
         return PlantModel.nominal(n), np.zeros(n, bool)
     if model == "true":
-        truth = true_plant(n, geom, scales, failure, np.zeros(n, bool))
+        truth = PlantModel.after_failure(failure, geom, scales)
         theta = np.concatenate([truth.efficiency, truth.bias])
     elif model == "estimated":
         if theta_hat is None:
@@ -195,7 +137,7 @@ def flown_model(setup: Setup, failure: Failure, model: str, theta_hat=None):
                          setup.allocation.lockout_efficiency)
 
 
-def allocation_gain(setup: Setup, op: OperatingPoint, failure: Failure, model: str,
+def allocation_gain(setup: Setup, op: OperatingPoint, failure: FailureConfig, model: str,
                     theta_hat=None):
     """Trimmed allocation gain: d(true My, Mz) / d(commanded My, Mz), shape (2, 2).
 
@@ -207,13 +149,13 @@ def allocation_gain(setup: Setup, op: OperatingPoint, failure: Failure, model: s
     scales = reference_scales(v)
     plant, locked = flown_model(setup, failure, model, theta_hat)
     off = np.asarray(locked, bool).copy()
-    if op.phase == "vertical":
+    if op.phase == Phase.VERTICAL_DESCENT:
         planned = np.zeros(geom.n, bool)
         planned[[e - 1 for e in v.engines_off_in_vertical]] = True
-        off |= vertical_engine_off(plant, geom, scales, op.mass_kg, locked, planned) \
-            if locked.any() else planned
+        off |= vertical_engine_off(plant, geom, scales, op.mass_kg, locked, planned,
+                                   MARS_G_MPS2) if locked.any() else planned
     lit = ~off
-    truth = true_plant(geom.n, geom, scales, failure, ~lit)
+    truth = PlantModel.after_failure(failure, geom, scales, ~lit)
     lo = np.where(lit, geom.throttle_min, 0.0)
     hi = np.where(lit, geom.throttle_max, 0.0)
     q_model, b_model = plant.effectiveness(geom), plant.bias_vector(scales)

@@ -69,9 +69,12 @@ def test_cli_json_contract_and_determinism(tmp_path, capsys):
 
 
 def test_vehicle_objective_cuts_the_net_moment_peak_and_keeps_the_rpf_bound():
-    from design.multisine import net_moment_peaks, vehicle_moment_arms
+    from design.multisine import net_moment_peaks
+    from gnc.config import VehicleConfig
+    from gnc.vehicle import PlantModel, engine_geometry
 
-    arms = vehicle_moment_arms()
+    geom = engine_geometry(VehicleConfig())
+    arms = PlantModel.nominal(geom.n).effectiveness(geom)[1:3]  # arrays, not gnc objects
     base = design(1.5, 0.05, starts=2)
     veh = design(1.5, 0.05, starts=2, objective="vehicle", moment_arms=arms, rpf_bound=1.45)
     assert veh.objective == "vehicle"

@@ -180,6 +180,6 @@ def test_interior_shortcut_is_the_backends_own_solution():
             continue
         checked += 1
         for b, be in backends.items():
-            tb, _ = be.solve(prob)
+            tb = be.solve(prob).x
             np.testing.assert_allclose(t, tb, atol=1e-6 if b != "cvxpy" else 1e-5)
     assert checked > 50

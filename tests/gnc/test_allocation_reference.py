@@ -133,13 +133,13 @@ def test_osqp_refused_update_is_not_solved():
     be = OsqpBackend()
     good = AllocationProblem(q, np.array([7.9e5, 2e5, 0]), np.full(8, 0.2), np.ones(8),
                              np.zeros(3), W, scales, EPS, np.full(8, 0.6))
-    x, _ = be.solve(good)
+    x = be.solve(good).x
     assert x is not None
     # lower > upper: OSQP refuses the data update; the previous answer must not come back.
     bad = AllocationProblem(q, good.command, np.full(8, 0.9), np.full(8, 0.3), np.zeros(3),
                             W, scales, EPS, np.full(8, 0.6))
-    x2, detail = be.solve(bad)
-    assert x2 is None and "refused" in detail
+    sol = be.solve(bad)
+    assert sol.x is None and sol.status == "refused" and "refused" in sol.detail
 
 
 def test_daqp_failed_setup_is_not_cached():
@@ -156,8 +156,9 @@ def test_daqp_failed_setup_is_not_cached():
     be.solve(bad)
     good = AllocationProblem(q, bad.command, bad.lower, bad.upper, np.zeros(3), W, scales,
                              EPS, bad.preferred)
-    x, detail = be.solve(good)
-    assert x is not None, detail
+    sol = be.solve(good)
+    x = sol.x
+    assert sol.found, sol.detail
     ref = reference(q, good.command, good.lower, good.upper, np.zeros(3), scales,
                     good.preferred)
     np.testing.assert_allclose(x, ref, atol=1e-6)

@@ -8,9 +8,10 @@ import control
 import numpy as np
 import pytest
 
+from gnc.config import FailureConfig
 from gnc.control import Gains
+from gnc.guidance import Phase
 from gnc.linear_analysis import (
-    Failure,
     LoopSpec,
     allocation_gain,
     analyse,
@@ -22,6 +23,9 @@ from gnc.linear_analysis import (
     operating_points,
     unit_loop,
 )
+
+LOSS3 = FailureConfig(engine=3, mode="loss")
+LOSS4 = FailureConfig(engine=4, mode="loss")
 
 
 def test_margins_of_textbook_loops_match_their_analytic_values():
@@ -75,18 +79,18 @@ def test_the_analysed_controller_is_the_flying_one():
 def test_allocation_gain_sees_a_failed_engine_and_the_true_model_removes_it():
     setup = load_setup(None)
     op = operating_points(setup, [30.0])[0]
-    e_nom, trimmed, _ = allocation_gain(setup, op, Failure(), "nominal")
+    e_nom, trimmed, _ = allocation_gain(setup, op, FailureConfig(), "nominal")
     assert trimmed and np.allclose(e_nom, np.eye(2), atol=1e-6)
-    e_fail, trimmed, lit = allocation_gain(setup, op, Failure(3, "loss"), "nominal")
+    e_fail, trimmed, lit = allocation_gain(setup, op, LOSS3, "nominal")
     assert trimmed and lit.all()
     assert e_fail[0, 0] < 0.9 and abs(e_fail[0, 1]) > 0.01  # gain loss and coupling
-    e_true, trimmed, lit = allocation_gain(setup, op, Failure(3, "loss"), "true")
+    e_true, trimmed, lit = allocation_gain(setup, op, LOSS3, "true")
     assert trimmed and not lit[2] and np.allclose(e_true, np.eye(2), atol=1e-6)
     # Losing lit vertical-descent engine 4 with the nominal set: three cannot trim.
     vd = operating_points(setup, [53.0])[0]
-    assert vd.phase == "vertical"
-    assert not allocation_gain(setup, vd, Failure(4, "loss"), "nominal")[1]
-    assert allocation_gain(setup, vd, Failure(4, "loss"), "true")[1]  # another square
+    assert vd.phase == Phase.VERTICAL_DESCENT
+    assert not allocation_gain(setup, vd, LOSS4, "nominal")[1]
+    assert allocation_gain(setup, vd, LOSS4, "true")[1]  # another square
 
 
 def test_nominal_margins_meet_6db_45deg_along_the_descent():
@@ -139,8 +143,8 @@ def test_operating_points_from_a_flown_history_and_another_layout():
             "phase": np.array([0, 0, 0, 1]), "thrust_n": np.array([4.8e5, 4.7e5, 3e5, 1.46e5])}
     setup = load_setup(None)
     pts = operating_points(setup, [9.0, 53.0], hist)
-    assert (pts[0].time_s, pts[0].phase, pts[0].mass_kg) == (10.0, "gravity-turn", 45000.0)
-    assert (pts[1].phase, pts[1].thrust_n) == ("vertical", 1.46e5)
+    assert (pts[0].time_s, pts[0].phase, pts[0].mass_kg) == (10.0, Phase.GRAVITY_TURN, 45000.0)
+    assert (pts[1].phase, pts[1].thrust_n) == (Phase.VERTICAL_DESCENT, 1.46e5)
     six = load_setup(Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml")
     assert six.vehicle.n_engines == 6
     r = analyse(six, operating_points(six, [20.0])[0])

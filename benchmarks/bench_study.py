@@ -12,7 +12,7 @@ import os
 import tempfile
 import time
 
-from sim.study_imu import run_imu_study
+from sim.studies.imu import run_imu_study
 
 
 def rate(cases: int, workers: int) -> float:

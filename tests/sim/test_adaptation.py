@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from sim.__main__ import main
-from sim.compare import PAPER_CASES, fly
+from sim.studies.compare import PAPER_CASES, fly
 
 
 @pytest.fixture(scope="module")

@@ -53,8 +53,10 @@ def test_slew_limit_bounds_the_rate():
 
 
 def test_a_failed_engine_has_the_same_dynamics_before_its_failure_mode_applies():
-    eng = Engines(GEOM, 0.05, failure_engine=2, failure_mode="partial", failure_time_s=0.0,
-                  failure_efficiency=0.5)
+    from gnc.config import FailureConfig
+
+    eng = Engines(GEOM, 0.05, failure=FailureConfig(engine=3, mode="partial", time_s=0.0,
+                                                    efficiency=0.5))
     eng.step(np.full(8, 0.3), LIT, 0.0, 0.01)
     out = eng.step(np.full(8, 0.8), LIT, 0.01, 0.01)
     assert out.throttle[2] == pytest.approx(0.5 * out.throttle[0])

@@ -6,7 +6,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_ours_lands_all_24_single_engine_failures_and_finds_each_engine(tmp_path):
-    from sim.compare import compare
+    from sim.studies.compare import compare
 
     df = compare("all", ("ours",), tmp_path, plots=False)
     assert len(df) == 24 and (df.error == "").all()
@@ -16,7 +16,7 @@ def test_ours_lands_all_24_single_engine_failures_and_finds_each_engine(tmp_path
 
 
 def test_imu_monte_carlo_slice_lands_every_case(tmp_path):
-    from sim.study_imu import run_imu_study
+    from sim.studies.imu import run_imu_study
 
     df, _ = run_imu_study(40, out_dir=tmp_path, workers=2, plots=False, progress=False)
     assert (df.error == "").all() and df.landed.all()

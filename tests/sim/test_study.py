@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from sim.__main__ import main
-from sim.study_imu import ERROR_COLUMNS, draw_errors, error_ranges, imu_cases, run_imu_study
-from sim.study_runner import ROWS_FILE, StudyError, read_rows, run_study
+from sim.studies.imu import ERROR_COLUMNS, draw_errors, error_ranges, imu_cases, run_imu_study
+from sim.studies.runner import ROWS_FILE, StudyError, read_rows, run_study
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = dict(n_cases=2, T_s=1.5, amp=0.05, method="simplex", backend="pinv", plots=False,

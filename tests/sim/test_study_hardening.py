@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from sim.__main__ import main
-from sim.study_runner import (
+from sim.studies.runner import (
     MANIFEST_FILE,
     ROWS_FILE,
     StudyError,
@@ -83,7 +83,7 @@ def test_corrupt_manifest_and_rows_are_one_line_errors(tmp_path):
 
 
 def test_every_case_errored_compare_exits_non_zero(tmp_path, capsys, monkeypatch):
-    import sim.compare as cmp
+    import sim.studies.compare as cmp
 
     monkeypatch.setattr(cmp, "compare_case", lambda case, config=None: _boom(case))
     rc = main(["compare", "--failures", "paper", "--methods", "none", "--no-plots",
@@ -168,7 +168,7 @@ def test_ctrl_c_exits_cleanly_and_says_where_the_rows_are(tmp_path):
 
 
 def test_compare_cases_draw_independent_imu_noise_per_failure():
-    from sim.compare import case_seeds, compare_cases
+    from sim.studies.compare import case_seeds, compare_cases
 
     todo = compare_cases("all", ("paper", "ours"), base_seed=0)
     seeds = {}

@@ -1,18 +1,22 @@
 """Fly failure cases with no adaptation, the paper's method, ours, and the crossings.
 
-``python -m sim compare [--failures all|paper] [--methods ...] [--out DIR]``
+``python -m sim compare [--failures all|paper] [--methods ...] [--out DIR] [--workers N]``
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
 
 from sim.config import load_scenario
 from sim.run import Simulation
+from sim.studies import ExecutionOptions, StudyResult
+from sim.studies.runner import StudyError, refuse_owned_overrides
 
 # method -> (allocation backend, adaptation enabled, multisine method)
 METHODS = {
@@ -94,7 +98,7 @@ def case_seeds(base_seed: int, n: int) -> list[int]:
 
 def compare_cases(which: str, methods, overrides=(), out_dir=None, plots: bool = False,
                   n_engines: int = 8, base_seed: int = 0) -> list[dict]:
-    """The compare study's cases (see :func:`sim.study_runner.run_study`)."""
+    """The compare study's cases (see :func:`sim.studies.runner.run_study`)."""
     out = []
     failures = cases(which, n_engines)
     for (e, m), seed in zip(failures, case_seeds(base_seed, len(failures)), strict=True):
@@ -112,60 +116,117 @@ def compare_cases(which: str, methods, overrides=(), out_dir=None, plots: bool =
     return out
 
 
-def compare(which: str = "paper", methods=("none", "paper", "ours", "qp+simplex",
-                                            "pinv+casadi"), out_dir="out/compare",
-            plots: bool = True, overrides=(), config=None, workers: int | None = 1,
-            dask_address: str | None = None, resume: bool = False,
-            retry_errors: bool = False, progress: bool = True) -> pd.DataFrame:
-    """Run the comparison on the study runner and write ``results.{csv,parquet,md}`` and
-    Figure-6 plots (no adaptation vs ours, per failure).
+ALL_METHODS = tuple(METHODS)
 
-    The cases run on ``workers`` local processes or a Dask cluster, each finished case is
-    in ``rows.jsonl`` at once, and ``resume`` completes an interrupted comparison; the
-    table is the same however it was run.
+
+@dataclass(frozen=True)
+class CompareStudy:
+    """Failure cases flown with each method: no adaptation, the paper's, ours, and the
+    crossings (a :class:`sim.studies.Study`; ``python -m sim compare``).
+
+    Attributes
+    ----------
+    failures : {"paper", "all"}
+        The paper's three cases, or every engine in every mode.
+    methods : tuple of str
+        Keys of :data:`METHODS`.
+    config : str or None
+        Scenario TOML every case starts from; ``overrides`` ``--set`` values for all
+        (``imu.seed`` is the seed each case's IMU noise is a child of).
     """
-    from sim.study_runner import StudyError, refuse_owned_overrides, run_study
 
-    bad = [m for m in methods if m not in METHODS]
-    if bad:
-        raise StudyError(f"--methods {','.join(bad)}: each must be one of "
-                         f"{', '.join(METHODS)}")
-    refuse_owned_overrides(overrides, OWNED_KEYS, "compare")
-    base = load_scenario(config, list(overrides))  # a bad --set fails now, not per case
-    out = Path(out_dir)
-    todo = compare_cases(which, methods, tuple(overrides), out, plots, base.vehicle.n_engines,
-                         base.imu.seed)
-    load_scenario(config, todo[0]["overrides"])
-    params = dict(failures=which, methods=list(methods), overrides=list(overrides))
-    df = run_study("compare", todo, out, params, config=config, workers=workers,
-                   dask_address=dask_address, resume=resume, retry_errors=retry_errors,
-                   case_fn=compare_case, progress=progress)
-    df = df.reindex(columns=COLUMNS)
-    df["error"] = df["error"].fillna("")
-    df["theta_hat"] = df["theta_hat"].fillna("")
-    df["landed"] = df["landed"].fillna(False).astype(bool)
-    from sim.outputs import atomic_write
+    name: ClassVar[str] = "compare"
+    failures: str = "paper"
+    methods: tuple = ALL_METHODS
+    config: str | None = None
+    overrides: tuple = ()
 
-    atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
-    atomic_write(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
-    md = df.drop(columns=["error", "theta_hat"]).to_markdown(index=False, floatfmt=".3g")
-    atomic_write(out / "results.md", lambda p: p.write_text(md + "\n"))
-    if plots:
-        _plots(which, out, base.vehicle.n_engines)
-    return df
+    def params(self) -> dict:
+        return dict(failures=self.failures, methods=list(self.methods),
+                    overrides=list(self.overrides))
+
+    def cases(self, options: ExecutionOptions) -> list[dict]:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise StudyError(f"--methods {','.join(bad)}: each must be one of "
+                             f"{', '.join(METHODS)}")
+        refuse_owned_overrides(self.overrides, OWNED_KEYS, "compare")
+        base = load_scenario(self.config, list(self.overrides))  # a bad --set fails now
+        todo = compare_cases(self.failures, self.methods, self.overrides, options.out_dir,
+                             options.plots, base.vehicle.n_engines, base.imu.seed)
+        load_scenario(self.config, todo[0]["overrides"])
+        return todo
+
+    def run_case(self, case: dict, config: str | None) -> dict:
+        return compare_case(case, config)
+
+    def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
+        from sim.outputs import atomic_write
+
+        df = df.reindex(columns=COLUMNS)
+        df["error"] = df["error"].fillna("")
+        df["theta_hat"] = df["theta_hat"].fillna("")
+        df["landed"] = df["landed"].fillna(False).astype(bool)
+        paths = {"results_csv": out / "results.csv", "results": out / "results.parquet",
+                 "results_md": out / "results.md"}
+        atomic_write(paths["results_csv"], lambda p: df.to_csv(p, index=False))
+        atomic_write(paths["results"], lambda p: df.to_parquet(p, index=False))
+        md = df.drop(columns=["error", "theta_hat"]).to_markdown(index=False, floatfmt=".3g")
+        atomic_write(paths["results_md"], lambda p: p.write_text(md + "\n"))
+        cols = ["engine", "mode", "method", "landed", "touchdown_vertical_speed_mps",
+                "touchdown_horizontal_speed_mps", "touchdown_pitch_deg", "fit_error"]
+        lines = [df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")]
+        for m in self.methods:
+            sub = df[df.method == m]
+            lines.append(f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}")
+        return StudyResult(df, paths, "\n".join(lines))
+
+    def plot(self, df: pd.DataFrame, out: Path) -> dict:
+        return _plots(self.failures, out, load_scenario(self.config, list(
+            self.overrides)).vehicle.n_engines)
+
+    @staticmethod
+    def add_arguments(c) -> None:
+        """The study's own CLI flags (``python -m sim compare``)."""
+        c.add_argument("--failures", choices=("paper", "all"), default="paper",
+                       help="paper: engine 3 loss, 6 stuck, 8 at 50 %%; all: 8 engines x 3 "
+                            "modes")
+        c.add_argument("--methods", default=None,
+                       help="comma list of none,paper,ours,qp+simplex,pinv+casadi "
+                            "(default all)")
+        c.add_argument("--out", default="out/compare", help="output directory")
+
+    @classmethod
+    def from_args(cls, a) -> CompareStudy:
+        from sim.cli_types import words
+
+        methods = tuple(words(a.methods)) if a.methods else ALL_METHODS
+        return cls(a.failures, methods, a.config, tuple(a.set or ()))
 
 
-def _plots(which: str, out: Path, n_engines: int) -> None:
+def compare(which: str = "paper", methods=ALL_METHODS, out_dir="out/compare",
+            plots: bool = True, overrides=(), workers: int | None = 1,
+            progress: bool = True) -> pd.DataFrame:
+    """The comparison with default execution, for scripts and tests: returns the table."""
+    from sim.studies import run
+
+    return run(CompareStudy(which, tuple(methods), None, tuple(overrides)),
+               ExecutionOptions(out_dir, workers, plots=plots, progress=progress)).table
+
+
+def _plots(which: str, out: Path, n_engines: int) -> dict:
     from sim.plots import plot_failure_pair, save_figure
 
+    paths = {}
     for e, m in cases(which, n_engines):
         pair = [out / "histories" / f"e{e}-{m}-{meth}.parquet" for meth in ("none", "ours")]
         if not all(p.exists() for p in pair):
             continue
         none, ours = (history_arrays(pd.read_parquet(p)) for p in pair)
-        save_figure(plot_failure_pair(none, ours, f"engine {e} {m}: no adaptation (left) vs "
-                                                  "ours (right)"),
-                    out / f"engine{e}_{m}.png", dpi=90)
+        paths[f"plot_engine{e}_{m}"] = save_figure(
+            plot_failure_pair(none, ours, f"engine {e} {m}: no adaptation (left) vs ours "
+                                          "(right)"), out / f"engine{e}_{m}.png", dpi=90)
+    return paths
 
 
 def history_arrays(frame: pd.DataFrame) -> dict:

@@ -9,8 +9,9 @@ on the sample grid. Methods, one interface:
 - ``casadi``: IPOPT through CasADi on the epigraph form ``min a - b, b <= u(t_k) <= a``,
   from ``starts`` seeded random starts, keeping the best; the NLP is built once per input
   and reused across starts;
-- ``simplex``: scipy Nelder-Mead from the Schroeder phases (what SIDPAC's mkmsswp does;
-  seeds other than 0 start from random phases);
+- ``simplex``: the paper's route, SIDPAC ``mkmsswp``'s procedure (:func:`mkmsswp_phases`:
+  Nelder-Mead restarted up to 50 times, the signal shifted in time to a zero crossing
+  between restarts; seeds other than 0 start from random phases);
 - ``schroeder``: Schroeder's phases, no optimisation.
 
 ``B_i`` scales every input to a peak deviation of ``amp`` (fraction of full thrust).
@@ -174,6 +175,60 @@ def assign_frequencies(T_s: float, n_inputs: int, fmax_hz: float = 12.0,
                           f"{fmax_hz:g}] Hz for {n_inputs} inputs: every input needs at "
                           f"least one; use T >= {need:.3g} s or widen the band")
     return [k[i::n_inputs] / T_s for i in range(n_inputs)]
+
+
+MKMSSWP_LOOPS = 50  # SIDPAC's nloops
+MKMSSWP_GOAL = 1.01  # SIDPAC's pfgoal
+MKMSSWP_SHIFT_S = 1e-4  # time-shift resolution of the zero-crossing search [s]
+
+
+def mkmsswp_phases(freqs_hz, amplitudes, T_s: float, dt_s: float, start=None,
+                   power_share=None) -> np.ndarray:
+    """Phases (sine convention, [rad]) of one input by SIDPAC ``mkmsswp``'s procedure.
+
+    The paper's design route at its best, reproduced from Morelli's published procedure:
+    Schroeder's phases for the given power spectrum as the start (or ``start``, in the
+    cosine convention); then up to 50 rounds, while the relative peak factor is above 1.01,
+    of a Nelder-Mead minimisation of the RPF (``fminsearch``'s tolerances: 1e-4 on phases
+    and cost, 200 iterations per phase), each followed by a translation of the signal in
+    time to its next zero crossing (every phase advanced by ``w tau``, tau in steps of
+    1e-4 s), which restarts the simplex from a new point of the same signal family. The RPF
+    is evaluated on ``t = 0:dt:T`` (both ends), as mkmsswp does. ``power_share`` (per tone)
+    is what Schroeder's start integrates; mkmsswp gives every tone of every input
+    ``1 / max(M)`` (M: tones per input), the default here is the input's own share.
+    """
+    f = np.asarray(freqs_hz, float)
+    a = np.asarray(amplitudes, float)
+    w = 2.0 * np.pi * f
+    t = np.arange(int(round(T_s / dt_s)) + 1) * dt_s
+    basis = w[:, None] * t[None, :]
+    power = a * a / np.sum(a * a) if power_share is None else np.asarray(power_share, float)
+    if start is None:
+        ph = np.zeros(f.size)
+        for n in range(1, f.size):  # Schroeder's Eq. 5, any frequencies and spectrum
+            ph[n] = ph[n - 1] - 2.0 * np.pi * (f[n] - f[n - 1]) * T_s * power[:n].sum()
+    else:
+        ph = np.asarray(start, float).copy()
+
+    def cost(p):
+        return rpf(a @ np.cos(basis + p[:, None]))
+
+    pf = cost(ph)
+    taus = np.arange(1, int(T_s / MKMSSWP_SHIFT_S) + 2) * MKMSSWP_SHIFT_S
+    n = f.size
+    for _ in range(MKMSSWP_LOOPS):
+        if pf <= MKMSSWP_GOAL:
+            break
+        res = minimize(cost, ph, method="Nelder-Mead",
+                       options=dict(xatol=1e-4, fatol=1e-4, maxiter=200 * n, maxfev=200 * n))
+        ph = np.asarray(res.x, float)
+        u0 = a @ np.cos(ph[:, None] + w[:, None] * taus[None, :])
+        sign0 = np.sign(a @ np.cos(ph))
+        k = int(np.argmax(np.sign(u0) != sign0))
+        ph = ph + taus[k] * w
+        pf = cost(ph)
+    # cos(x + ph) = sin(x + ph + pi/2)
+    return np.mod(ph + 0.5 * np.pi, 2.0 * np.pi)
 
 
 def schroeder_phases(n_tones: int) -> np.ndarray:
@@ -370,14 +425,12 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         if method == "schroeder" or g == 1:
             phases, amps = ph0, base
         elif method == "simplex":
-            def cost(p, f=f, base=base):
-                return rpf(_signal(InputDesign(f, base, p, 0.0), t))
-            # seed 0 starts from Schroeder (mkmsswp); other seeds from random phases, which
-            # gives the paper's "versions" (local minima of one single-start method).
-            p0 = ph0 if seed == 0 else rng.uniform(0, 2 * np.pi, g)
-            res = minimize(cost, p0, method="Nelder-Mead",
-                           options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000))
-            phases, amps = np.mod(res.x, 2 * np.pi), base
+            # seed 0 starts from Schroeder's phases (mkmsswp); other seeds from random
+            # phases, which gives the paper's "versions" (local minima of the same method).
+            p0 = None if seed == 0 else rng.uniform(0, 2 * np.pi, g)
+            share = None if rel is not None else np.full(g, 1.0 / max(map(len, freqs)))
+            phases = mkmsswp_phases(np.asarray(f), base, T_s, 1.0 / fs_hz, p0, share)
+            amps = base
         else:
             nlp = _CasadiRpf(f, t, free_amplitudes, min_share)
             best = None

@@ -392,6 +392,44 @@ class FailureConfig:
 
 
 @dataclass(frozen=True)
+class DetectionConfig:
+    """On-board failure detection (``gnc.detection``).
+
+    ``residual``: a CUSUM per engine and direction on the IMU residual against the plant
+    model, its threshold from ``false_alarm_rate_per_s`` and the IMU's datasheet noise
+    (``*_noise_*``; unset: the scenario's IMU figures, which the harness hands over).
+    ``oracle``: the paper's assumption, the failure announced at its onset.
+    """
+
+    method: str = param("residual", choices=("residual", "oracle"))
+    false_alarm_rate_per_s: float = param(1e-6, lo=0.0, lo_open=True, hi=1.0, unit="1/s",
+                                          doc="design false-alarm rate of the whole test")
+    min_thrust_change: float = param(0.3, lo=0.05, hi=1.0,
+                                     doc="smallest thrust change the test is tuned for, "
+                                         "fraction of the engine's throttle")
+    model_sigma_moment: float = param(0.02, lo=0.0, hi=1.0,
+                                      doc="model-form error allowance of the non-dimensional "
+                                          "moments (1-sigma, per sample)")
+    model_sigma_force: float = param(0.02, lo=0.0, hi=1.0,
+                                     doc="the same for the force (used to isolate)")
+    accel_noise_mps2_rthz: float | None = param(None, lo=0.0, unit="m/s^2/sqrt(Hz)",
+                                                doc="datasheet noise density; unset: the IMU's")
+    gyro_noise_radps_rthz: float | None = param(None, lo=0.0, unit="rad/s/sqrt(Hz)",
+                                                doc="datasheet noise density; unset: the IMU's")
+    lag_allowance_s: float = param(0.15, lo=0.0, hi=1.0, unit="s",
+                                   doc="engine lags up to this are not failures: the part of "
+                                       "the residual such a lag explains is not tested")
+    isolation_samples: int = param(4, lo=1, hi=100,
+                                   doc="IMU samples averaged after an alarm to name the "
+                                       "engine and mode")
+    monitor_only: bool = param(False, doc="record detections but do not act on them (the "
+                                          "detection study's false-alarm and delay runs)")
+    holdoff_s: float = param(0.5, lo=0.0, hi=10.0, unit="s",
+                             doc="no test for this long after start, a phase change or a "
+                                 "model update (transients the model does not hold)")
+
+
+@dataclass(frozen=True)
 class AllocationConfig:
     """Control allocation: which backend, and the QP's weights."""
 

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["Detection", "Detector", "OracleDetector"]
+__all__ = ["Detection", "Detector", "OracleDetector", "ResidualDetector"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,9 @@ class Detector(Protocol):
     def rearm(self, plant) -> None:
         """The plant model was updated: test against it from now on."""
 
+    def hold_off(self) -> None:
+        """A transient the plant model does not hold is coming (a phase change)."""
+
 
 class OracleDetector:
     """The paper's oracle: each failure is announced at its onset time.
@@ -79,3 +82,237 @@ class OracleDetector:
 
     def rearm(self, plant) -> None:
         return None
+
+    def hold_off(self) -> None:
+        return None
+
+    statistic = 0.0
+    threshold = math.inf
+
+
+class ResidualDetector:
+    """Failure detection and isolation from the IMU residual against the plant model.
+
+    Each aligned sample (Eqs. 15-17) gives the measured non-dimensional force and moments
+    ``z``; the plant model flown predicts ``z_hat = X(t) theta + theta_b`` from the
+    throttles flown (through the flight software's own engine-lag model, if it has one).
+    A failure of engine ``i`` shifts the residual ``r = z - z_hat`` along that engine's
+    column of Q: down for a loss or a weak engine, up for a stuck one.
+
+    Test: one CUSUM (Page's, in log-likelihood-ratio form) per engine and direction on the
+    residual's *moments*, whitened by their standard deviation (the IMU datasheet's noise
+    through the five-point stencil, plus a stated model-form allowance). The force channel
+    is left out of the test on purpose: a common-mode thrust error (an unknown engine lag
+    under a guidance throttle step, an Isp or mass error) shifts it for every engine alike,
+    and a single engine's failure always shows in the moments (no engine sits on the
+    thrust axis; ``VehicleConfig`` refuses such a layout). Each CUSUM is tuned to the
+    smallest change of interest, ``min_thrust_change`` of the engine's current throttle
+    (a shift of ``m`` sigma): ``g <- max(0, g + m (x - m / 2))``. Its threshold ``h``
+    follows from Lorden's bound (a CUSUM's mean time to a false alarm is at least ``e^h``
+    samples): ``h = ln(n_tests f_s / false_alarm_rate)``.
+
+    Isolation: over the samples since the alarming CUSUM last left zero (the change point
+    estimate), the mean residual, force included, is fitted by each engine's column: a
+    loss or weak engine (a fraction ``f`` of its thrust gone; ``loss`` above 0.85) or a
+    stuck one; the best fit names the engine and the mode before the maneuver starts.
+
+    Parameters
+    ----------
+    cfg : DetectionConfig
+    nominal_effectiveness : (3, n) nominal Q [N, N m per unit throttle]
+    scales : (3,) row scales [N, N m]
+    imu_position_m, inertia_full_kgm2, mass_full_kg : vehicle knowledge for Eqs. 15-17
+    imu_dt_s : IMU interval [s]
+    throttle_max : (n,) [-]
+    accel_noise_mps2_rthz, gyro_noise_radps_rthz : float
+        The IMU's datasheet noise densities (``cfg`` overrides them if it sets them).
+    engine_model_lag_s : float
+        The flight software's engine lag model (0 = thrust follows the command).
+    """
+
+    def __init__(self, cfg, nominal_effectiveness, scales, imu_position_m, inertia_full_kgm2,
+                 mass_full_kg: float, imu_dt_s: float, throttle_max, accel_noise_mps2_rthz=0.0,
+                 gyro_noise_radps_rthz=0.0, engine_model_lag_s: float = 0.0):
+        import numpy as np
+
+        self.cfg = cfg
+        self.np = np
+        self.scales = np.asarray(scales, float)
+        self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
+        self.n = self.cols.shape[1]
+        self.rho = np.asarray(imu_position_m, float)
+        self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
+        self.mass_full = float(mass_full_kg)
+        self.dt = float(imu_dt_s)
+        self.tmax = np.asarray(throttle_max, float)
+        self.lag = float(engine_model_lag_s)
+        na = cfg.accel_noise_mps2_rthz if cfg.accel_noise_mps2_rthz is not None else \
+            accel_noise_mps2_rthz
+        ng = cfg.gyro_noise_radps_rthz if cfg.gyro_noise_radps_rthz is not None else \
+            gyro_noise_radps_rthz
+        self.accel_sigma = float(na) / math.sqrt(self.dt)  # interval mean [m/s^2]
+        # Rate noise of an interval mean, through the five-point stencil [rad/s^2].
+        self.wdot_sigma = float(ng) / math.sqrt(self.dt) * math.sqrt(130.0) / (12.0 * self.dt)
+        self.n_tests = 2 * self.n
+        self.threshold = math.log(self.n_tests / self.dt / cfg.false_alarm_rate_per_s)
+        self.g = np.zeros((2, self.n))  # [loss side, stuck side] x engine
+        self.start = np.zeros((2, self.n), int)  # sample count when each CUSUM left zero
+        self.count = 0
+        self.buffer: list = []  # (count, residual, throttle) of recent samples
+        self._lagged = None
+        self._armed_at_s = cfg.holdoff_s
+        self._time_s = 0.0
+        self._slow = None  # the commands through the allowed lag (lag_allowance_s)
+        self._alarm: tuple | None = None  # (side, engine, change-point count) being isolated
+        self.monitored: list[Detection] = []  # detections not acted on (monitor_only)
+        self._pending: Detection | None = None
+        self.suspended = False
+        self.statistic = 0.0  # largest CUSUM now [-], for the history
+        self.max_statistic = 0.0
+        # First time [s] the statistic crossed each level: the detection study reads the
+        # false-alarm / delay trade-off of every threshold from one flight.
+        self.levels = tuple(float(x) for x in np.geomspace(2.0, 2000.0, 31))
+        self.crossings: dict[float, float] = {}
+
+    # -- the Detector protocol --------------------------------------------------------
+    def on_sample(self, sample, interval: int, plant, mass_kg: float) -> None:
+        np = self.np
+        self._time_s = (interval + 1) * self.dt
+        thr = np.asarray(sample.throttle, float)
+        if self.lag > 0.0:
+            if self._lagged is None:
+                self._lagged = thr.copy()
+            decay = math.exp(-self.dt / self.lag)
+            x0 = self._lagged
+            self._lagged = thr + (x0 - thr) * decay
+            thr = thr + (x0 - thr) * self.lag / self.dt * (1.0 - decay)
+        # What an engine lag up to lag_allowance_s could make of these commands.
+        if self._slow is None:
+            self._slow = thr.copy()
+        if self.cfg.lag_allowance_s > 0.0:
+            a = 1.0 - math.exp(-self.dt / self.cfg.lag_allowance_s)
+            self._slow = self._slow + a * (thr - self._slow)
+        else:
+            self._slow = thr.copy()
+        if self.suspended or self._pending is not None:
+            return
+        from sysid.regressors import measurement
+
+        inertia = self.inertia_per_kg * mass_kg
+        z = measurement(sample, mass_kg, inertia, self.rho, self.scales)
+        eff = np.asarray(plant.efficiency, float)
+        r = z - (self.cols * thr) @ eff - np.asarray(plant.bias, float)
+        self.count += 1
+        self.buffer.append((self.count, r, thr))
+        if len(self.buffer) > 200:
+            self.buffer.pop(0)
+        if self._time_s < self._armed_at_s:
+            self.g[:] = 0.0
+            self.start[:] = self.count
+            self.statistic = 0.0
+            return
+        sig_f, sig_m = self._sigmas(mass_kg)
+        if self._alarm is not None:  # collecting samples to isolate
+            side, engine, since = self._alarm
+            if self.count - since >= self.cfg.isolation_samples + 2:
+                self._pending = self._isolate(since + 2, sig_f, sig_m, eff)
+                self._alarm = None
+            return
+        # Whitened moment residual and each engine's whitened moment column.
+        xm = r[1:] / sig_m
+        # The lag nuisance: the moments an engine lag up to the allowance would leave
+        # unexplained. Along that direction, the part of the residual it can explain is
+        # not evidence of a failure (a dead zone of its size).
+        nuis = (self.cols[1:] @ ((self._slow - thr) * eff)) / sig_m
+        size = float(np.hypot(*nuis))
+        if size > 1e-12:
+            v = nuis / size
+            along = float(v @ xm)
+            xm = xm - np.clip(along, -size, size) * v
+        cm = self.cols[1:] / sig_m[:, None]  # (2, n)
+        norm = np.sqrt((cm * cm).sum(axis=0))
+        u = cm / norm
+        proj = u.T @ xm  # (n,) along each engine's moment direction
+        # Smallest change of interest in sigma: a fraction of the engine's throttle lost
+        # (loss side), or the same fraction of its room to full thrust gained (stuck side).
+        frac = self.cfg.min_thrust_change
+        m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
+        m_stuck = np.maximum(frac * np.maximum(self.tmax - thr, 0.05) * norm, 1e-9)
+        inc = np.vstack([m_loss * (-proj - 0.5 * m_loss), m_stuck * (proj - 0.5 * m_stuck)])
+        new = np.maximum(0.0, self.g + inc)
+        left_zero = (self.g == 0.0) & (new > 0.0)
+        self.start[left_zero] = self.count
+        self.g = new
+        self.statistic = float(self.g.max())
+        if self.statistic > self.max_statistic:
+            self.max_statistic = self.statistic
+            for lv in self.levels:
+                if lv < self.statistic and lv not in self.crossings:
+                    self.crossings[lv] = self._time_s
+        if self.statistic > self.threshold:
+            side, engine = np.unravel_index(int(np.argmax(self.g)), self.g.shape)
+            # Isolate from the samples after the change point (the first two carry the
+            # five-point stencil's view of the time before it).
+            self._alarm = (int(side), int(engine), int(self.start[side, engine]))
+
+    def poll(self, clock_s: float) -> Detection | None:
+        det, self._pending = self._pending, None
+        if det is None:
+            return None
+        if self.cfg.monitor_only:
+            # Record it and go on testing, as a monitor would (the CUSUMs restart).
+            self.monitored.append(Detection(clock_s, det.engine, det.mode, det.statistic))
+            self.g[:] = 0.0
+            return None
+        self.suspended = True  # the maneuver and the estimate take it from here
+        return Detection(clock_s, det.engine, det.mode, det.statistic)
+
+    def rearm(self, plant) -> None:
+        """Test against the new model from now on, after a hold-off."""
+        self.suspended = False
+        self._alarm = None
+        self.g[:] = 0.0
+        self.buffer.clear()
+        self._armed_at_s = self._time_s + self.cfg.holdoff_s
+
+    def hold_off(self) -> None:
+        """A transient the model does not hold is coming (a phase change): pause the test
+        for ``holdoff_s``."""
+        self.g[:] = 0.0
+        self._armed_at_s = self._time_s + self.cfg.holdoff_s
+
+    # -- helpers ------------------------------------------------------------------------
+    def _sigmas(self, mass_kg: float):
+        np = self.np
+        c = self.cfg
+        sig_f = math.hypot(mass_kg * self.accel_sigma / self.scales[0], c.model_sigma_force)
+        inertia = self.inertia_per_kg[1:] * mass_kg
+        sig_m = np.hypot(inertia * self.wdot_sigma / self.scales[1:], c.model_sigma_moment)
+        return sig_f, np.maximum(sig_m, 1e-9)
+
+    def _isolate(self, since: int, sig_f: float, sig_m, eff) -> Detection:
+        """Name the engine and mode whose column best fits the mean residual since the
+        change point (force and moments, whitened)."""
+        np = self.np
+        rows = [(r, t) for k, r, t in self.buffer if k >= since] or [self.buffer[-1][1:]]
+        rbar = np.mean([r for r, _ in rows], axis=0)
+        tbar = np.mean([t for _, t in rows], axis=0)
+        w = np.r_[1.0 / max(sig_f, 1e-9), 1.0 / sig_m]
+        best = None
+        for i in range(self.n):
+            c = self.cols[:, i] * w
+            y = rbar * w
+            if tbar[i] * eff[i] > 1e-6:  # lit: a loss of a fraction f of its thrust
+                a = -tbar[i] * eff[i] * c
+                f = float(np.clip((a @ y) / (a @ a), 0.0, 1.0))
+                cost = float(np.sum((y - f * a) ** 2))
+                mode = "loss" if f >= 0.85 else "partial"
+                cand = (cost, i, mode, f)
+                best = cand if best is None or cand < best else best
+            room = self.tmax[i] - tbar[i] * eff[i]
+            if room > 1e-6:  # stuck: it went to full thrust whatever the command
+                cost = float(np.sum((y - room * c) ** 2))
+                cand = (cost, i, "stuck", 1.0)
+                best = cand if best is None or cand < best else best
+        _, i, mode, _ = best
+        return Detection(self._time_s, i + 1, mode, self.statistic)

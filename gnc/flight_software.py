@@ -186,6 +186,7 @@ class FlightSoftware:
             self._phase = cmd.phase
             if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
+            self.detector.hold_off()  # engines shut, the others step up: a transient
             lit = self.lit_engines()
         direction = cmd.direction
         if self.pointing_offset is not None:

@@ -20,6 +20,7 @@ from gnc.config import (
     AllocationConfig,
     ConfigError,
     ControlConfig,
+    DetectionConfig,
     FailureConfig,
     GuidanceConfig,
     VehicleConfig,
@@ -142,6 +143,7 @@ class Scenario:
     imu: ImuConfig = field(default_factory=ImuConfig)
     failure: FailureConfig = field(default_factory=FailureConfig)
     engine_dynamics: EngineDynamicsConfig = field(default_factory=EngineDynamicsConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
     adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
     sim: SimConfig = field(default_factory=SimConfig)

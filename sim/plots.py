@@ -194,3 +194,36 @@ def plot_failure_pair(none_history: dict, ours_history: dict, label: str):
     for col, h in enumerate((none_history, ours_history)):
         plot_trajectory(h, axes=axes[:, 2 * col: 2 * col + 2], label=label)
     return fig
+
+
+def plot_detection_roc(roc, default_threshold: float):
+    """The detector's trade-off: share of nominal flights with a false alarm against the
+    median delay of each failure kind, one curve per IMU preset, thresholds along the
+    curves; the default threshold marked.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    kinds = [c.removesuffix("_delay_median_s") for c in roc.columns
+             if c.endswith("_delay_median_s")]
+    fig, axes = plt.subplots(1, len(kinds), figsize=(4.2 * len(kinds), 3.8), sharey=True,
+                             squeeze=False)
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        for j, (preset, g) in enumerate(roc.groupby("preset", sort=False)):
+            d = g[f"{kind}_delay_median_s"].to_numpy(float)
+            fa = g["false_alarm_share"].to_numpy(float)
+            finite = np.isfinite(d)
+            ax.plot(d[finite], fa[finite], "-o", ms=3, color=f"C{j}", label=preset)
+            k = int(np.argmin(np.abs(np.log(g["threshold"].to_numpy(float))
+                                     - np.log(default_threshold))))
+            if np.isfinite(d[k]):
+                ax.plot(d[k], fa[k], "k*", ms=10)
+        ax.set_xscale("log")
+        ax.set_xlabel(f"median delay, {kind.replace('_', ' ').replace('pct', '%')} [s]")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("nominal flights with a false alarm [-]")
+    axes[0][0].legend(fontsize=8, title="IMU (star: default threshold)", title_fontsize=7)
+    fig.suptitle("Residual detector: false alarms against delay over thresholds")
+    fig.tight_layout()
+    return fig

@@ -63,6 +63,25 @@ def initial_state(scn: Scenario) -> InitialState:
     return InitialState(r, v, q, np.zeros(3), normal)
 
 
+def make_detector(scn: Scenario, geom):
+    """The flight software's failure detector of ``[detection]``: the paper's oracle (the
+    failure announced at its onset) or the residual test, which knows the IMU's datasheet
+    noise (the scenario's IMU figures, not the simulated draw of its errors)."""
+    from gnc.detection import ResidualDetector
+    from gnc.vehicle import PlantModel, reference_scales
+
+    fail = scn.failure
+    if scn.detection.method == "oracle":
+        return OracleDetector((fail.time_s,) if fail.engine else ())
+    veh = scn.vehicle
+    errs = imu_errors(scn.imu)
+    return ResidualDetector(scn.detection, PlantModel.nominal(geom.n).effectiveness(geom),
+                            reference_scales(veh), veh.imu_position_m, veh.inertia_full_kgm2,
+                            veh.mass_kg, 1.0 / scn.sim.rate_hz, geom.throttle_max,
+                            errs["accel_noise_mps2_rthz"], errs["gyro_noise_radps_rthz"],
+                            scn.adaptation.engine_model_lag_s)
+
+
 def engine_lags(ed, n: int) -> np.ndarray:
     """Each engine's lag [s]: ``lag_s`` dispersed by ``lag_spread`` (1-sigma, fractional,
     drawn from ``engine_dynamics.seed``; at least a tenth of ``lag_s``)."""
@@ -160,8 +179,7 @@ class Simulation:
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
         maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
-        # The paper's oracle: the failure is announced at its onset.
-        detector = OracleDetector((fail.time_s,) if fail.engine else ())
+        detector = make_detector(scn, geom)
         fsw = build_flight_software(veh, scn.guidance, scn.control, scn.allocation,
                                     scn.adaptation, planet, init.r_m, init.v_mps, init.q,
                                     init.omega_radps, init.plane_normal,
@@ -200,7 +218,7 @@ class Simulation:
                 lit_count += int(out.lit.sum())
                 clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
                 log.add(t, s, out, eng, omega_p, planet.site_radius_m,
-                        fsw.controller.last_error)
+                        fsw.controller.last_error, fsw.detector.statistic)
             s_new = rk4_step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, params)
             if not np.isfinite(s_new).all():
                 # h <= 0 is false for NaN: without this the run went on to max_time_s
@@ -229,6 +247,7 @@ class Simulation:
         summary["propellant_exhausted_time_s"] = (float(exhausted_s) if exhausted_s is not None
                                                   else float("nan"))
         summary.update(_identification(scn, fsw, geom))
+        summary.update(_detection(scn, fsw))
         return RunResult(summary, history)
 
 
@@ -257,6 +276,29 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                    theta_std_err=ad.result.std_err.tolist(),
                    fit_error=fit_error(ad.result.theta_all, truth),
                    identified_engine=int(np.argmin(ad.result.theta)) + 1)
+    return out
+
+
+def _detection(scn: Scenario, fsw) -> dict:
+    """Detection outcome: when, what was named, and whether it was a false alarm."""
+    fail = scn.failure
+    seen = fsw.detections + list(getattr(fsw.detector, "monitored", []))
+    det = min(seen, key=lambda d: d.time_s) if seen else None
+    out = dict(detection_method=scn.detection.method,
+               detection_threshold=float(fsw.detector.threshold),
+               detection_time_s=None if det is None else float(det.time_s),
+               detection_delay_s=None, detected_engine=None if det is None else det.engine,
+               detected_mode=None if det is None else det.mode,
+               false_alarm=bool(det is not None and (not fail.engine
+                                                      or det.time_s < fail.time_s)),
+               detections=len(seen),
+               detection_max_statistic=float(getattr(fsw.detector, "max_statistic", 0.0)),
+               detection_crossings=[[lv, t] for lv, t in sorted(
+                   getattr(fsw.detector, "crossings", {}).items())])
+    if det is not None and fail.engine and det.time_s >= fail.time_s:
+        out["detection_delay_s"] = float(det.time_s - fail.time_s)
+    out["detection_isolated"] = bool(det is not None and fail.engine
+                                     and det.engine == fail.engine)
     return out
 
 
@@ -312,7 +354,8 @@ class _Log:
     def _put(self, key, value):
         self.rows.setdefault(key, []).append(value)
 
-    def add(self, t, s, out, eng, omega_p, site_radius, pointing_error):
+    def add(self, t, s, out, eng, omega_p, site_radius, pointing_error,
+            detection_statistic=0.0):
         self._put("time_s", t)
         self._put("guidance_throttle", out.guidance.throttle)
         self._put("phase", int(out.guidance.phase))
@@ -337,6 +380,7 @@ class _Log:
         dot = min(1.0, abs(float(np.dot(s[6:10], out.nav.q))))
         self._put("nav_attitude_error_deg", math.degrees(2.0 * math.acos(dot)))
         self._put("allocation_fallback", bool(out.allocation.fallback))
+        self._put("detection_statistic", float(detection_statistic))
 
     def arrays(self) -> dict:
         return {k: np.array(v) for k, v in self.rows.items()}

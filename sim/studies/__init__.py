@@ -117,7 +117,8 @@ def registry() -> dict:
     and ``from_args(args)``). Imported on first use: the study modules import the
     simulation, which imports this package's runner."""
     from sim.studies.compare import CompareStudy
+    from sim.studies.detection import DetectionStudy
     from sim.studies.imu import ImuStudy
     from sim.studies.maneuver import ManeuverStudy
 
-    return {s.name: s for s in (ManeuverStudy, ImuStudy, CompareStudy)}
+    return {s.name: s for s in (ManeuverStudy, ImuStudy, DetectionStudy, CompareStudy)}

@@ -18,20 +18,25 @@ from sim.run import Simulation
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.runner import StudyError, refuse_owned_overrides
 
-# method -> (allocation backend, adaptation enabled, multisine method)
+# method -> (allocation backend, adaptation enabled, multisine method, detection). The
+# paper's method keeps the paper's oracle (the failure announced at its onset); ours
+# detects it on board; the crossings keep the oracle, so that they isolate allocation and
+# maneuver as before.
 METHODS = {
-    "none": ("pinv", False, "simplex"),
-    "paper": ("pinv", True, "simplex"),
-    "ours": ("osqp", True, "casadi"),
-    "qp+simplex": ("osqp", True, "simplex"),
-    "pinv+casadi": ("pinv", True, "casadi"),
+    "none": ("pinv", False, "simplex", "oracle"),
+    "paper": ("pinv", True, "simplex", "oracle"),
+    "ours": ("osqp", True, "casadi", "residual"),
+    "qp+simplex": ("osqp", True, "simplex", "oracle"),
+    "pinv+casadi": ("pinv", True, "casadi", "oracle"),
 }
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
            "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_altitude_m",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
-           "identified_engine", "fuel_used_kg", "throttle_clip_fraction", "allocator_fallbacks",
+           "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
+           "detected_mode", "false_alarm", "fuel_used_kg", "throttle_clip_fraction",
+           "allocator_fallbacks",
            "imu_seed", "theta_hat", "error"]
 
 
@@ -43,14 +48,16 @@ def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
 
 
 OWNED_KEYS = ("failure.engine", "failure.mode", "allocation.backend", "adaptation.enabled",
+              "detection.method",
               "adaptation.method", "adaptation.maneuver_T_s", "adaptation.maneuver_amp")
 
 
 def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
                       maneuver_amp=0.05) -> list[str]:
-    backend, enabled, ms = METHODS[method]
+    backend, enabled, ms, detection = METHODS[method]
     return [f"failure.engine={engine}", f"failure.mode={mode}",
             f"allocation.backend={backend}", f"adaptation.enabled={str(enabled).lower()}",
+            f"detection.method={detection}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
             f"adaptation.maneuver_amp={maneuver_amp}"]
 
@@ -140,10 +147,14 @@ class CompareStudy:
     methods: tuple = ALL_METHODS
     config: str | None = None
     overrides: tuple = ()
+    seeds: tuple = ()
 
     def params(self) -> dict:
-        return dict(failures=self.failures, methods=list(self.methods),
-                    overrides=list(self.overrides))
+        out = dict(failures=self.failures, methods=list(self.methods),
+                   overrides=list(self.overrides))
+        if self.seeds:
+            out["seeds"] = list(self.seeds)
+        return out
 
     def cases(self, options: ExecutionOptions) -> list[dict]:
         bad = [m for m in self.methods if m not in METHODS]
@@ -152,18 +163,33 @@ class CompareStudy:
                              f"{', '.join(METHODS)}")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "compare")
         base = load_scenario(self.config, list(self.overrides))  # a bad --set fails now
-        todo = compare_cases(self.failures, self.methods, self.overrides, options.out_dir,
-                             options.plots, base.vehicle.n_engines, base.imu.seed)
+        if not self.seeds:
+            todo = compare_cases(self.failures, self.methods, self.overrides,
+                                 options.out_dir, options.plots, base.vehicle.n_engines,
+                                 base.imu.seed)
+        else:
+            if any(s < 0 for s in self.seeds):
+                raise StudyError(f"--seeds {list(self.seeds)}: must be >= 0")
+            todo = []
+            for seed in self.seeds:  # the whole set of cases once per seed
+                for c in compare_cases(self.failures, self.methods, self.overrides,
+                                       options.out_dir, False, base.vehicle.n_engines, seed):
+                    c["case_id"] += f"-s{seed}"
+                    c["meta"]["seed"] = seed
+                    todo.append(c)
         load_scenario(self.config, todo[0]["overrides"])
         return todo
 
     def run_case(self, case: dict, config: str | None) -> dict:
-        return compare_case(case, config)
+        row = compare_case(case, config)
+        if "seed" in case["meta"]:
+            row["seed"] = case["meta"]["seed"]
+        return row
 
     def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
         from sim.outputs import atomic_write
 
-        df = df.reindex(columns=COLUMNS)
+        df = df.reindex(columns=(["seed"] if self.seeds else []) + COLUMNS)
         df["error"] = df["error"].fillna("")
         df["theta_hat"] = df["theta_hat"].fillna("")
         df["landed"] = df["landed"].fillna(False).astype(bool)
@@ -179,9 +205,26 @@ class CompareStudy:
         for m in self.methods:
             sub = df[df.method == m]
             lines.append(f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}")
+        if self.seeds:
+            per = df.groupby(["method", "seed"]).landed.sum().unstack("seed")
+            per = per.reindex(list(self.methods))
+            n = len(df) // (len(self.methods) * len(self.seeds))
+            spread = pd.DataFrame({"landed_mean": per.mean(axis=1), "landed_std": per.std(
+                axis=1, ddof=1), "landed_min": per.min(axis=1), "landed_max": per.max(axis=1),
+                "cases_per_seed": n})
+            text = (f"Landed per seed ({len(self.seeds)} seeds: "
+                    f"{','.join(map(str, self.seeds))}; each seed's cases draw their IMU "
+                    "noise from children of it)\n\n"
+                    + per.to_markdown(floatfmt=".0f") + "\n\n"
+                    + spread.to_markdown(floatfmt=".3g") + "\n")
+            paths["seeds_md"] = out / "seeds.md"
+            atomic_write(paths["seeds_md"], lambda p: p.write_text(text))
+            lines += ["", text]
         return StudyResult(df, paths, "\n".join(lines))
 
     def plot(self, df: pd.DataFrame, out: Path) -> dict:
+        if self.seeds:
+            return {}
         return _plots(self.failures, out, load_scenario(self.config, list(
             self.overrides)).vehicle.n_engines)
 
@@ -194,14 +237,19 @@ class CompareStudy:
         c.add_argument("--methods", default=None,
                        help="comma list of none,paper,ours,qp+simplex,pinv+casadi "
                             "(default all)")
+        c.add_argument("--seeds", default=None, metavar="0-9",
+                       help="fly every case once per IMU seed (e.g. 0-9) and tabulate the "
+                            "landed counts per seed with their spread")
         c.add_argument("--out", default="out/compare", help="output directory")
 
     @classmethod
     def from_args(cls, a) -> CompareStudy:
+        from sim.cli_types import engines as int_range
         from sim.cli_types import words
 
         methods = tuple(words(a.methods)) if a.methods else ALL_METHODS
-        return cls(a.failures, methods, a.config, tuple(a.set or ()))
+        seeds = tuple(int_range(a.seeds)) if a.seeds else ()
+        return cls(a.failures, methods, a.config, tuple(a.set or ()), seeds)
 
 
 def compare(which: str = "paper", methods=ALL_METHODS, out_dir="out/compare",

@@ -40,7 +40,7 @@ class StudyError(ValueError):
     """A study request that cannot be run as asked (the message says what to change)."""
 
 
-def fly_case(case: dict, config: str | None = None) -> dict:
+def fly_case(case: dict, config: str | None = None, extra=()) -> dict:
     """Fly one study case and return its table row (never raises for a case's own error).
 
     Parameters
@@ -51,6 +51,8 @@ def fly_case(case: dict, config: str | None = None) -> dict:
         lander carries (a study designs each maneuver once, not once per case).
     config : str, optional
         Scenario TOML that the overrides apply to (default: built-in).
+    extra : sequence of str
+        Summary keys to copy into the row beyond :data:`SUMMARY_COLUMNS`.
     """
     from sim.config import load_scenario
     from sim.run import Simulation
@@ -59,7 +61,7 @@ def fly_case(case: dict, config: str | None = None) -> dict:
     try:
         res = Simulation(load_scenario(config, case["overrides"]), history=False,
                          maneuver=case.get("maneuver")).run()
-        for k in SUMMARY_COLUMNS:
+        for k in (*SUMMARY_COLUMNS, *extra):
             row[k] = res.summary.get(k, math.nan)
         row["locked_out_engines"] = ",".join(map(str, res.summary["locked_out_engines"]))
         row["adaptation_status"] = res.summary["adaptation_status"]

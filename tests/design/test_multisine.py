@@ -85,3 +85,39 @@ def test_vehicle_objective_cuts_the_net_moment_peak_and_keeps_the_rpf_bound():
     assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-9 * np.diag(gram).max()
     with pytest.raises(DesignError, match="needs method = 'casadi'"):
         design(1.5, 0.05, method="simplex", objective="vehicle")
+
+
+def _rpf_inclusive(d):
+    """RPF of each input on t = 0:dt:T (both ends), the grid SIDPAC reports on."""
+    from design.multisine import rpf
+
+    t = np.arange(int(round(d.T_s * d.fs_hz)) + 1) / d.fs_hz
+    return np.array([rpf((i.amplitudes[:, None] * np.sin(
+        2 * np.pi * i.freqs_hz[:, None] * t + i.phases_rad[:, None])).sum(0))
+        for i in d.inputs])
+
+
+@pytest.mark.parametrize("T,sidpac_median", [(1.5, 1.362), (4.0, 1.225)])
+def test_simplex_is_mkmsswps_procedure(T, sidpac_median):
+    """The paper's route at its best: SIDPAC mkmsswp's restarts with zero-crossing shifts.
+    Its median RPF over the 8 inputs is SIDPAC's own figure (run in GNU Octave, quoted by
+    the estimation-fidelity issue) to 0.005, and it beats one Nelder-Mead run from
+    Schroeder's phases (the old baseline) on the worst input."""
+    from scipy.optimize import minimize
+
+    from design.multisine import InputDesign, _signal, rpf, schroeder_phases
+
+    d = design(T, 0.05, method="simplex")
+    vals = _rpf_inclusive(d)
+    assert abs(np.median(vals) - sidpac_median) < 0.005, np.median(vals)
+    t = np.arange(int(round(T * 100))) / 100
+    old = []
+    for inp in d.inputs:
+        g = len(inp.freqs_hz)
+        base = np.full(g, np.sqrt(2.0 / g))
+        res = minimize(lambda p, f=inp.freqs_hz, b=base: rpf(_signal(InputDesign(f, b, p, 0),
+                                                                     t)),
+                       schroeder_phases(g), method="Nelder-Mead",
+                       options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000))
+        old.append(res.fun)
+    assert max(i.rpf for i in d.inputs) < max(old)

@@ -16,7 +16,8 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["Detection", "Detector", "OracleDetector", "ResidualDetector"]
+__all__ = ["Detection", "Detector", "OracleDetector", "ResidualDetector", "cusum_step",
+           "lorden_threshold"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,22 @@ class OracleDetector:
     threshold = math.inf
 
 
+def cusum_step(g, x, m):
+    """One step of Page's CUSUM in log-likelihood-ratio form, for a mean shift of ``m``
+    (in standard deviations) of a unit-variance statistic ``x``:
+    ``g <- max(0, g + m (x - m / 2))``. Works elementwise on arrays (one test each)."""
+    import numpy as np
+
+    return np.maximum(0.0, g + m * (x - 0.5 * m))
+
+
+def lorden_threshold(n_tests: int, rate_per_s: float, dt_s: float) -> float:
+    """Threshold of ``n_tests`` CUSUMs sampled every ``dt_s`` for a false-alarm rate of at
+    most ``rate_per_s``: each CUSUM's mean time to a false alarm is at least ``e^h``
+    samples (Lorden), so ``h = ln(n_tests / (dt_s rate_per_s))``."""
+    return math.log(n_tests / (dt_s * rate_per_s))
+
+
 class ResidualDetector:
     """Failure detection and isolation from the IMU residual against the plant model.
 
@@ -154,7 +171,7 @@ class ResidualDetector:
         # Rate noise of an interval mean, through the five-point stencil [rad/s^2].
         self.wdot_sigma = float(ng) / math.sqrt(self.dt) * math.sqrt(130.0) / (12.0 * self.dt)
         self.n_tests = 2 * self.n
-        self.threshold = math.log(self.n_tests / self.dt / cfg.false_alarm_rate_per_s)
+        self.threshold = lorden_threshold(self.n_tests, cfg.false_alarm_rate_per_s, self.dt)
         self.g = np.zeros((2, self.n))  # [loss side, stuck side] x engine
         self.start = np.zeros((2, self.n), int)  # sample count when each CUSUM left zero
         self.count = 0
@@ -238,8 +255,7 @@ class ResidualDetector:
         frac = self.cfg.min_thrust_change
         m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
         m_stuck = np.maximum(frac * np.maximum(self.tmax - thr, 0.05) * norm, 1e-9)
-        inc = np.vstack([m_loss * (-proj - 0.5 * m_loss), m_stuck * (proj - 0.5 * m_stuck)])
-        new = np.maximum(0.0, self.g + inc)
+        new = cusum_step(self.g, np.vstack([-proj, proj]), np.vstack([m_loss, m_stuck]))
         left_zero = (self.g == 0.0) & (new > 0.0)
         self.start[left_zero] = self.count
         self.g = new

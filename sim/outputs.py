@@ -113,7 +113,9 @@ def write_run(result, out_dir: str | Path, plots: bool = True) -> dict[str, Path
 
         paths["trajectory_plot"] = out / "trajectory.png"
         atomic_write(paths["trajectory_plot"],
-                     lambda p: save_figure(plot_trajectory(result.history), p, dpi=110))
+                     lambda p: save_figure(plot_trajectory(
+                         result.history, detection_threshold=result.summary.get(
+                             "detection_threshold")), p, dpi=110))
     write_summary(result.summary, paths["summary"])
     return paths
 

@@ -17,8 +17,9 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
 
 
 def plot_trajectory(history: dict, label: str = "", axes=None,
-                    reference: dict | None = None):
-    """The paper's Figures 2-3: altitude, speed, flight-path angle, pitch, thrust, throttles.
+                    reference: dict | None = None, detection_threshold: float | None = None):
+    """The paper's Figures 2-3: altitude, speed, flight-path angle, pitch, thrust,
+    throttles; and the failure detector's statistic against its threshold.
 
     Parameters
     ----------
@@ -26,17 +27,19 @@ def plot_trajectory(history: dict, label: str = "", axes=None,
         Time histories of a run (``RunResult.history``).
     label : str
         Title.
-    axes : array of 6 Axes, optional
+    axes : array of 8 Axes (4 x 2), optional
         Draw into these instead of a new figure.
     reference : dict, optional
         A second history (e.g. the nominal flight) drawn dashed.
+    detection_threshold : float, optional
+        The detector's threshold, drawn over its statistic.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
     if axes is None:
-        fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+        fig, axes = plt.subplots(4, 2, figsize=(11, 11), sharex=True)
     else:
         fig = np.ravel(axes)[0].figure
     ax = np.ravel(axes)
@@ -60,7 +63,19 @@ def plot_trajectory(history: dict, label: str = "", axes=None,
     ax[5].set_ylim(-0.05, 1.1)
     ax[5].legend(ncol=4, fontsize=7, title="engine", title_fontsize=7)
     ax[5].grid(alpha=0.3)
-    for a in ax[4:]:
+    if len(ax) > 6:
+        stat = np.asarray(history.get("detection_statistic", np.zeros(len(t))), float)
+        ax[6].semilogy(t, np.maximum(stat, 1e-3), lw=1.0, label="CUSUM statistic")
+        if detection_threshold is not None and np.isfinite(detection_threshold):
+            ax[6].axhline(detection_threshold, color="r", ls="--", lw=1.0, label="threshold")
+        ax[6].set_ylabel("failure detector [-]")
+        ax[6].legend(fontsize=7)
+        ax[6].grid(alpha=0.3, which="both")
+        err = np.asarray(history.get("nav_position_error_m", np.zeros(len(t))), float)
+        ax[7].plot(t, err, lw=1.0)
+        ax[7].set_ylabel("navigation position error [m]")
+        ax[7].grid(alpha=0.3)
+    for a in ax[-2:]:
         a.set_xlabel("time [s]")
     if label:
         fig.suptitle(label)
@@ -190,7 +205,7 @@ def plot_failure_pair(none_history: dict, ours_history: dict, label: str):
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = plt.subplots(3, 4, figsize=(16, 9), sharex=True)
+    fig, axes = plt.subplots(4, 4, figsize=(16, 11), sharex=True)
     for col, h in enumerate((none_history, ours_history)):
         plot_trajectory(h, axes=axes[:, 2 * col: 2 * col + 2], label=label)
     return fig

@@ -20,12 +20,13 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 
 # method -> (allocation backend, adaptation enabled, multisine method, detection). The
 # paper's method keeps the paper's oracle (the failure announced at its onset); ours
-# detects it on board; the crossings keep the oracle, so that they isolate allocation and
-# maneuver as before.
+# detects it on board ("ours+oracle" is ours told by the oracle, to show what detection
+# costs); the crossings keep the oracle, so that they isolate allocation and maneuver.
 METHODS = {
     "none": ("pinv", False, "simplex", "oracle"),
     "paper": ("pinv", True, "simplex", "oracle"),
     "ours": ("osqp", True, "casadi", "residual"),
+    "ours+oracle": ("osqp", True, "casadi", "oracle"),
     "qp+simplex": ("osqp", True, "simplex", "oracle"),
     "pinv+casadi": ("pinv", True, "casadi", "oracle"),
 }
@@ -123,7 +124,7 @@ def compare_cases(which: str, methods, overrides=(), out_dir=None, plots: bool =
     return out
 
 
-ALL_METHODS = tuple(METHODS)
+ALL_METHODS = ("none", "paper", "ours", "qp+simplex", "pinv+casadi")  # the default set
 
 
 @dataclass(frozen=True)
@@ -235,7 +236,7 @@ class CompareStudy:
                        help="paper: engine 3 loss, 6 stuck, 8 at 50 %%; all: 8 engines x 3 "
                             "modes")
         c.add_argument("--methods", default=None,
-                       help="comma list of none,paper,ours,qp+simplex,pinv+casadi "
+                       help="comma list of none,paper,ours,ours+oracle,qp+simplex,pinv+casadi "
                             "(default all)")
         c.add_argument("--seeds", default=None, metavar="0-9",
                        help="fly every case once per IMU seed (e.g. 0-9) and tabulate the "

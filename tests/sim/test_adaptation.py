@@ -56,7 +56,10 @@ def test_known_engine_lag_in_the_regressors_restores_the_closed_loop_fit():
     from sim.run import Simulation
 
     def fly(*sets):
-        scn = load_scenario(None, ["failure.engine=3", "allocation.backend=osqp", *sets])
+        # The oracle, so that the window starts at the onset: this is about the regressors'
+        # lag model, not about detection.
+        scn = load_scenario(None, ["failure.engine=3", "allocation.backend=osqp",
+                                   "detection.method=oracle", *sets])
         return Simulation(scn, history=False).run().summary
 
     lagged = fly("engine_dynamics.lag_s=0.03")
@@ -78,3 +81,17 @@ def test_a_large_maneuver_does_not_take_attitude_authority_from_the_qp():
                                "adaptation.starts=2"])
     s = Simulation(scn, history=False).run().summary
     assert s["landed"] and s["touchdown_pitch_deg"] < 1.0
+
+
+@pytest.mark.parametrize("imu", ["perfect", "ln200"])
+def test_the_papers_cases_land_with_on_board_detection(imu):
+    """Ours with the residual detector (the default) on the paper's three cases: each is
+    detected after its onset (no false alarm), the failed engine is named before the
+    maneuver, and the vehicle lands (the CI slice of the 24-case detection comparison)."""
+    for engine, mode in PAPER_CASES:
+        row, _ = fly(engine, mode, "ours", (f"imu.preset={imu}",))
+        assert row["landed"], (engine, mode, row)
+        assert row["false_alarm"] is False
+        assert 0.0 <= row["detection_delay_s"] <= 0.3, row["detection_delay_s"]
+        assert row["detected_engine"] == engine
+        assert row["identified_engine"] == engine

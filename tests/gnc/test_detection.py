@@ -1,0 +1,138 @@
+"""The failure detector against CUSUM theory and on synthetic residuals with a known
+change point."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gnc.config import DetectionConfig, VehicleConfig
+from gnc.detection import OracleDetector, ResidualDetector, cusum_step, lorden_threshold
+from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+from sysid.regressors import AlignedSample
+
+
+def run_lengths(m, h, mu, n_runs, rng, max_len=20000):
+    """Samples to the first alarm of an LLR CUSUM (shift m) on N(mu, 1) data, per run."""
+    g = np.zeros(n_runs)
+    alarm = np.full(n_runs, max_len)
+    alive = np.ones(n_runs, bool)
+    for k in range(1, max_len + 1):
+        g = cusum_step(g, rng.normal(mu, 1.0, n_runs), m)
+        hit = alive & (g > h)
+        alarm[hit] = k
+        alive &= ~hit
+        g[~alive] = 0.0
+        if not alive.any():
+            break
+    return alarm
+
+
+def siegmund_arl(mu, m, h):
+    """Siegmund's approximation of a CUSUM's average run length (x units: reference m/2,
+    threshold h/m), for N(mu, 1) data."""
+    d = mu - 0.5 * m
+    b = h / m + 1.166
+    if abs(d) < 1e-12:
+        return b * b
+    return (math.exp(-2 * d * b) + 2 * d * b - 1) / (2 * d * d)
+
+
+@pytest.mark.parametrize("m,h", [(1.0, 3.0), (2.0, 4.0)])
+def test_cusum_run_lengths_match_siegmund_and_lordens_bound(m, h):
+    rng = np.random.default_rng(1)
+    arl0 = run_lengths(m, h, 0.0, 4000, rng).mean()
+    arl1 = run_lengths(m, h, m, 4000, rng).mean()
+    assert arl0 == pytest.approx(siegmund_arl(0.0, m, h), rel=0.1)
+    assert arl1 == pytest.approx(siegmund_arl(m, m, h), rel=0.15)
+    assert arl0 >= math.exp(h)  # Lorden: the threshold's false-alarm guarantee
+
+
+def test_lorden_threshold_meets_the_stated_rate():
+    h = lorden_threshold(16, 1e-6, 0.01)
+    assert h == pytest.approx(math.log(16 / 0.01 / 1e-6))
+    # 16 tests at 100 Hz, each with mean time to false alarm >= e^h samples: rate <= 1e-6/s.
+    assert 16 / (math.exp(h) * 0.01) <= 1e-6 * (1 + 1e-12)
+
+
+GEOM = engine_geometry(VehicleConfig())
+SCALES = reference_scales(VehicleConfig())
+Q0 = PlantModel.nominal(8).effectiveness(GEOM)
+MASS = 46400.0
+INERTIA = np.array([2.9e5, 3.6e5, 3.6e5])
+
+
+def synthetic_flight(failed_engine, mode, efficiency, k0, n, sigma_m, rng, throttle=0.6):
+    """Aligned samples of a vehicle whose moments and force are those of the true plant
+    (IMU at the CoM, no rates), plus white noise of ``sigma_m`` on the non-dimensional
+    moments; the failure starts at sample ``k0``."""
+    thr = np.full(8, throttle)
+    out = []
+    for k in range(n):
+        eff = np.ones(8)
+        extra = np.zeros(3)
+        if k >= k0:
+            i = failed_engine - 1
+            if mode == "loss":
+                eff[i] = 0.0
+            elif mode == "partial":
+                eff[i] = efficiency
+            else:  # stuck at full thrust
+                eff[i] = 0.0
+                extra = Q0[:, i] * 1.0
+        wrench = Q0 @ (thr * eff) + extra
+        noise = rng.normal(0.0, sigma_m, 2) * SCALES[1:]
+        accel = np.array([wrench[0] / MASS, 0.0, 0.0])
+        wdot = np.array([0.0, (wrench[1] + noise[0]) / INERTIA[1],
+                         (wrench[2] + noise[1]) / INERTIA[2]])
+        out.append(AlignedSample(accel, np.zeros(3), wdot, thr.copy()))
+    return out
+
+
+def detector(**kw):
+    cfg = DetectionConfig(holdoff_s=0.0, lag_allowance_s=0.0, **kw)
+    return ResidualDetector(cfg, Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01, np.ones(8))
+
+
+def fly(det, samples):
+    plant = PlantModel.nominal(8)
+    for k, s in enumerate(samples):
+        det.on_sample(s, k, plant, MASS)
+        d = det.poll((k + 1) * 0.01)
+        if d is not None:
+            return k, d
+    return None, None
+
+
+@pytest.mark.parametrize("engine,mode,eff", [(3, "loss", 0.0), (6, "stuck", 0.0),
+                                             (8, "partial", 0.5), (1, "partial", 0.7)])
+def test_known_change_point_is_found_fast_and_isolated(engine, mode, eff):
+    rng = np.random.default_rng(engine)
+    k0 = 300
+    det = detector(model_sigma_moment=0.02)
+    k, d = fly(det, synthetic_flight(engine, mode, eff, k0, 600, 0.02, rng))
+    assert k is not None and k >= k0, (k, d)
+    # The alarm takes a sample or two; naming the engine, isolation_samples + 2 more.
+    assert k - k0 <= det.cfg.isolation_samples + 2 + 3
+    assert d.engine == engine
+    assert d.mode == ("partial" if mode == "partial" else mode)
+
+
+def test_no_false_alarm_on_noise_at_the_stated_rate():
+    """20 000 samples of white noise as large as the stated sigma (so that the tuned shift
+    is only ~1.5 sigma): the Lorden threshold (rate 1e-6/s) gives no alarm, while one for
+    0.5/s alarms (the test is live)."""
+    rng = np.random.default_rng(7)
+    samples = synthetic_flight(1, "loss", 0.0, 10**9, 20000, 0.3, rng)
+    k, _ = fly(detector(model_sigma_moment=0.3), samples)
+    assert k is None
+    k, _ = fly(detector(model_sigma_moment=0.3, false_alarm_rate_per_s=0.5), samples)
+    assert k is not None
+
+
+def test_the_oracle_announces_once_at_the_onset():
+    o = OracleDetector((20.0,))
+    assert o.poll(19.98) is None
+    d = o.poll(20.0)
+    assert d is not None and d.time_s == 20.0 and d.engine is None
+    assert o.poll(20.02) is None

@@ -7,13 +7,14 @@ The maneuver is data the lander carries (a :class:`Maneuver`: designed offline b
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from gnc.config import param
-from sysid import SLSFD, NoEstimate, harmonic_frequencies
+from sysid import SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies
 from sysid.regressors import measurement, regressor
 
 
@@ -33,9 +34,16 @@ class AdaptationConfig:
                                "joint NLP takes seconds at T = 1.5 s, minutes at T = 4 s)")
     starts: int = param(10, lo=1, hi=100, doc="CasADi starts (each ~0.1 s at T = 1.5 s)")
     seed: int = param(0, lo=0)
-    engine_model_lag_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
-                                      doc="known first-order engine lag the regressors pass "
-                                          "the commands through (0 = off, the paper's model)")
+    engine_model_lag_s: float | str = param(
+        "estimate", lo=0.0, hi=1.0, unit="s", choices=("estimate",),
+        doc="the engine lag the regressors pass the commands through: a number (known; 0 = "
+            "the paper's model) or \"estimate\" (identified with the efficiencies)")
+    engine_lag_max_s: float = param(0.3, lo=0.01, hi=1.0, unit="s",
+                                    doc="upper end of the lag search range")
+
+
+# Throttles kept from before the maneuver's window for the engine model [s] (>= 3 lags).
+PRE_HISTORY_S = 1.0
 
 
 class Maneuver(Protocol):
@@ -83,6 +91,8 @@ class Adaptation:
                              f"{maneuver.amp:g}) is not the configured one (T "
                              f"{cfg.maneuver_T_s:g} s, amp {cfg.maneuver_amp:g})")
         self.design = maneuver
+        self.lag_fit = None  # the lag identified with the plant ("estimate")
+        self._history: deque = deque(maxlen=int(round(PRE_HISTORY_S / imu_dt_s)))
         self.start_s: float | None = None
         self.done = False
         self.result = None
@@ -109,6 +119,7 @@ class Adaptation:
         self._est = SLSFD(freqs, self.dt)
         self._seen = 0
         self._lagged = None
+        self._samples = []
         self.status = "maneuver"
 
     def excitation(self, time_s: float) -> np.ndarray:
@@ -121,10 +132,19 @@ class Adaptation:
         """Feed one aligned sample (of IMU interval ``interval``); returns the SLSFD
         estimate when the maneuver's window is complete, else None."""
         if not self.active or interval < self._first:
+            # The throttles flown before the window: the engine model runs through them,
+            # so that the window does not start on engines assumed settled.
+            self._history.append(np.asarray(s.throttle, float).copy())
             return None
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)
         throttle = s.throttle
+        if self.estimate_lag:
+            self._samples.append((np.asarray(throttle, float).copy(), z))
+            self._seen += 1
+            if self._seen < self._n_samples:
+                return None
+            return self._finish_with_lag()
         if self.cfg.engine_model_lag_s > 0.0:
             # The known engine model, run in the time domain on the commands: exact from
             # the first sample (the engines start the window settled on the pre-maneuver
@@ -133,6 +153,9 @@ class Adaptation:
             u = np.asarray(throttle, float)
             if self._lagged is None:
                 self._lagged = u.copy()
+                for h in self._history:  # run the model through what was flown before
+                    self._lagged = h + (self._lagged - h) * math.exp(
+                        -self.dt / self.cfg.engine_model_lag_s)
             decay = np.exp(-self.dt / self.cfg.engine_model_lag_s)
             x0 = self._lagged
             self._lagged = u + (x0 - u) * decay
@@ -147,5 +170,29 @@ class Adaptation:
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None
+        self.status = "identified"
+        return self.result
+
+    @property
+    def estimate_lag(self) -> bool:
+        return self.cfg.engine_model_lag_s == "estimate"
+
+    def _finish_with_lag(self):
+        """The window is complete: efficiencies, biases and the lag by variable projection
+        (:func:`sysid.fit_with_lag`)."""
+        self.done = True
+        freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
+        u = np.array([t for t, _ in self._samples])
+        z = np.array([m for _, m in self._samples])
+        try:
+            fit = fit_with_lag(freqs, self.dt, u, z,
+                               lambda th: regressor(th, self.q0, self.scales),
+                               (0.0, self.cfg.engine_lag_max_s),
+                               pre_throttles=np.array(self._history) if self._history else None)
+        except NoEstimate as exc:
+            self.status = f"no estimate: {exc}"
+            return None
+        self.lag_fit = fit
+        self.result = fit.result
         self.status = "identified"
         return self.result

@@ -84,6 +84,12 @@ def _convert(name: str, value: Any, tp: Any, meta: dict) -> Any:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
+        if str in args and len(args) > 1:
+            # A number or a keyword (``engine_model_lag_s = "estimate"``).
+            if isinstance(value, str):
+                return _convert(name, value, str, meta)
+            return _convert(name, value, next(a for a in args if a is not str),
+                            dict(meta, choices=None))
         return _convert(name, value, args[0], meta)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):

@@ -155,6 +155,10 @@ class FlightSoftware:
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
+        fit = getattr(self.adaptation, "lag_fit", None)
+        if fit is not None and fit.status != "not identifiable" and hasattr(self.detector,
+                                                                            "lag"):
+            self.detector.lag = fit.lag_s  # the detector's engine model learns it too
         self.detector.rearm(self.plant)
 
     def _choose_vertical_set(self) -> None:

@@ -79,7 +79,8 @@ def make_detector(scn: Scenario, geom):
                             reference_scales(veh), veh.imu_position_m, veh.inertia_full_kgm2,
                             veh.mass_kg, 1.0 / scn.sim.rate_hz, geom.throttle_max,
                             errs["accel_noise_mps2_rthz"], errs["gyro_noise_radps_rthz"],
-                            scn.adaptation.engine_model_lag_s)
+                            lag if isinstance(lag := scn.adaptation.engine_model_lag_s, float)
+                            else 0.0)
 
 
 def engine_lags(ed, n: int) -> np.ndarray:
@@ -270,6 +271,12 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
     ad = fsw.adaptation
     out = dict(adaptation_status=ad.status, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]])
+    fit = getattr(ad, "lag_fit", None)
+    out.update(engine_lag_model=("estimate" if ad.estimate_lag
+                                 else float(scn.adaptation.engine_model_lag_s)),
+               engine_lag_estimate_s=None if fit is None else fit.lag_s,
+               engine_lag_std_err_s=None if fit is None else fit.lag_std_err_s,
+               engine_lag_status=None if fit is None else fit.status)
     if ad.result is not None:
         truth = theta_true(scn, geom)
         out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),

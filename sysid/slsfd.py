@@ -209,6 +209,59 @@ class SLSFD:
         self.n_samples += 1
         return True
 
+    def update_batch(self, xs, zs) -> None:
+        """Add N complete samples at once (``xs`` (N, n_out, n_par), ``zs`` (N, n_out)):
+        the same result as N calls of :meth:`update`, by matrix products. Non-finite rows
+        go through :meth:`update` one by one, so that they are refused as usual."""
+        xs = np.asarray(xs, float)
+        zs = np.asarray(zs, float)
+        if xs.ndim != 3 or zs.ndim != 2 or len(xs) != len(zs):
+            raise ValueError(f"xs {xs.shape} and zs {zs.shape}: expected (N, n_out, n_par) "
+                             "and (N, n_out)")
+        ok = np.isfinite(xs).all(axis=(1, 2)) & np.isfinite(zs).all(axis=1)
+        if not ok.all() or self._x is None or self._pending:
+            for x, z in zip(xs, zs, strict=True):
+                self.update(x, z)
+            return
+        if xs.shape[1:] != self._x.shape or zs.shape[1:] != self._z.shape:
+            raise ValueError("sample shapes differ from the first sample's")
+        n = len(xs)
+        if self._x0 is None:
+            self._x0, self._z0 = xs[0].copy(), zs[0].copy()
+        k = self._x.count + np.arange(n)
+        phasors = np.exp(-1j * np.outer(self._x.omega, k * self.dt))  # (n_freq, N)
+        if self.forgetting != 1.0:
+            w = self.forgetting ** (n - 1 - np.arange(n))
+            phasors = phasors * w
+            self._x.value *= self.forgetting ** n
+            self._z.value *= self.forgetting ** n
+        self._x.value += np.tensordot(phasors, xs - self._x0, axes=(1, 0))
+        self._z.value += phasors @ (zs - self._z0)
+        for rf in (self._x, self._z):
+            rf.count += n
+            rf._phasor = np.exp(-1j * rf.omega * rf.dt * rf.count)
+        self._sum_x += xs.sum(axis=0)
+        self._sum_z += zs.sum(axis=0)
+        self._sum_zz += (zs * zs).sum(axis=0)
+        self._sum_xz += np.einsum("koi,ko->oi", xs, zs)
+        self._sum_xx += np.einsum("koi,koj->oij", xs, xs)
+        # Lag-1 pairs: the last sample before this batch, then within it.
+        px = xs[:-1] if self._prev is None else np.concatenate([self._prev[0][None], xs[:-1]])
+        pz = zs[:-1] if self._prev is None else np.concatenate([self._prev[1][None], zs[:-1]])
+        cx = xs[1:] if self._prev is None else xs
+        cz = zs[1:] if self._prev is None else zs
+        self._pairs += len(cx)
+        self._p_zz += (cz * pz).sum(axis=0)
+        self._p_z += cz.sum(axis=0)
+        self._p_z1 += pz.sum(axis=0)
+        self._p_x += cx.sum(axis=0)
+        self._p_x1 += px.sum(axis=0)
+        self._p_xz1 += np.einsum("koi,ko->oi", cx, pz)
+        self._p_zx1 += np.einsum("koi,ko->oi", px, cz)
+        self._p_xx1 += np.einsum("koi,koj->oij", cx, px)
+        self._prev = (xs[-1].copy(), zs[-1].copy())
+        self.n_samples += n
+
     def stacked(self, regressor_gain=None) -> tuple[np.ndarray, np.ndarray]:
         """The real-valued stacked problem (Eqs. 8-9, 21): ``(X_ReIm, z_ReIm)``.
 

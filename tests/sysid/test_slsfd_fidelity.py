@@ -116,3 +116,49 @@ def test_bad_construction_is_refused(kw):
     args = dict(freqs_hz=[1.0, 2.0], dt=DT) | kw
     with pytest.raises(ValueError):
         SLSFD(args.pop("freqs_hz"), args.pop("dt"), **args)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.02, 0.05, 0.12])
+def test_noise_free_identification_of_efficiencies_and_lag(tau):
+    """Variable projection on a simulated lagged plant (engines start settled): the lag
+    and every efficiency and bias to 1e-6."""
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    z = outputs(lag_filter(thr, tau, DT), THETA, BIAS)
+    fit = fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES))
+    assert abs(fit.lag_s - tau) < 1e-6
+    np.testing.assert_allclose(fit.result.theta_all, np.r_[THETA, BIAS], atol=1e-6)
+    assert fit.status == ("at bound" if tau == 0.0 else "estimated")
+
+
+def test_the_lag_standard_error_matches_the_scatter_over_200_noisy_repeats():
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    clean = outputs(lag_filter(thr, 0.05, DT), THETA, BIAS)
+    rng = np.random.default_rng(14)
+    est, se = [], []
+    for _ in range(200):
+        z = clean + rng.normal(0.0, 0.03, clean.shape)
+        fit = fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES))
+        est.append(fit.lag_s)
+        se.append(fit.lag_std_err_s)
+    ratio = np.std(est) / np.sqrt(np.mean(np.square(se)))
+    assert 1 / 1.5 < ratio < 1.5, ratio
+    assert abs(np.mean(est) - 0.05) < 3 * np.std(est) / np.sqrt(200) + 1e-3
+
+
+def test_the_lag_search_is_guarded():
+    """A bounded range, and a clear status when the data cannot tell: buried in noise,
+    the lag is reported as not identifiable (and the paper's model, lag 0, is used)."""
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    z = outputs(lag_filter(thr, 0.05, DT), THETA, BIAS)
+    with pytest.raises(ValueError, match="lag_range_s"):
+        fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES), (0.2, 0.1))
+    noisy = z + np.random.default_rng(3).normal(0.0, 20.0, z.shape)
+    fit = fit_with_lag(freqs, DT, thr, noisy, lambda u: regressor(u, Q0, SCALES), (0.0, 0.3))
+    assert fit.status == "not identifiable" and fit.lag_s == 0.0
+    assert np.isnan(fit.lag_std_err_s)

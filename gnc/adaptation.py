@@ -92,6 +92,8 @@ class Adaptation:
                              f"{cfg.maneuver_T_s:g} s, amp {cfg.maneuver_amp:g})")
         self.design = maneuver
         self.lag_fit = None  # the lag identified with the plant ("estimate")
+        self.restarts = 0
+        self.maneuvers = 0  # maneuvers flown (one per detected failure)
         self._history: deque = deque(maxlen=int(round(PRE_HISTORY_S / imu_dt_s)))
         self.start_s: float | None = None
         self.done = False
@@ -104,15 +106,31 @@ class Adaptation:
     def active(self) -> bool:
         return self.start_s is not None and not self.done
 
-    def start(self, time_s: float, interval: int = 0) -> None:
+    def start(self, time_s: float, interval: int = 0, current_efficiency=None) -> None:
         """Failure detected: begin the maneuver and the estimator (once).
 
         ``interval`` is the first IMU interval of the maneuver; the estimator takes the
         aligned samples from two intervals later (the five-point stencil needs two flown
-        intervals on either side of a sample).
+        intervals on either side of a sample). ``current_efficiency`` (n,) is the model
+        flown now: engines not lit over the window keep these values (no data).
         """
-        if not self.cfg.enabled or self.start_s is not None:
+        if not self.cfg.enabled or self.active:
+            return  # one maneuver at a time; a later failure starts another
+        self._begin(time_s, interval, current_efficiency)
+        self.maneuvers += 1
+
+    def restart(self, time_s: float, interval: int, current_efficiency=None) -> None:
+        """Fly the maneuver again from ``time_s`` (the lit set changed under it)."""
+        if not self.active:
             return
+        self._begin(time_s, interval, current_efficiency)
+        self.restarts += 1
+
+    def _begin(self, time_s: float, interval: int, current_efficiency) -> None:
+        self.current_eff = (np.ones(self.n) if current_efficiency is None
+                            else np.asarray(current_efficiency, float).copy())
+        self._lit_seen = np.zeros(self.n, bool)
+        self.done = False
         self.start_s = time_s
         self._first = int(interval) + 2
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
@@ -139,6 +157,7 @@ class Adaptation:
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)
         throttle = s.throttle
+        self._lit_seen |= np.asarray(throttle) > 0.0
         if self.estimate_lag:
             self._samples.append((np.asarray(throttle, float).copy(), z))
             self._seen += 1
@@ -166,12 +185,16 @@ class Adaptation:
             return None
         self.done = True
         try:
-            self.result = self._est.solve()
+            self.result = self._est.solve(fixed=self._fixed())
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None
         self.status = "identified"
         return self.result
+
+    def _fixed(self) -> dict:
+        """Engines not lit over the window: no data, they keep the current model's value."""
+        return {int(i): float(self.current_eff[i]) for i in np.nonzero(~self._lit_seen)[0]}
 
     @property
     def estimate_lag(self) -> bool:
@@ -188,7 +211,8 @@ class Adaptation:
             fit = fit_with_lag(freqs, self.dt, u, z,
                                lambda th: regressor(th, self.q0, self.scales),
                                (0.0, self.cfg.engine_lag_max_s),
-                               pre_throttles=np.array(self._history) if self._history else None)
+                               pre_throttles=np.array(self._history) if self._history else None,
+                               fixed=self._fixed())
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None

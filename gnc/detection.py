@@ -34,12 +34,16 @@ class Detection:
         Suspected mode (``loss``, ``stuck``, ``partial``), None if unknown.
     statistic : float
         The test statistic at detection (NaN for the oracle).
+    efficiency : float
+        The suspected engine's remaining thrust fraction (0 for a loss or a stuck engine;
+        NaN if unknown).
     """
 
     time_s: float
     engine: int | None = None
     mode: str | None = None
     statistic: float = math.nan
+    efficiency: float = math.nan
 
 
 class Detector(Protocol):
@@ -277,11 +281,12 @@ class ResidualDetector:
             return None
         if self.cfg.monitor_only:
             # Record it and go on testing, as a monitor would (the CUSUMs restart).
-            self.monitored.append(Detection(clock_s, det.engine, det.mode, det.statistic))
+            self.monitored.append(Detection(clock_s, det.engine, det.mode, det.statistic,
+                                            det.efficiency))
             self.g[:] = 0.0
             return None
         self.suspended = True  # the maneuver and the estimate take it from here
-        return Detection(clock_s, det.engine, det.mode, det.statistic)
+        return Detection(clock_s, det.engine, det.mode, det.statistic, det.efficiency)
 
     def rearm(self, plant) -> None:
         """Test against the new model from now on, after a hold-off."""
@@ -330,5 +335,6 @@ class ResidualDetector:
                 cost = float(np.sum((y - room * c) ** 2))
                 cand = (cost, i, "stuck", 1.0)
                 best = cand if best is None or cand < best else best
-        _, i, mode, _ = best
-        return Detection(self._time_s, i + 1, mode, self.statistic)
+        _, i, mode, f = best
+        remaining = 0.0 if mode in ("loss", "stuck") else 1.0 - f
+        return Detection(self._time_s, i + 1, mode, self.statistic, remaining)

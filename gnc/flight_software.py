@@ -12,6 +12,7 @@ maneuver it carries and the IMU samples. Its parts are passed in (:class:`FswPar
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,9 @@ from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
 from gnc.vehicle import PlantModel, engine_geometry, reference_scales
 from sysid.regressors import ImuAligner
+
+# Time a maneuver needs beyond its length before touchdown (fit, model update, settling).
+MANEUVER_MARGIN_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,7 @@ class FlightSoftware:
         self._phase = Phase.GRAVITY_TURN
         self._interval = -1  # index of the latest IMU interval
         self.detections: list[Detection] = []
+        self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -145,8 +150,41 @@ class FlightSoftware:
         if det is None:
             return
         self.detections.append(det)
-        # The maneuver window starts at the next IMU interval.
-        self.adaptation.start(self.nav.time_s, self._interval + 1)
+        if det.engine is not None and self._phase == Phase.VERTICAL_DESCENT:
+            # Seconds from the ground: fly on the detector's isolation (the engine and
+            # mode named from the residual's direction) at once, and confirm or correct it
+            # with a maneuver only if there is time for one before touchdown.
+            self._adopt_isolation(det)
+            if self._time_to_go_s() < self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S:
+                return
+            self.detector.suspended = True
+        # The maneuver window starts at the next IMU interval; the estimate starts from
+        # the current model (an engine not lit over the window keeps its value).
+        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
+
+    def _time_to_go_s(self) -> float:
+        """Time to touchdown [s] if the vertical descent is flown from here (inf in the
+        gravity turn, which always has time for a maneuver before the gate)."""
+        if self._phase != Phase.VERTICAL_DESCENT:
+            return math.inf
+        h = self.planet.altitude(self.nav.state().r_m)
+        return max(h, 0.0) / self.guidance.cfg.descent_speed_mps
+
+    def _adopt_isolation(self, det) -> None:
+        """The plant model of the detector's isolation: the named engine at its remaining
+        thrust (a loss or a stuck engine is locked out)."""
+        eff = np.array(self.plant.efficiency, float)
+        i = det.engine - 1
+        eff[i] = 0.0 if det.mode in ("loss", "stuck") or not np.isfinite(det.efficiency) \
+            else float(det.efficiency)
+        self.plant = PlantModel(eff, np.array(self.plant.bias, float))
+        if det.mode in ("loss", "stuck") or eff[i] < self.adaptation.lockout:
+            self.locked_out[i] = True
+            self.plant = PlantModel(np.where(self.locked_out, 0.0, eff), self.plant.bias)
+        self._q_eff = self.plant.effectiveness(self.geom)
+        self._choose_vertical_set()
+        self.adopted_from_isolation += 1
+        self.detector.rearm(self.plant)
 
     def _adopt(self, result) -> None:
         """Replace the plant model by the estimate; lock out engines found failed."""
@@ -168,7 +206,11 @@ class FlightSoftware:
 
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
-        """Engines the flight software keeps lit in the current phase."""
+        """Engines the flight software keeps lit in the current phase.
+
+        In vertical descent the vertical-descent set is lit (chosen again from the
+        estimate whenever the model changes).
+        """
         lit = ~self.locked_out
         if self._phase == Phase.VERTICAL_DESCENT:
             lit &= ~self.vd_off
@@ -191,6 +233,11 @@ class FlightSoftware:
             if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             self.detector.hold_off()  # engines shut, the others step up: a transient
+            if self.adaptation.active:
+                # The lit set changes under the maneuver: its window would mix two plants.
+                # Fly it again from here, on the new set.
+                self.adaptation.restart(self.nav.time_s, self._interval + 1,
+                                        self.plant.efficiency)
             lit = self.lit_engines()
         direction = cmd.direction
         if self.pointing_offset is not None:

@@ -23,6 +23,11 @@ from gnc.fastmath import norm
 from gnc.navigation import NavState
 from gnc.planet import PlanetModel
 
+# Gravity turn -> vertical descent also when the vehicle stops descending (sinks slower
+# than this [m/s]) below this many gate altitudes.
+STALL_GATE_FACTOR = 4.0
+STALL_DESCENT_MPS = 0.1
+
 
 class Phase(enum.IntEnum):
     """Flight phase. The integer is the history's ``phase`` code; ``label`` is the CLI's
@@ -226,7 +231,12 @@ class Guidance:
         up = local_frame(nav.r_m)
         v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
         h = self.planet.altitude(nav.r_m)
-        if self.phase == Phase.GRAVITY_TURN and h <= cfg.gate_altitude_m:
+        if self.phase == Phase.GRAVITY_TURN and (h <= cfg.gate_altitude_m or (
+                h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
+                and float(v_rel @ up) >= -STALL_DESCENT_MPS)):
+            # At the gate, or stopped (or climbing) near it: a vehicle that stops above the
+            # gate must still descend; gravity-turn guidance, which points against the
+            # velocity, would turn it over once the velocity reverses.
             self.phase = Phase.VERTICAL_DESCENT
         if self.phase == Phase.GRAVITY_TURN:
             return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h)

@@ -121,6 +121,20 @@ class PlantModel:
                         np.asarray(scales, float)
         return cls(eff, bias)
 
+    @classmethod
+    def after_failures(cls, failures, geom: EngineGeometry, scales,
+                       locked_out=None) -> PlantModel:
+        """:meth:`after_failure` of several failures together (each engine's own)."""
+        eff, bias = np.ones(geom.n), np.zeros(3)
+        for f in failures:
+            if not f.engine:
+                continue
+            one = cls.after_failure(f, geom, scales, locked_out)
+            i = f.engine - 1
+            eff[i] = min(eff[i], one.efficiency[i])
+            bias = bias + one.bias
+        return cls(eff, bias)
+
     def theta_all(self) -> np.ndarray:
         """The 11 (n + 3) parameters of Eq. 23b."""
         return np.concatenate([self.efficiency, self.bias])

@@ -142,17 +142,34 @@ class Scenario:
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     failure: FailureConfig = field(default_factory=FailureConfig)
+    failures: tuple[FailureConfig, ...] = param((), doc="more failures ([[failures]] tables), "
+                                                       "each at its own time")
     engine_dynamics: EngineDynamicsConfig = field(default_factory=EngineDynamicsConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
     sim: SimConfig = field(default_factory=SimConfig)
 
+    @property
+    def all_failures(self) -> tuple:
+        """``[failure]`` (if any) and ``[[failures]]``, in time order."""
+        fs = ((self.failure,) if self.failure.engine else ()) + tuple(
+            f for f in self.failures if f.engine)
+        return tuple(sorted(fs, key=lambda f: f.time_s))
+
     def validate(self, section: str = "") -> None:
         n = self.vehicle.n_engines
         if self.failure.engine > n:
             raise ConfigError(f"failure.engine = {self.failure.engine} is out of range: "
                               f"must be in [0, {n}] (0 = no failure)")
+        for k, f in enumerate(self.failures):
+            if f.engine > n:
+                raise ConfigError(f"failures[{k}].engine = {f.engine} is out of range: must be "
+                                  f"in [1, {n}]")
+        engines = [f.engine for f in self.all_failures]
+        if len(set(engines)) != len(engines):
+            raise ConfigError(f"failures: engine {max(engines, key=engines.count)} fails "
+                              "twice; give each engine one failure")
         if self.sim.rate_hz < self.control.fsw_hz or not math.isclose(
                 self.sim.rate_hz / self.control.fsw_hz,
                 round(self.sim.rate_hz / self.control.fsw_hz)):

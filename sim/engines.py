@@ -54,8 +54,8 @@ class Engines:
         First-order throttle lag time constant of every engine, or of each (0 = none) [s].
     g0_mps2 : float
         Standard gravity for the propellant flow [m/s^2].
-    failure : FailureConfig, optional
-        The failure applied in time (the truth of ``gnc.config.FailureConfig``'s modes):
+    failure : FailureConfig or sequence of them, optional
+        The failures applied in time (the truth of ``gnc.config.FailureConfig``'s modes):
         ``loss`` no thrust, ``stuck`` full thrust whatever the command (shut only by a
         lockout if ``can_shut_down``), ``partial`` ``efficiency`` of the commanded thrust.
     delay_steps : int
@@ -65,8 +65,7 @@ class Engines:
     """
 
     def __init__(self, geom: EngineGeometry, lag_s=0.0, g0_mps2: float = G0_MPS2,
-                 failure: FailureConfig | None = None, delay_steps: int = 0,
-                 rate_limit_per_s: float = 0.0):
+                 failure=None, delay_steps: int = 0, rate_limit_per_s: float = 0.0):
         self.geom = geom
         self.lags = np.broadcast_to(np.asarray(lag_s, float), (geom.n,)).copy()
         self.lag_s = float(self.lags.max(initial=0.0))  # 0: no lag on any engine
@@ -76,12 +75,14 @@ class Engines:
         self._slewed: np.ndarray | None = None
         self._static = self.lag_s == 0.0 and self.delay_steps == 0 and self.rate == 0.0
         self.g0 = g0_mps2
-        failure = failure or FailureConfig()
-        self.fail = failure.engine - 1 if failure.engine else -1  # 0-based, -1 = none
-        self.mode = failure.mode
-        self.t_fail = failure.time_s
-        self.eff = failure.efficiency
-        self.can_shut_down = failure.can_shut_down
+        if failure is None:
+            failures = ()
+        elif isinstance(failure, FailureConfig):
+            failures = (failure,)
+        else:
+            failures = tuple(failure)
+        self.failures = tuple(f for f in failures if f.engine)  # applied in time order
+        self.failures = tuple(sorted(self.failures, key=lambda f: f.time_s))
         self.state = np.zeros(geom.n)  # lagged throttle
         self._started = False
         self._last = None  # (command, lit, failed, output) of the last step
@@ -89,8 +90,9 @@ class Engines:
         self._moment_per_n = np.cross(geom.position_m, geom.direction)
         self._flow_per_n = 1.0 / (geom.isp_s * g0_mps2)
 
-    def failed(self, time_s: float) -> bool:
-        return self.fail >= 0 and time_s >= self.t_fail
+    def failed(self, time_s: float) -> int:
+        """How many of the failures have begun by ``time_s``."""
+        return sum(time_s >= f.time_s for f in self.failures)
 
     def step(self, command: np.ndarray, lit: np.ndarray, time_s: float,
              dt_s: float, propellant_kg: float = math.inf) -> EngineOutput:
@@ -121,21 +123,21 @@ class Engines:
             self._last = (np.array(command, float), np.array(lit, bool), failed, out)
         return out
 
-    def _step(self, command, lit, failed: bool, dt_s: float) -> EngineOutput:
+    def _step(self, command, lit, failed: int, dt_s: float) -> EngineOutput:
         g = self.geom
         lo, hi = g.throttle_min, g.throttle_max
         target = np.where(lit, np.clip(command, lo, hi), 0.0)
         clipped = lit & ((command < lo - 1e-9) | (command > hi + 1e-9))
         amount = np.where(clipped, np.abs(command - target), 0.0)
         throttle = self._dynamics(target, dt_s)
-        if failed:
-            i = self.fail
-            if self.mode == "loss":
+        for f in self.failures[:failed]:
+            i = f.engine - 1
+            if f.mode == "loss":
                 throttle[i] = 0.0
-            elif self.mode == "stuck":
-                throttle[i] = hi[i] if (lit[i] or not self.can_shut_down) else 0.0
+            elif f.mode == "stuck":
+                throttle[i] = hi[i] if (lit[i] or not f.can_shut_down) else 0.0
             else:
-                throttle[i] *= self.eff
+                throttle[i] *= f.efficiency
         thrust = throttle * g.max_thrust_n
         return EngineOutput(throttle, thrust, thrust @ self._force_per_n,
                             thrust @ self._moment_per_n, float(thrust @ self._flow_per_n),

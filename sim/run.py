@@ -70,9 +70,8 @@ def make_detector(scn: Scenario, geom):
     from gnc.detection import ResidualDetector
     from gnc.vehicle import PlantModel, reference_scales
 
-    fail = scn.failure
     if scn.detection.method == "oracle":
-        return OracleDetector((fail.time_s,) if fail.engine else ())
+        return OracleDetector(tuple(f.time_s for f in scn.all_failures))
     veh = scn.vehicle
     errs = imu_errors(scn.imu)
     return ResidualDetector(scn.detection, PlantModel.nominal(geom.n).effectiveness(geom),
@@ -170,9 +169,9 @@ class Simulation:
         init = initial_state(scn)
         planet = planet_model(scn)
         omega_p = planet.omega_vec()
-        fail = scn.failure
         ed = scn.engine_dynamics
-        engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2, failure=fail,
+        engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2,
+                          failure=scn.all_failures,
                           delay_steps=int(round(ed.delay_s * scn.sim.rate_hz)),
                           rate_limit_per_s=ed.rate_limit_per_s)
         imu = Imu(imu_errors(scn.imu), seed=scn.imu.seed)
@@ -261,15 +260,17 @@ def theta_true(scn: Scenario, geom) -> np.ndarray:
     from gnc.vehicle import PlantModel, reference_scales
 
     # The design knowledge of the failure mode, held to the simulated wrench by a test.
-    return PlantModel.after_failure(scn.failure, geom, reference_scales(scn.vehicle)
-                                    ).theta_all()
+    return PlantModel.after_failures(scn.all_failures, geom, reference_scales(scn.vehicle)
+                                     ).theta_all()
 
 
 def _identification(scn: Scenario, fsw, geom) -> dict:
     from sysid import fit_error
 
     ad = fsw.adaptation
-    out = dict(adaptation_status=ad.status, locked_out_engines=[
+    out = dict(adaptation_status=ad.status, maneuvers=ad.maneuvers,
+               adopted_from_isolation=fsw.adopted_from_isolation,
+               maneuver_restarts=ad.restarts, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]])
     fit = getattr(ad, "lag_fit", None)
     out.update(engine_lag_model=("estimate" if ad.estimate_lag
@@ -288,7 +289,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
 
 def _detection(scn: Scenario, fsw) -> dict:
     """Detection outcome: when, what was named, and whether it was a false alarm."""
-    fail = scn.failure
+    fails = scn.all_failures
+    fail = fails[0] if fails else scn.failure  # the first failure (detection delays)
     seen = fsw.detections + list(getattr(fsw.detector, "monitored", []))
     det = min(seen, key=lambda d: d.time_s) if seen else None
     out = dict(detection_method=scn.detection.method,
@@ -299,6 +301,7 @@ def _detection(scn: Scenario, fsw) -> dict:
                false_alarm=bool(det is not None and (not fail.engine
                                                       or det.time_s < fail.time_s)),
                detections=len(seen),
+               detection_times_s=[float(d.time_s) for d in sorted(seen, key=lambda d: d.time_s)],
                detection_max_statistic=float(getattr(fsw.detector, "max_statistic", 0.0)),
                detection_crossings=[[lv, t] for lv, t in sorted(
                    getattr(fsw.detector, "crossings", {}).items())])

@@ -62,20 +62,20 @@ class LagFit:
     status: str
 
 
-def _solve(freqs, dt, u, z, regressor, tau, pre=0):
+def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None):
     est = SLSFD(freqs, dt)
     xs = np.array([regressor(uk) for uk in lag_filter(u, tau, dt)[pre:]])
     est.update(xs[0], z[0])
     est.update_batch(xs[1:], z[1:])
-    res = est.solve()
+    res = est.solve(fixed=fixed)
     a, _ = est.stacked()
-    sse = res.residual_variance * (a.shape[0] - a.shape[1])
-    return res, sse, a.shape[0] - a.shape[1]
+    dof = a.shape[0] - (a.shape[1] - len(fixed or {}))
+    return res, res.residual_variance * dof, dof
 
 
 def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
                  lag_range_s=(0.0, 0.3), grid: int = 16, iterations: int = 30,
-                 pre_throttles=None) -> LagFit:
+                 pre_throttles=None, fixed=None) -> LagFit:
     """Efficiencies, biases and the engine lag from one maneuver's samples.
 
     Parameters
@@ -93,6 +93,8 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     pre_throttles : (M, n), optional
         Throttles flown just before the window: the lag filter runs through them first,
         so that the window does not start on engines assumed settled.
+    fixed : dict, optional
+        Parameters not estimated (index -> value), see :meth:`SLSFD.solve`.
 
     Raises
     ------
@@ -109,14 +111,14 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
     taus = np.linspace(lo, hi, grid)
-    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre)[1] for t in taus])
+    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed)[1] for t in taus])
     k = int(np.argmin(sse))
     a, b = taus[max(k - 1, 0)], taus[min(k + 1, grid - 1)]
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
 
     def f(t):
-        return _solve(freqs_hz, dt_s, u, z, regressor, t, pre)[1]
+        return _solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed)[1]
 
     fc, fd = f(c), f(d)
     for _ in range(iterations):
@@ -129,10 +131,10 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
             d = a + g * (b - a)
             fd = f(d)
     tau = c if fc < fd else d
-    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre)
+    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed)
     if sse.min() < s_min:  # the grid point was better (flat or multimodal)
         tau = float(taus[k])
-        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre)
+        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed)
     h = max(1e-3 * (hi - lo), 0.02 * tau)
     t_lo, t_hi = max(lo, tau - h), min(hi, tau + h)
     if t_hi - t_lo < 1.5 * h:  # at an end: one-sided second difference
@@ -147,7 +149,7 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     # range against chi-square(1) at 95 % (a flat residual cannot name a lag).
     telling = (float(sse.max()) - s_min) / sigma2 > LR_95
     if not telling or not math.isfinite(se) or se > 0.5 * (hi - lo):
-        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre)
+        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed)
         return LagFit(res0, lo, math.nan, "not identifiable")
     return LagFit(res, float(tau), float(se), "at bound" if at_bound else "estimated")
 

@@ -278,8 +278,12 @@ class SLSFD:
         zs = self._z.value.reshape(-1)
         return np.vstack([xs.real, xs.imag]), np.concatenate([zs.real, zs.imag])
 
-    def solve(self, regressor_gain=None) -> SlsfdResult:
+    def solve(self, regressor_gain=None, fixed=None) -> SlsfdResult:
         """Estimate parameters, covariance and biases from the data so far.
+
+        ``fixed`` maps parameter indices to values that are not estimated (an engine that
+        was not lit over the window has no data: it keeps its current value, with zero
+        variance), so that the rest is solved on the columns that carry information.
 
         Raises
         ------
@@ -287,7 +291,15 @@ class SLSFD:
             If the stacked regressors are rank deficient or worse conditioned than
             ``max_condition`` (no excitation), or there are too few samples.
         """
-        a, y = self.stacked(regressor_gain)
+        a_full, y = self.stacked(regressor_gain)
+        p_full = a_full.shape[1]
+        fixed = dict(fixed or {})
+        free = np.array([i for i in range(p_full) if i not in fixed], int)
+        theta_fixed = np.zeros(p_full)
+        for i, v in fixed.items():
+            theta_fixed[int(i)] = float(v)
+        y = y - a_full @ theta_fixed
+        a = a_full[:, free]
         m, p = a.shape
         if self.n_samples < 2 or m <= p:
             raise NoEstimate(f"too little data: {m} equations for {p} parameters")
@@ -296,14 +308,18 @@ class SLSFD:
         if not cond <= self.max_condition:
             raise NoEstimate(f"regressors ill-conditioned (condition number {cond:.3g} > "
                              f"{self.max_condition:.3g}): no excitation?", cond)
-        theta = vt.T @ ((u.T @ y) / s)
-        resid = y - a @ theta
+        theta_free = vt.T @ ((u.T @ y) / s)
+        resid = y - a @ theta_free
         sigma2 = float(resid @ resid) / (m - p)
         v_s = vt.T / s
         if self.covariance == "paper":
-            cov = sigma2 * (v_s @ v_s.T)
+            cov_free = sigma2 * (v_s @ v_s.T)
         else:
-            cov = _sandwich(u, v_s, resid)
+            cov_free = _sandwich(u, v_s, resid)
+        theta = theta_fixed.copy()
+        theta[free] = theta_free
+        cov = np.zeros((p_full, p_full))
+        cov[np.ix_(free, free)] = cov_free
         # Second stage (time domain): b = mean(z - x theta) per output.
         n = self.n_samples
         bias = (self._sum_z - self._sum_x @ theta) / n

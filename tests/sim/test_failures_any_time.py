@@ -1,0 +1,70 @@
+"""Failures outside the paper's mid-gravity-turn case: in the vertical descent, just before
+the gate, in the last seconds, and one after another."""
+
+from pathlib import Path
+
+import pytest
+
+from sim.config import load_scenario
+from sim.run import Simulation
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def fly(*sets, config=None):
+    scn = load_scenario(config, ["allocation.backend=osqp", *sets])
+    return Simulation(scn, history=False).run().summary
+
+
+@pytest.mark.parametrize("engine,mode,t", [(1, "loss", 52.0), (5, "stuck", 53.0),
+                                           (4, "loss", 54.5), (8, "partial", 55.0)])
+def test_a_lit_engine_failing_in_the_vertical_descent_is_found_and_landed(engine, mode, t):
+    """Before: never identified (the unlit engines' zero columns made the fit
+    rank-deficient) and 0 of 6 such cases landed."""
+    s = fly(f"failure.engine={engine}", f"failure.mode={mode}", f"failure.time_s={t}")
+    assert s["landed"], s
+    assert s["detected_engine"] == engine
+    if mode != "partial":
+        assert s["locked_out_engines"] == [engine]
+
+
+@pytest.mark.parametrize("t", [49.5, 50.1, 50.6])
+def test_a_stuck_engine_just_before_the_gate_does_not_flip_the_vehicle(t):
+    """Before: engine 6 stuck 1.3 s before the gate stopped the vehicle 0.4 m above the
+    gate altitude; gravity-turn guidance then pointed against the reversed velocity and it
+    flipped (139 deg)."""
+    s = fly("failure.engine=6", "failure.mode=stuck", f"failure.time_s={t}")
+    assert s["landed"], s
+    assert s["touchdown_pitch_deg"] < 2.0
+
+
+def test_the_lit_set_in_vertical_descent_keeps_data_engines_only():
+    """An engine not lit over the maneuver's window keeps its model value (no data), so
+    the fit is on the lit engines and biases only."""
+    s = fly("failure.engine=1", "failure.mode=loss", "failure.time_s=52.0",
+            "detection.method=oracle")
+    assert s["landed"], s
+    assert s["adaptation_status"] == "identified"
+    theta = s["theta_hat"]
+    for unlit in (2, 3, 6, 7):  # shut in vertical descent: fixed at their value, 1
+        assert theta[unlit - 1] == 1.0
+
+
+def test_two_failures_in_sequence_each_detected_and_reidentified():
+    s = fly(config=ROOT / "configs" / "sequential.toml")
+    assert s["landed"], s
+    assert s["maneuvers"] == 2 and len(s["detection_times_s"]) == 2
+    assert s["locked_out_engines"] == [3]
+    assert abs(s["theta_hat"][5] - 0.5) < 0.05  # engine 6 at half thrust, found
+    assert s["false_alarm"] is False
+
+
+def test_a_failure_twice_on_one_engine_is_refused():
+    from gnc.config import ConfigError
+
+    with pytest.raises(ConfigError, match="fails twice"):
+        load_scenario(None, ["failure.engine=3"] + [])  # fine alone
+        from sim.config import scenario_from_dict
+
+        scenario_from_dict({"failure": {"engine": 3},
+                            "failures": [{"engine": 3, "mode": "stuck", "time_s": 30.0}]})

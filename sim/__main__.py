@@ -97,6 +97,7 @@ def _study_parser(sub) -> None:
     helps = {"maneuver": "maneuver design space (Table 1, Figures 4-5)",
              "imu": "IMU-error Monte Carlo (Tables 2-5)",
              "detection": "failure detector: false alarms vs delay per IMU preset (ROC)",
+             "failure-time": "every engine and mode failing every few seconds of the descent",
              "compare": "failure cases x methods (also: python -m sim compare)"}
     for name, cls in registry().items():
         p = kinds.add_parser(name, help=helps.get(name, ""),

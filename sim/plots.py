@@ -242,3 +242,37 @@ def plot_detection_roc(roc, default_threshold: float):
     fig.suptitle("Residual detector: false alarms against delay over thresholds")
     fig.tight_layout()
     return fig
+
+
+def plot_failure_time(df):
+    """Outcome of the failure-time sweep: touchdown pitch against failure time per method
+    and mode, landed runs filled, the others hollow.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    methods = list(dict.fromkeys(df.method))
+    modes = list(dict.fromkeys(df["mode"]))
+    fig, axes = plt.subplots(len(methods), len(modes), figsize=(4.2 * len(modes),
+                             3.0 * len(methods)), sharex=True, sharey=True, squeeze=False)
+    for r, m in enumerate(methods):
+        for c, mode in enumerate(modes):
+            ax = axes[r][c]
+            sub = df[(df.method == m) & (df["mode"] == mode)]
+            pitch = np.minimum(sub.touchdown_pitch_deg.astype(float).fillna(90.0), 90.0)
+            ok = sub.landed.astype(bool)
+            ax.scatter(sub.failure_time_s[ok], pitch[ok], s=10, color="tab:green",
+                       label="landed")
+            ax.scatter(sub.failure_time_s[~ok], pitch[~ok], s=14, facecolors="none",
+                       edgecolors="tab:red", label="not landed")
+            ax.set_yscale("symlog", linthresh=1.0)
+            ax.set_title(f"{m}, {mode}: {int(ok.sum())}/{len(sub)} landed", fontsize=9)
+            ax.grid(alpha=0.3)
+            if r == len(methods) - 1:
+                ax.set_xlabel("failure time [s]")
+            if c == 0:
+                ax.set_ylabel("touchdown pitch [deg]")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

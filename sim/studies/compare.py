@@ -33,7 +33,7 @@ METHODS = {
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
-           "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_altitude_m",
+           "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_time_s", "vd_start_altitude_m",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
            "detected_mode", "false_alarm", "fuel_used_kg", "throttle_clip_fraction",
@@ -205,7 +205,21 @@ class CompareStudy:
         lines = [df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")]
         for m in self.methods:
             sub = df[df.method == m]
-            lines.append(f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}")
+            fit = pd.to_numeric(sub.fit_error, errors="coerce")
+            found = int((pd.to_numeric(sub.identified_engine, errors="coerce")
+                         == sub.engine).sum())
+            line = f"  {m:<12s} landed {int(sub.landed.sum())}/{len(sub)}"
+            if fit.notna().any():
+                line += (f"; fit error mean {fit.mean():.3f} max {fit.max():.3f}; failed "
+                         f"engine identified {found}/{len(sub)}")
+            delay = pd.to_numeric(sub.detection_delay_s, errors="coerce")
+            if METHODS[m][3] == "residual" and len(sub):
+                named = int((pd.to_numeric(sub.detected_engine, errors="coerce")
+                             == sub.engine).sum())
+                line += (f"; detection delay median {delay.median():.3f} s max "
+                         f"{delay.max():.3f} s, engine named {named}/{len(sub)}, false "
+                         f"alarms {int(sub.false_alarm.fillna(False).astype(bool).sum())}")
+            lines.append(line)
         if self.seeds:
             per = df.groupby(["method", "seed"]).landed.sum().unstack("seed")
             per = per.reindex(list(self.methods))

@@ -1,0 +1,149 @@
+"""Failures at any time: every engine in every mode, every few seconds of the descent.
+
+``python -m sim study failure-time [--step-s 2.5] [--methods ours,paper]``: each engine
+(loss, stuck, 50 %) fails at 2.5 s, 5 s, ... up to ``--before-touchdown-s`` before the
+nominal touchdown, flown with each method; the table gives the landed share per method,
+phase and mode, and the plot the outcome against the failure time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pandas as pd
+
+from sim.config import load_scenario
+from sim.studies import ExecutionOptions, StudyResult
+from sim.studies.compare import METHODS, compare_case
+from sim.studies.runner import StudyError, refuse_owned_overrides
+
+OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
+              "detection.method")
+
+
+@dataclass(frozen=True)
+class FailureTimeStudy:
+    """The failure-time sweep (a :class:`sim.studies.Study`).
+
+    Attributes
+    ----------
+    step_s : float
+        Spacing of the failure times [s] (the first at ``step_s``).
+    before_touchdown_s : float
+        The last failure this long before the nominal touchdown [s].
+    modes : tuple of str
+    methods : tuple of str
+        Keys of :data:`sim.studies.compare.METHODS`.
+    engines : tuple of int
+    config, overrides
+        Scenario TOML and ``--set`` values every case starts from.
+    """
+
+    name: ClassVar[str] = "failure-time"
+    step_s: float = 2.5
+    before_touchdown_s: float = 1.0
+    modes: tuple = ("loss", "stuck", "partial")
+    methods: tuple = ("ours", "paper")
+    engines: tuple = tuple(range(1, 9))
+    config: str | None = None
+    overrides: tuple = ()
+
+    def params(self) -> dict:
+        return dict(step_s=self.step_s, before_touchdown_s=self.before_touchdown_s,
+                    modes=list(self.modes), methods=list(self.methods),
+                    engines=list(self.engines), overrides=list(self.overrides))
+
+    def times(self) -> list[float]:
+        """Failure times [s]: from ``step_s`` to ``before_touchdown_s`` before the nominal
+        touchdown (flown once to find it)."""
+        from sim.run import Simulation
+
+        nominal = Simulation(load_scenario(self.config, list(self.overrides)),
+                             history=False).run().summary
+        end = float(nominal["flight_time_s"]) - self.before_touchdown_s
+        return [float(t) for t in np.arange(self.step_s, end + 1e-9, self.step_s)]
+
+    def cases(self, options: ExecutionOptions) -> list[dict]:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise StudyError(f"--methods {','.join(bad)}: each must be one of "
+                             f"{', '.join(METHODS)}")
+        if not 0.1 <= self.step_s <= 60.0:
+            raise StudyError(f"--step-s {self.step_s:g}: must be in [0.1, 60] s")
+        refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-time")
+        from sim.studies.compare import _method_overrides
+
+        out = []
+        for t in self.times():
+            for e in self.engines:
+                for mode in self.modes:
+                    for meth in self.methods:
+                        out.append(dict(
+                            case_id=f"t{t:g}-e{e}-{mode}-{meth}",
+                            overrides=[*_method_overrides(e, mode, meth),
+                                       f"failure.time_s={t!r}", *self.overrides],
+                            meta=dict(engine=e, mode=mode, method=meth, failure_time_s=t)))
+        load_scenario(self.config, out[0]["overrides"])
+        return out
+
+    def run_case(self, case: dict, config: str | None) -> dict:
+        row = compare_case(case, config)
+        row["failure_time_s"] = case["meta"]["failure_time_s"]
+        return row
+
+    def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
+        df = df.copy()
+        df["landed"] = df["landed"].fillna(False).astype(bool)
+        gate = float(load_scenario(self.config, list(self.overrides)).guidance.gate_altitude_m)
+        df["phase"] = np.where(df.vd_start_time_s.astype(float) <= df.failure_time_s,
+                               "vertical descent", "gravity turn")
+        table = (df.groupby(["method", "phase", "mode"]).landed.agg(["sum", "count"])
+                 .rename(columns={"sum": "landed", "count": "cases"}).reset_index())
+        table["landed_share"] = table.landed / table.cases
+        overall = df.groupby("method").landed.agg(["sum", "count"]).reset_index()
+        paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
+        df.to_parquet(paths["results"], index=False)
+        lines = [f"Failure-time sweep: {len(df)} runs; failures every {self.step_s:g} s to "
+                 f"{self.before_touchdown_s:g} s before touchdown; gate {gate:g} m", ""]
+        for _, r in overall.iterrows():
+            lines.append(f"  {r['method']:<8s} landed {int(r['sum'])}/{int(r['count'])} "
+                         f"({r['sum'] / r['count']:.1%})")
+        missed = df[~df.landed]
+        lines += ["", table.to_markdown(index=False, floatfmt=".3g"), ""]
+        if len(missed):
+            lines += ["Not landed:", "", missed[["method", "engine", "mode", "failure_time_s",
+                                                 "touchdown_vertical_speed_mps",
+                                                 "touchdown_horizontal_speed_mps",
+                                                 "touchdown_pitch_deg"]].to_markdown(
+                index=False, floatfmt=".3g"), ""]
+        text = "\n".join(lines)
+        paths["summary"].write_text(text)
+        return StudyResult(df, paths, text)
+
+    def plot(self, df: pd.DataFrame, out: Path) -> dict:
+        from sim.plots import plot_failure_time, save_figure
+
+        return {"plot": save_figure(plot_failure_time(df), out / "landed_vs_time.png")}
+
+    @staticmethod
+    def add_arguments(p) -> None:
+        """The study's own CLI flags (``python -m sim study failure-time``)."""
+        p.add_argument("--step-s", type=float, default=2.5,
+                       help="spacing of the failure times [s] (default 2.5)")
+        p.add_argument("--before-touchdown-s", type=float, default=1.0,
+                       help="last failure this long before touchdown [s] (default 1)")
+        p.add_argument("--modes", default="loss,stuck,partial")
+        p.add_argument("--methods", default="ours,paper")
+        p.add_argument("--engines", default="1-8")
+        p.add_argument("--out", default="out/study_failure_time", help="output directory")
+
+    @classmethod
+    def from_args(cls, a) -> FailureTimeStudy:
+        from sim.cli_types import engines, words
+
+        return cls(a.step_s, a.before_touchdown_s, tuple(words(a.modes)),
+                   tuple(words(a.methods)), tuple(engines(a.engines)), a.config,
+                   tuple(a.set or ()))

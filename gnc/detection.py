@@ -258,7 +258,10 @@ class ResidualDetector:
         # (loss side), or the same fraction of its room to full thrust gained (stuck side).
         frac = self.cfg.min_thrust_change
         m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
-        m_stuck = np.maximum(frac * np.maximum(self.tmax - thr, 0.05) * norm, 1e-9)
+        # An engine already near full thrust that sticks there changes little: the stuck
+        # side is tuned to at least ``frac`` of full thrust gained (else a model-form
+        # moment bias of a fraction of a sigma, integrated, reads as "stuck").
+        m_stuck = np.maximum(frac * np.maximum(self.tmax - thr, frac) * norm, 1e-9)
         new = cusum_step(self.g, np.vstack([-proj, proj]), np.vstack([m_loss, m_stuck]))
         left_zero = (self.g == 0.0) & (new > 0.0)
         self.start[left_zero] = self.count

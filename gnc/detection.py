@@ -56,8 +56,9 @@ class Detector(Protocol):
     def poll(self, clock_s: float) -> Detection | None:
         """Once per flight-software step: a new detection, or None."""
 
-    def rearm(self, plant) -> None:
-        """The plant model was updated: test against it from now on."""
+    def rearm(self, plant, cov=None) -> None:
+        """The plant model was updated: test against it from now on. ``cov`` is the
+        covariance of its estimated parameters (efficiencies then biases), if any."""
 
     def hold_off(self) -> None:
         """A transient the plant model does not hold is coming (a phase change)."""
@@ -85,7 +86,7 @@ class OracleDetector:
             return Detection(clock_s)
         return None
 
-    def rearm(self, plant) -> None:
+    def rearm(self, plant, cov=None) -> None:
         return None
 
     def hold_off(self) -> None:
@@ -186,6 +187,7 @@ class ResidualDetector:
         self._slow = None  # the commands through the allowed lag (lag_allowance_s)
         self._alarm: tuple | None = None  # (side, engine, change-point count) being isolated
         self.monitored: list[Detection] = []  # detections not acted on (monitor_only)
+        self.model_cov = None  # covariance of the plant model's parameters (if estimated)
         self._pending: Detection | None = None
         self.suspended = False
         self.statistic = 0.0  # largest CUSUM now [-], for the history
@@ -233,6 +235,12 @@ class ResidualDetector:
             self.statistic = 0.0
             return
         sig_f, sig_m = self._sigmas(mass_kg)
+        if self.model_cov is not None:
+            xa = np.hstack([self.cols * thr, np.eye(3)])  # d z_hat / d theta
+            pred = np.einsum("ij,jk,ik->i", xa, self.model_cov, xa)
+            # Parameter errors are fixed over a flight, not white: counted at 3 sigma.
+            sig_f = math.hypot(sig_f, 3.0 * math.sqrt(max(pred[0], 0.0)))
+            sig_m = np.hypot(sig_m, 3.0 * np.sqrt(np.maximum(pred[1:], 0.0)))
         if self._alarm is not None:  # collecting samples to isolate
             side, engine, since = self._alarm
             if self.count - since >= self.cfg.isolation_samples + 2:
@@ -291,8 +299,11 @@ class ResidualDetector:
         self.suspended = True  # the maneuver and the estimate take it from here
         return Detection(clock_s, det.engine, det.mode, det.statistic, det.efficiency)
 
-    def rearm(self, plant) -> None:
-        """Test against the new model from now on, after a hold-off."""
+    def rearm(self, plant, cov=None) -> None:
+        """Test against the new model from now on, after a hold-off. An estimated model
+        predicts with its own uncertainty: ``cov`` (the estimate's covariance, efficiencies
+        then biases) widens the residual's expected spread (``x Sigma x^T`` per sample)."""
+        self.model_cov = None if cov is None else self.np.asarray(cov, float)
         self.suspended = False
         self._alarm = None
         self.g[:] = 0.0

@@ -127,6 +127,7 @@ class FlightSoftware:
         self._interval = -1  # index of the latest IMU interval
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
+        self.rejected_estimates = 0  # estimates not believed (see _adopt)
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -187,9 +188,24 @@ class FlightSoftware:
         self.detector.rearm(self.plant)
 
     def _adopt(self, result) -> None:
-        """Replace the plant model by the estimate; lock out engines found failed."""
-        self.plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
-                                           self.adaptation.lockout)
+        """Replace the plant model by the estimate; lock out engines found failed.
+
+        An estimate that finds more than one new failed engine for one detected failure is
+        not believed (a fit gone wrong, e.g. in noise): the detector's isolation is flown
+        instead, if it named one, else the model stays as it was.
+        """
+        plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
+                                      self.adaptation.lockout)
+        if int((failed & ~self.locked_out).sum()) > 1:
+            self.rejected_estimates += 1
+            self.adaptation.status = "estimate rejected: more than one engine failed at once"
+            det = self.detections[-1] if self.detections else None
+            if det is not None and det.engine is not None:
+                self._adopt_isolation(det)
+            else:
+                self.detector.rearm(self.plant)
+            return
+        self.plant = plant
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
@@ -197,7 +213,10 @@ class FlightSoftware:
         if fit is not None and fit.status != "not identifiable" and hasattr(self.detector,
                                                                             "lag"):
             self.detector.lag = fit.lag_s  # the detector's engine model learns it too
-        self.detector.rearm(self.plant)
+        cov = np.zeros((self.geom.n + 3, self.geom.n + 3))
+        cov[:self.geom.n, :self.geom.n] = result.cov
+        cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
+        self.detector.rearm(self.plant, cov)
 
     def _choose_vertical_set(self) -> None:
         self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
@@ -331,8 +350,8 @@ def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_
     keep = n - int(planned_off.sum())
     healthy = [i for i in range(n) if not locked_out[i]]
     planned = tuple(i for i in range(n) if not planned_off[i])
-    if all(i in healthy for i in planned):
-        return planned_off.copy()
+    if all(i in healthy for i in planned) or len(healthy) < 3:
+        return planned_off.copy()  # (fewer than 3 healthy: nothing better to choose)
     q = plant.effectiveness(geom) / scales[:, None]
     weight = mass_kg * GATE_MASS_FRACTION * gravity_mps2 / scales[0]
     best = None

@@ -18,17 +18,19 @@ from sim.run import Simulation
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.runner import StudyError, refuse_owned_overrides
 
-# method -> (allocation backend, adaptation enabled, multisine method, detection). The
-# paper's method keeps the paper's oracle (the failure announced at its onset); ours
-# detects it on board ("ours+oracle" is ours told by the oracle, to show what detection
-# costs); the crossings keep the oracle, so that they isolate allocation and maneuver.
+# method -> (allocation backend, adaptation enabled, multisine method, detection, engine
+# model). The paper's method keeps the paper's assumptions: the oracle (the failure
+# announced at its onset) and thrust = command (engine model lag 0), so that the table shows
+# what it does on real engines; ours detects the failure on board and identifies the lag
+# ("ours+oracle" is ours told by the oracle, to show what detection costs); the crossings
+# keep the paper's assumptions, so that they isolate allocation and maneuver.
 METHODS = {
-    "none": ("pinv", False, "simplex", "oracle"),
-    "paper": ("pinv", True, "simplex", "oracle"),
-    "ours": ("osqp", True, "casadi", "residual"),
-    "ours+oracle": ("osqp", True, "casadi", "oracle"),
-    "qp+simplex": ("osqp", True, "simplex", "oracle"),
-    "pinv+casadi": ("pinv", True, "casadi", "oracle"),
+    "none": ("pinv", False, "simplex", "oracle", "0.0"),
+    "paper": ("pinv", True, "simplex", "oracle", "0.0"),
+    "ours": ("osqp", True, "casadi", "residual", '"estimate"'),
+    "ours+oracle": ("osqp", True, "casadi", "oracle", '"estimate"'),
+    "qp+simplex": ("osqp", True, "simplex", "oracle", "0.0"),
+    "pinv+casadi": ("pinv", True, "casadi", "oracle", "0.0"),
 }
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
@@ -49,16 +51,16 @@ def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
 
 
 OWNED_KEYS = ("failure.engine", "failure.mode", "allocation.backend", "adaptation.enabled",
-              "detection.method",
+              "detection.method", "adaptation.engine_model_lag_s",
               "adaptation.method", "adaptation.maneuver_T_s", "adaptation.maneuver_amp")
 
 
 def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
                       maneuver_amp=0.05) -> list[str]:
-    backend, enabled, ms, detection = METHODS[method]
+    backend, enabled, ms, detection, lag_model = METHODS[method]
     return [f"failure.engine={engine}", f"failure.mode={mode}",
             f"allocation.backend={backend}", f"adaptation.enabled={str(enabled).lower()}",
-            f"detection.method={detection}",
+            f"detection.method={detection}", f"adaptation.engine_model_lag_s={lag_model}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
             f"adaptation.maneuver_amp={maneuver_amp}"]
 

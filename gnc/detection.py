@@ -49,7 +49,7 @@ class Detection:
 class Detector(Protocol):
     """The contract of a failure detector."""
 
-    def on_sample(self, sample, interval: int, plant, mass_kg: float) -> None:
+    def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
         """Take one aligned IMU sample (``sysid.regressors.AlignedSample``) of IMU
         interval ``interval``, with the plant model flown and the mass estimate [kg]."""
 
@@ -77,7 +77,7 @@ class OracleDetector:
     def __init__(self, times_s=()):
         self._pending = sorted(float(t) for t in times_s)
 
-    def on_sample(self, sample, interval: int, plant, mass_kg: float) -> None:
+    def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
         return None
 
     def poll(self, clock_s: float) -> Detection | None:
@@ -188,6 +188,7 @@ class ResidualDetector:
         self._alarm: tuple | None = None  # (side, engine, change-point count) being isolated
         self.monitored: list[Detection] = []  # detections not acted on (monitor_only)
         self.model_cov = None  # covariance of the plant model's parameters (if estimated)
+        self._zhat: list = []  # recent predicted moments (the stencil's reach)
         self._pending: Detection | None = None
         self.suspended = False
         self.statistic = 0.0  # largest CUSUM now [-], for the history
@@ -198,7 +199,9 @@ class ResidualDetector:
         self.crossings: dict[float, float] = {}
 
     # -- the Detector protocol --------------------------------------------------------
-    def on_sample(self, sample, interval: int, plant, mass_kg: float) -> None:
+    def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
+        """See :class:`Detector`; ``ahead`` holds the throttles flown in the (up to two)
+        intervals after this sample's (the five-point stencil already sees them)."""
         np = self.np
         self._time_s = (interval + 1) * self.dt
         thr = np.asarray(sample.throttle, float)
@@ -224,7 +227,18 @@ class ResidualDetector:
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(sample, mass_kg, inertia, self.rho, self.scales)
         eff = np.asarray(plant.efficiency, float)
-        r = z - (self.cols * thr) @ eff - np.asarray(plant.bias, float)
+        zhat = (self.cols * thr) @ eff + np.asarray(plant.bias, float)
+        r = z - zhat
+        # The five-point stencil spreads a jump of the moment over +-2 samples: right
+        # after a step of the commanded moment (an attitude step, the rate feed-forward)
+        # the measured moment lags the predicted one by up to that jump. Allowed for.
+        self._zhat.append(zhat[1:].copy())
+        if len(self._zhat) > 3:
+            self._zhat.pop(0)
+        window = list(self._zhat) + [((self.cols * np.asarray(t, float)) @ eff)[1:]
+                                     for t in ahead]
+        jump = np.abs(np.diff(np.array(window), axis=0)).sum(axis=0) \
+            if len(window) > 1 else np.zeros(2)
         self.count += 1
         self.buffer.append((self.count, r, thr))
         if len(self.buffer) > 200:
@@ -235,6 +249,7 @@ class ResidualDetector:
             self.statistic = 0.0
             return
         sig_f, sig_m = self._sigmas(mass_kg)
+        sig_m = np.hypot(sig_m, jump)
         if self.model_cov is not None:
             xa = np.hstack([self.cols * thr, np.eye(3)])  # d z_hat / d theta
             pred = np.einsum("ij,jk,ik->i", xa, self.model_cov, xa)

@@ -125,6 +125,7 @@ class FlightSoftware:
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
         self._interval = -1  # index of the latest IMU interval
+        self._recent_held: list = []  # throttles held over the last three intervals
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
@@ -137,11 +138,15 @@ class FlightSoftware:
         """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
         self.nav.update(dv_mps, dtheta_rad, dt_s)
         self._interval += 1
+        self._recent_held.append(np.array(self._held, float))
+        if len(self._recent_held) > 3:
+            self._recent_held.pop(0)
         sample = self.aligner.push(dv_mps, dtheta_rad, self._held)
         if sample is None:
             return
         k = self._interval - 2  # the aligned sample is of interval k (five-point stencil)
-        self.detector.on_sample(sample, k, self.plant, self.mass_kg)
+        self.detector.on_sample(sample, k, self.plant, self.mass_kg,
+                                ahead=self._recent_held[1:])
         result = self.adaptation.on_sample(sample, k, self.mass_kg)
         if result is not None:
             self._adopt(result)

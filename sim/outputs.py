@@ -137,6 +137,11 @@ SUMMARY_ROWS = [
     ("throttle_clip_fraction", "throttle clip fraction", ""),
     ("allocator_fallbacks", "allocator fallbacks", ""),
     ("fit_error", "plant-model fit error (Eq. 23)", ""),
+    ("engine_lag_estimate_s", "engine lag identified", "s"),
+    ("engine_lag_std_err_s", "  its standard error", "s"),
+    ("detection_time_s", "failure detected at", "s"),
+    ("detected_engine", "  engine named", ""),
+    ("detected_mode", "  mode named", ""),
 ]
 
 
@@ -147,6 +152,8 @@ def summary_table(summary: dict) -> str:
         if key not in summary:
             continue
         v = summary[key]
+        if v is None:
+            continue  # an event that did not happen (no failure detected, no lag fit)
         if isinstance(v, bool):
             text = "yes" if v else "NO"
         elif isinstance(v, float):

@@ -62,7 +62,7 @@ def test_known_engine_lag_in_the_regressors_restores_the_closed_loop_fit():
                                    "detection.method=oracle", *sets])
         return Simulation(scn, history=False).run().summary
 
-    lagged = fly("engine_dynamics.lag_s=0.03")
+    lagged = fly("engine_dynamics.lag_s=0.03", "adaptation.engine_model_lag_s=0")
     fixed = fly("engine_dynamics.lag_s=0.03", "adaptation.engine_model_lag_s=0.03")
     assert lagged["fit_error"] > 0.2  # the paper's model (command = thrust) breaks
     assert fixed["fit_error"] < 0.06 and fixed["landed"]
@@ -95,3 +95,18 @@ def test_the_papers_cases_land_with_on_board_detection(imu):
         assert 0.0 <= row["detection_delay_s"] <= 0.3, row["detection_delay_s"]
         assert row["detected_engine"] == engine
         assert row["identified_engine"] == engine
+
+
+def test_an_attitude_step_is_not_a_failure():
+    """A 0.2 deg pointing step makes the rate feed-forward jump the commanded moment; the
+    five-point stencil spreads that jump over +-2 samples, before and after. The detector
+    allows for it (with the throttles of the next two intervals) and stays quiet."""
+    import math
+
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    step = math.radians(0.2)
+    s = Simulation(load_scenario(), history=False, pointing_offset=lambda t: np.array(
+        [0.0, step if t >= 30.0 else 0.0, 0.0])).run().summary
+    assert s["detection_time_s"] is None and s["landed"]

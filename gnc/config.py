@@ -425,7 +425,7 @@ class DetectionConfig:
     lag_allowance_s: float = param(0.15, lo=0.0, hi=1.0, unit="s",
                                    doc="engine lags up to this are not failures: the part of "
                                        "the residual such a lag explains is not tested")
-    isolation_samples: int = param(4, lo=1, hi=100,
+    isolation_samples: int = param(3, lo=1, hi=100,
                                    doc="IMU samples averaged after an alarm to name the "
                                        "engine and mode")
     monitor_only: bool = param(False, doc="record detections but do not act on them (the "

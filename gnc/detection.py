@@ -16,6 +16,10 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
+
+from sysid.regressors import measurement
+
 __all__ = ["Detection", "Detector", "OracleDetector", "ResidualDetector", "cusum_step",
            "lorden_threshold"]
 
@@ -100,8 +104,6 @@ def cusum_step(g, x, m):
     """One step of Page's CUSUM in log-likelihood-ratio form, for a mean shift of ``m``
     (in standard deviations) of a unit-variance statistic ``x``:
     ``g <- max(0, g + m (x - m / 2))``. Works elementwise on arrays (one test each)."""
-    import numpy as np
-
     return np.maximum(0.0, g + m * (x - 0.5 * m))
 
 
@@ -155,10 +157,7 @@ class ResidualDetector:
     def __init__(self, cfg, nominal_effectiveness, scales, imu_position_m, inertia_full_kgm2,
                  mass_full_kg: float, imu_dt_s: float, throttle_max, accel_noise_mps2_rthz=0.0,
                  gyro_noise_radps_rthz=0.0, engine_model_lag_s: float = 0.0):
-        import numpy as np
-
         self.cfg = cfg
-        self.np = np
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
         self.n = self.cols.shape[1]
@@ -202,7 +201,6 @@ class ResidualDetector:
     def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
         """See :class:`Detector`; ``ahead`` holds the throttles flown in the (up to two)
         intervals after this sample's (the five-point stencil already sees them)."""
-        np = self.np
         self._time_s = (interval + 1) * self.dt
         thr = np.asarray(sample.throttle, float)
         if self.lag > 0.0:
@@ -222,8 +220,6 @@ class ResidualDetector:
             self._slow = thr.copy()
         if self.suspended or self._pending is not None:
             return
-        from sysid.regressors import measurement
-
         inertia = self.inertia_per_kg * mass_kg
         z = measurement(sample, mass_kg, inertia, self.rho, self.scales)
         eff = np.asarray(plant.efficiency, float)
@@ -318,7 +314,7 @@ class ResidualDetector:
         """Test against the new model from now on, after a hold-off. An estimated model
         predicts with its own uncertainty: ``cov`` (the estimate's covariance, efficiencies
         then biases) widens the residual's expected spread (``x Sigma x^T`` per sample)."""
-        self.model_cov = None if cov is None else self.np.asarray(cov, float)
+        self.model_cov = None if cov is None else np.asarray(cov, float)
         self.suspended = False
         self._alarm = None
         self.g[:] = 0.0
@@ -333,7 +329,6 @@ class ResidualDetector:
 
     # -- helpers ------------------------------------------------------------------------
     def _sigmas(self, mass_kg: float):
-        np = self.np
         c = self.cfg
         sig_f = math.hypot(mass_kg * self.accel_sigma / self.scales[0], c.model_sigma_force)
         inertia = self.inertia_per_kg[1:] * mass_kg
@@ -343,7 +338,6 @@ class ResidualDetector:
     def _isolate(self, since: int, sig_f: float, sig_m, eff) -> Detection:
         """Name the engine and mode whose column best fits the mean residual since the
         change point (force and moments, whitened)."""
-        np = self.np
         rows = [(r, t) for k, r, t in self.buffer if k >= since] or [self.buffer[-1][1:]]
         rbar = np.mean([r for r, _ in rows], axis=0)
         tbar = np.mean([t for _, t in rows], axis=0)

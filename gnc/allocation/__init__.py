@@ -275,7 +275,8 @@ def kkt_residual(problem: AllocationProblem, t: np.ndarray, a=None, y=None) -> f
     return float(viol.max(initial=0.0)) / (1.0 + float(np.abs(a.T @ y).max(initial=0.0)))
 
 
-def polish(problem: AllocationProblem, t: np.ndarray, iterations: int = 8) -> np.ndarray:
+def polish(problem: AllocationProblem, t: np.ndarray, iterations: int = 8, a=None,
+           y=None) -> np.ndarray:
     """Exact answer from an approximate one: an active-set refinement.
 
     Engines at a bound whose gradient holds them there stay fixed; the others are solved
@@ -284,7 +285,8 @@ def polish(problem: AllocationProblem, t: np.ndarray, iterations: int = 8) -> np
     backend). Returns the refined throttles; the caller checks them with
     :func:`kkt_residual`.
     """
-    a, y = scaled_rows(problem)
+    if a is None:
+        a, y = scaled_rows(problem)
     lo, hi, eps = problem.lower, problem.upper, problem.regularization
     t = np.clip(np.asarray(t, float), lo, hi)
     for _ in range(iterations):
@@ -451,10 +453,11 @@ class Allocator:
         if not ((t >= prob.lower - 1e-6).all() and (t <= prob.upper + 1e-6).all()):
             return t, False, f"{detail}; out of bounds"
         t = np.clip(t, prob.lower, prob.upper)
-        if self.exact and kkt_residual(prob, t) <= KKT_TOL:
+        a, y = scaled_rows(prob)  # once for the check, the polish and the re-check
+        if self.exact and kkt_residual(prob, t, a, y) <= KKT_TOL:
             return t, True, detail  # an active-set solver's answer is exact: no polish
-        tp = polish(prob, t)
-        r = kkt_residual(prob, tp)
+        tp = polish(prob, t, a=a, y=y)
+        r = kkt_residual(prob, tp, a, y)
         if r <= KKT_TOL:
             return tp, True, detail
         return t, False, f"{detail}; not optimal (KKT residual {r:.2g})"

@@ -61,10 +61,8 @@ def test_two_failures_in_sequence_each_detected_and_reidentified():
 
 def test_a_failure_twice_on_one_engine_is_refused():
     from gnc.config import ConfigError
+    from sim.config import scenario_from_dict
 
     with pytest.raises(ConfigError, match="fails twice"):
-        load_scenario(None, ["failure.engine=3"] + [])  # fine alone
-        from sim.config import scenario_from_dict
-
         scenario_from_dict({"failure": {"engine": 3},
                             "failures": [{"engine": 3, "mode": "stuck", "time_s": 30.0}]})

@@ -455,3 +455,38 @@ class AllocationConfig:
             raise ConfigError(f"{section}.backend = {self.backend!r}: must be one of "
                               f"{', '.join(sorted(BACKEND_NAMES))}")
 
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """The navigator (``gnc.navigation``, ``gnc.eskf``).
+
+    ``strapdown``: the paper's IMU-only propagator from the known initial state (it ignores
+    the radar). ``eskf``: an error-state Kalman filter on position, velocity, attitude,
+    accelerometer and gyro biases (and the altimeter's bias), propagated by the same
+    strapdown mechanisation and updated by the radar altimeter and Doppler velocimeter of
+    ``[radar]`` when their beams are valid. The initial uncertainty is the filter's prior;
+    with ``draw_initial_error`` the initial estimate is drawn from it (with ``seed``)
+    instead of being the truth.
+    """
+
+    filter: str = param("strapdown", choices=("strapdown", "eskf"))
+    initial_position_sigma_m: float = param(1.0, lo=0.0, lo_open=True, hi=1e5, unit="m",
+                                            doc="1-sigma per axis")
+    initial_velocity_sigma_mps: float = param(0.1, lo=0.0, lo_open=True, hi=1e3,
+                                              unit="m/s", doc="1-sigma per axis")
+    initial_attitude_sigma_deg: float = param(0.05, lo=0.0, lo_open=True, hi=30.0,
+                                              unit="deg", doc="1-sigma per axis")
+    draw_initial_error: bool = param(False, doc="start from an estimate drawn from the "
+                                                "initial uncertainty (studies), not the truth")
+    seed: int = param(0, lo=0, doc="seed of the initial-error draw")
+    accel_bias_walk_mps2_rts: float | None = param(
+        None, lo=0.0, hi=1.0, unit="m/s^2/sqrt(s)",
+        doc="accelerometer bias random walk of the filter model; unset: the scale-factor "
+            "error at 10 m/s^2 spread over a minute")
+    gyro_bias_walk_radps_rts: float | None = param(
+        None, lo=0.0, hi=1.0, unit="rad/s/sqrt(s)",
+        doc="the same for the gyro (scale factor at 0.1 rad/s)")
+    innovation_gate: float = param(25.0, lo=1.0, hi=1e6,
+                                   doc="a beam whose normalised innovation squared exceeds "
+                                       "this is refused (an outlier)")

@@ -64,7 +64,7 @@ class FswParts:
 
     Attributes
     ----------
-    navigator : StrapdownNavigator
+    navigator : StrapdownNavigator or ErrorStateKalmanFilter
     guidance : Guidance
     controller : AttitudeController
     allocator : Allocator
@@ -137,6 +137,10 @@ class FlightSoftware:
     def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
         self.nav.update(dv_mps, dtheta_rad, dt_s)
+        if hasattr(self.nav, "corrected"):
+            # The detector and the identification take the IMU data with the navigation
+            # filter's bias estimates removed (the paper smoothed the raw data instead).
+            dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
         self._interval += 1
         self._recent_held.append(np.array(self._held, float))
         if len(self._recent_held) > 3:
@@ -150,6 +154,12 @@ class FlightSoftware:
         result = self.adaptation.on_sample(sample, k, self.mass_kg)
         if result is not None:
             self._adopt(result)
+
+    def on_radar(self, measurement) -> None:
+        """Take one radar sample (:class:`gnc.radar_model.RadarMeasurement`); a navigator
+        without aiding (the strapdown one) ignores it."""
+        if hasattr(self.nav, "on_radar"):
+            self.nav.on_radar(measurement)
 
     def _detect(self, clock_s: float) -> None:
         det = self.detector.poll(clock_s)
@@ -288,7 +298,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
                           control: ControlConfig, allocation: AllocationConfig,
                           adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
                           omega_radps, plane_normal_planet, imu_dt_s: float = 0.01,
-                          maneuver=None, detector: Detector | None = None) -> FlightSoftware:
+                          maneuver=None, detector: Detector | None = None,
+                          navigator=None) -> FlightSoftware:
     """The default flight software from its config sections (the factory).
 
     Parameters
@@ -309,13 +320,17 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         ``design/``); required when adaptation is enabled.
     detector : Detector, optional
         Failure detector; default an :class:`OracleDetector` that announces nothing.
+    navigator : optional
+        The navigator (``update``, ``state``, ``time_s``; ``on_radar`` and ``corrected``
+        if it is aided, as :class:`gnc.eskf.ErrorStateKalmanFilter`); default the
+        strapdown navigator started from the given state.
     """
     geom = engine_geometry(vehicle)
     scales = reference_scales(vehicle)
     dt = 1.0 / control.fsw_hz
     parts = FswParts(
-        navigator=StrapdownNavigator(planet, vehicle.imu_position_m, r_m, v_mps, q,
-                                     omega_radps),
+        navigator=navigator if navigator is not None else StrapdownNavigator(
+            planet, vehicle.imu_position_m, r_m, v_mps, q, omega_radps),
         guidance=Guidance(guidance, planet, plane_normal_planet),
         controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
         allocator=Allocator(backend=allocation.backend, scales=scales,

@@ -22,6 +22,7 @@ from gnc.config import (
     ControlConfig,
     DetectionConfig,
     FailureConfig,
+    NavigationConfig,
     GuidanceConfig,
     VehicleConfig,
     build,
@@ -87,6 +88,84 @@ class ImuConfig:
     seed: int = param(0, lo=0)
 
 
+RADAR_PRESET_KEYS = (
+    "altimeter_noise_fraction", "altimeter_noise_floor_m", "altimeter_bias_m",
+    "altimeter_rate_hz", "altimeter_max_range_m", "altimeter_max_off_nadir_deg",
+    "velocimeter_noise_fraction", "velocimeter_noise_floor_mps", "velocimeter_bias_mps",
+    "velocimeter_rate_hz", "velocimeter_max_range_m", "velocimeter_min_range_m",
+    "velocimeter_max_off_nadir_deg")
+
+
+@dataclass(frozen=True)
+class RadarConfig:
+    """The landing radar (truth, ``sim.radar``): an altimeter and a Doppler velocimeter.
+
+    Each beam is a body-axis direction; the altimeter measures the slant range along its
+    beams to the ground (the sphere through the site), the velocimeter the sensor's
+    ground-relative velocity along its beams. A beam is valid below its maximum range and
+    off-nadir angle (and, for the velocimeter, beyond a minimum range). ``None`` takes the
+    preset's value (``sim/data/radar_presets.toml``, with sources); the constant errors of
+    a unit are drawn with ``seed``. The flight software knows the same figures as a
+    datasheet (not the draw). The radar is simulated only for a navigator that uses it.
+    """
+
+    enabled: bool = param(True, doc="the reference vehicle carries it")
+    preset: str = param("msl_tds", choices=("msl_tds", "fine"))
+    seed: int = param(0, lo=0)
+    position_m: tuple[float, ...] = param((-3.0, 0.0, 0.0), length=3, lo=-100.0, hi=100.0,
+                                          unit="m", doc="antenna from the CoM, body axes")
+    altimeter_beams: tuple[tuple[float, ...], ...] = param(
+        ((-1.0, 0.0, 0.0), (-0.866, 0.0, 0.5), (-0.866, 0.0, -0.5)), lo=-1.0, hi=1.0,
+        doc="body-axis beam directions (normalised on load)")
+    velocimeter_beams: tuple[tuple[float, ...], ...] = param(
+        ((-0.940, 0.342, 0.0), (-0.940, -0.342, 0.0), (-0.766, 0.0, 0.643),
+         (-0.766, 0.0, -0.643)), lo=-1.0, hi=1.0,
+        doc="body-axis beam directions (normalised on load)")
+    altimeter_noise_fraction: float | None = param(None, lo=0.0, hi=0.5)
+    altimeter_noise_floor_m: float | None = param(None, lo=0.0, hi=100.0, unit="m")
+    altimeter_bias_m: float | None = param(None, lo=0.0, hi=100.0, unit="m")
+    altimeter_rate_hz: float | None = param(None, lo=0.1, hi=100.0, unit="Hz")
+    altimeter_max_range_m: float | None = param(None, lo=1.0, hi=1e5, unit="m")
+    altimeter_max_off_nadir_deg: float | None = param(None, lo=0.0, hi=89.0, unit="deg")
+    velocimeter_noise_fraction: float | None = param(None, lo=0.0, hi=0.5)
+    velocimeter_noise_floor_mps: float | None = param(None, lo=0.0, hi=100.0, unit="m/s")
+    velocimeter_bias_mps: float | None = param(None, lo=0.0, hi=10.0, unit="m/s")
+    velocimeter_rate_hz: float | None = param(None, lo=0.1, hi=100.0, unit="Hz")
+    velocimeter_max_range_m: float | None = param(None, lo=1.0, hi=1e5, unit="m")
+    velocimeter_min_range_m: float | None = param(None, lo=0.0, hi=1e3, unit="m")
+    velocimeter_max_off_nadir_deg: float | None = param(None, lo=0.0, hi=89.0, unit="deg")
+
+    def validate(self, section: str) -> None:
+        for key in ("altimeter_beams", "velocimeter_beams"):
+            beams = getattr(self, key)
+            if not beams:
+                raise ConfigError(f"{section}.{key}: give at least one beam")
+            for i, b in enumerate(beams):
+                if len(b) != 3 or math.hypot(*b) < 1e-6:
+                    raise ConfigError(f"{section}.{key}[{i}] = {list(b)}: expected a non-zero "
+                                      "body-axis 3-vector")
+
+    def figures(self) -> dict:
+        """The preset's figures with explicit overrides (SI; angles in degrees)."""
+        values = dict(radar_presets()[self.preset])
+        for key in RADAR_PRESET_KEYS:
+            v = getattr(self, key)
+            if v is not None:
+                values[key] = v
+        return values
+
+
+@functools.cache
+def radar_presets() -> dict[str, dict[str, float]]:
+    """Radar presets (``sim/data/radar_presets.toml``), checked to carry every figure."""
+    raw = tomllib.loads((Path(__file__).parent / "data" / "radar_presets.toml").read_text())
+    for name, p in raw.items():
+        missing = set(RADAR_PRESET_KEYS) - set(p)
+        if missing:
+            raise ConfigError(f"radar preset {name!r} lacks {', '.join(sorted(missing))}")
+    return {name: {k: float(v) for k, v in p.items()} for name, p in raw.items()}
+
+
 @dataclass(frozen=True)
 class EngineDynamicsConfig:
     """The real engines between command and thrust (truth): dead time, slew limit and a
@@ -146,6 +225,8 @@ class Scenario:
                                                        "each at its own time")
     engine_dynamics: EngineDynamicsConfig = field(default_factory=EngineDynamicsConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    radar: RadarConfig = field(default_factory=RadarConfig)
     adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
     sim: SimConfig = field(default_factory=SimConfig)

@@ -93,13 +93,23 @@ def plot_imu_histograms(df, outcomes: dict):
     """
     OUTCOMES = outcomes
     ok = df[df["error"] == ""]
+    groups = (list(ok.groupby("navigation", sort=False)) if "navigation" in ok
+              else [("", ok)])
     fig, axes = plt.subplots(1, len(OUTCOMES), figsize=(4 * len(OUTCOMES), 3.4))
     for ax, (key, label) in zip(axes, OUTCOMES.items(), strict=True):
-        vals = ok[key].astype(float)
-        ax.hist(vals[np.isfinite(vals)], bins=30, color="tab:blue", alpha=0.8)
+        allv = ok[key].astype(float)
+        allv = allv[np.isfinite(allv)]
+        bins = np.histogram_bin_edges(allv, bins=30) if len(allv) else 30
+        for (nav, sub), color in zip(groups, ("tab:blue", "tab:orange", "tab:green"),
+                                     strict=False):
+            vals = sub[key].astype(float)
+            ax.hist(vals[np.isfinite(vals)], bins=bins, color=color, alpha=0.6,
+                    label=nav or None)
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("cases")
+    if len(groups) > 1:
+        axes[0].legend(title="navigation")
     fig.suptitle(f"IMU Monte Carlo: {len(ok)} cases flown, {int(ok.landed.sum())} landed")
     fig.tight_layout()
     return fig

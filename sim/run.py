@@ -24,6 +24,8 @@ from sim.dynamics import N_STATE, BodyParams, rk4_step
 from sim.engines import Engines
 from sim.imu import Imu
 from sim.maneuvers import maneuver_for
+from sim.navigation import initial_estimate, make_navigator
+from sim.radar import Radar
 
 
 @dataclass(frozen=True)
@@ -180,11 +182,15 @@ class Simulation:
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
         maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
         detector = make_detector(scn, geom)
+        est = initial_estimate(scn, init.r_m, init.v_mps, init.q, init.omega_radps)
         fsw = build_flight_software(veh, scn.guidance, scn.control, scn.allocation,
-                                    scn.adaptation, planet, init.r_m, init.v_mps, init.q,
-                                    init.omega_radps, init.plane_normal,
+                                    scn.adaptation, planet, *est, init.plane_normal,
                                     imu_dt_s=1.0 / scn.sim.rate_hz, maneuver=maneuver,
-                                    detector=detector)
+                                    detector=detector,
+                                    navigator=make_navigator(scn, planet, *est))
+        # The radar is flown only for a navigator that uses it.
+        radar = (Radar(scn.radar, planet.site_radius_m, omega_p, scn.sim.rate_hz)
+                 if scn.radar.enabled and scn.navigation.filter != "strapdown" else None)
         fsw.pointing_offset = self.pointing_offset
 
         s = np.zeros(N_STATE)
@@ -227,6 +233,9 @@ class Simulation:
                 break
             dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
             fsw.on_imu(dv, dth, dt)
+            if radar is not None:
+                for m in radar.samples(k + 1, t + dt, s_new):
+                    fsw.on_radar(m)
             h_new = norm(s_new[0:3]) - planet.site_radius_m
             if h_new <= 0.0:
                 h_old = norm(s[0:3]) - planet.site_radius_m
@@ -248,6 +257,7 @@ class Simulation:
                                                   else float("nan"))
         summary.update(_identification(scn, fsw, geom))
         summary.update(_detection(scn, fsw))
+        summary.update(_navigation(scn, fsw, imu, radar))
         return RunResult(summary, history)
 
 
@@ -285,6 +295,22 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                    theta_std_err=ad.result.std_err.tolist(),
                    fit_error=fit_error(ad.result.theta_all, truth),
                    identified_engine=int(np.argmin(ad.result.theta)) + 1)
+    return out
+
+
+def _navigation(scn: Scenario, fsw, imu, radar) -> dict:
+    """The navigator, its radar use and (for a filter) its bias estimates at the end."""
+    nav = fsw.nav
+    out = dict(navigation_filter=scn.navigation.filter,
+               imu_accel_bias_mps2=imu.accel_bias.tolist(),
+               imu_gyro_bias_radps=imu.gyro_bias.tolist())
+    if hasattr(nav, "updates"):
+        out.update(radar_altimeter_updates=nav.updates["altimeter"],
+                   radar_velocimeter_updates=nav.updates["velocimeter"],
+                   radar_refused_beams=sum(nav.refused.values()),
+                   nav_accel_bias_estimate_mps2=nav.bias_accel_mps2.tolist(),
+                   nav_gyro_bias_estimate_radps=nav.bias_gyro_radps.tolist(),
+                   radar_altimeter_bias_m=None if radar is None else radar.alt_bias)
     return out
 
 
@@ -352,6 +378,7 @@ def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks,
         out["gt_guidance_throttle_max"] = float(hist["guidance_throttle"][gt].max())
     out["nav_position_error_m"] = float(hist["nav_position_error_m"][-1])
     out["nav_velocity_error_mps"] = float(hist["nav_velocity_error_mps"][-1])
+    out["nav_altitude_error_m"] = float(hist["nav_altitude_error_m"][-1])
     return {k: (float(v) if isinstance(v, (np.floating,)) else v) for k, v in out.items()}
 
 
@@ -372,6 +399,7 @@ class _Log:
         self._put("phase", int(out.guidance.phase))
         self._put("nav_position_error_m", norm(out.nav.r_m - s[0:3]))
         self._put("nav_velocity_error_mps", norm(out.nav.v_mps - s[3:6]))
+        self._put("nav_altitude_error_m", norm(out.nav.r_m) - norm(s[0:3]))
         if not self.full:
             return
         c = conditions(s, omega_p, site_radius)

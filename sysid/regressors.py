@@ -51,8 +51,14 @@ def force_moment(accel_mps2, omega_radps, omega_dot_radps2, mass_kg: float, iner
     wd = np.asarray(omega_dot_radps2, float)
     rho = np.asarray(imu_position_m, float)
     inertia = np.asarray(inertia_kgm2, float)
-    a_cm = a - np.cross(wd, rho) - np.cross(w, np.cross(w, rho))
-    return mass_kg * a_cm, inertia * wd + np.cross(w, inertia * w)
+    a_cm = a - _cross(wd, rho) - _cross(w, _cross(w, rho))
+    return mass_kg * a_cm, inertia * wd + _cross(w, inertia * w)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # numpy.cross costs ~40 us on 3-vectors (axis handling); this runs every IMU sample.
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]))
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,10 @@ from sim.studies.runner import StudyError, fly_case, refuse_owned_overrides
 
 # Keys every case sets itself (a --set of them would relabel the cases).
 OWNED_KEYS = ("imu.", "failure.engine", "failure.mode", "adaptation.maneuver_T_s",
-              "adaptation.maneuver_amp", "adaptation.method", "allocation.backend")
+              "adaptation.maneuver_amp", "adaptation.method", "allocation.backend",
+              "navigation.filter", "navigation.draw_initial_error", "navigation.seed")
+# ``--navigation`` -> the navigators flown on every case (aided: beside the unaided).
+NAVIGATIONS = {"strapdown": ("strapdown",), "eskf": ("eskf", "strapdown")}
 
 # Table columns: datasheet-unit names of the dispersed errors, in the paper's order.
 ERROR_COLUMNS = [ds for ds, _ in DATASHEET_UNITS.values()]
@@ -44,6 +47,8 @@ OUTCOMES = {
     "touchdown_pitch_deg": "TD pitch off vertical [deg]",
     "td_fpa_error_deg": "TD flight-path angle error [deg]",
     "touchdown_horizontal_speed_mps": "TD horizontal speed [m/s]",
+    "nav_position_error_m": "TD navigation position error [m]",
+    "nav_velocity_error_mps": "TD navigation velocity error [m/s]",
 }
 
 
@@ -79,8 +84,14 @@ def draw_errors(seed: int, n_cases: int, ranges: dict[str, tuple[float, float]])
 
 
 def imu_cases(n_cases: int, seed: int, presets: list[str], T_s: float, amp: float,
-              engine: int, mode: str, method: str, backend: str, base_overrides=()):
-    """The study's cases (see :func:`sim.studies.runner.fly_case`)."""
+              engine: int, mode: str, method: str, backend: str, base_overrides=(),
+              navigations=("strapdown",)):
+    """The study's cases (see :func:`sim.studies.runner.fly_case`).
+
+    With more than one navigator each draw is flown once per navigator (the same IMU, and
+    for all of them the same initial estimate drawn from the navigation prior); with the
+    strapdown navigator alone the initial state is known, as in the paper.
+    """
     ranges = error_ranges(presets)
     common = [f"failure.engine={engine}", f"failure.mode={mode}",
               f"adaptation.maneuver_T_s={T_s}", f"adaptation.maneuver_amp={amp}",
@@ -90,8 +101,15 @@ def imu_cases(n_cases: int, seed: int, presets: list[str], T_s: float, amp: floa
     for i, d in enumerate(draw_errors(seed, n_cases, ranges)):
         sets = [f"imu.{si}={d[ds] * f!r}" for si, (ds, f) in DATASHEET_UNITS.items()]
         sets.append(f"imu.seed={d['imu_seed']}")
-        cases.append(dict(case_id=f"imu-{i:05d}", overrides=common + sets,
-                          meta=dict(case=i, **d)))
+        if navigations == ("strapdown",):
+            cases.append(dict(case_id=f"imu-{i:05d}", overrides=common + sets,
+                              meta=dict(case=i, navigation="strapdown", **d)))
+            continue
+        for nav in navigations:
+            nav_sets = [f"navigation.filter={nav}", "navigation.draw_initial_error=true",
+                        f"navigation.seed={d['imu_seed']}"]
+            cases.append(dict(case_id=f"imu-{i:05d}-{nav}", overrides=common + sets + nav_sets,
+                              meta=dict(case=i, navigation=nav, **d)))
     return cases
 
 
@@ -119,10 +137,21 @@ def correlation_table(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def range_table(df: pd.DataFrame) -> pd.DataFrame:
-    """Tables 3/5: min, mean and max of each outcome over the cases that flew."""
+    """Tables 3/5: min, mean and max of each outcome over the cases that flew; with more
+    than one navigator, their columns side by side (``eskf min``, ..., ``strapdown max``)."""
     ok = df[df["error"] == ""]
-    rows = {label: [ok[k].min(), ok[k].mean(), ok[k].max()] for k, label in OUTCOMES.items()}
-    return pd.DataFrame.from_dict(rows, orient="index", columns=["min", "mean", "max"])
+    navs = list(dict.fromkeys(ok["navigation"])) if "navigation" in ok else []
+    if len(navs) <= 1:
+        rows = {label: [ok[k].min(), ok[k].mean(), ok[k].max()]
+                for k, label in OUTCOMES.items()}
+        return pd.DataFrame.from_dict(rows, orient="index", columns=["min", "mean", "max"])
+    cols, rows = [], {label: [] for label in OUTCOMES.values()}
+    for nav in navs:
+        sub = ok[ok["navigation"] == nav]
+        cols += [f"{nav} min", f"{nav} mean", f"{nav} max"]
+        for k, label in OUTCOMES.items():
+            rows[label] += [sub[k].min(), sub[k].mean(), sub[k].max()]
+    return pd.DataFrame.from_dict(rows, orient="index", columns=cols)
 
 
 @dataclass(frozen=True)
@@ -158,11 +187,13 @@ class ImuStudy:
     backend: str = "osqp"
     config: str | None = None
     overrides: tuple = ()
+    navigation: str = "strapdown"
 
     def params(self) -> dict:
         return dict(cases=self.n_cases, presets=list(self.presets), T_s=self.T_s, amp=self.amp,
                     engine=self.engine, mode=self.mode, seed=self.seed, method=self.method,
-                    backend=self.backend, overrides=list(self.overrides))
+                    backend=self.backend, overrides=list(self.overrides),
+                    navigation=self.navigation)
 
     def cases(self, options: ExecutionOptions) -> list[dict]:
         from sim.maneuvers import maneuver_for
@@ -170,9 +201,12 @@ class ImuStudy:
         if self.n_cases < 1:
             raise StudyError(f"--cases = {self.n_cases}: must be >= 1")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "imu")
+        if self.navigation not in NAVIGATIONS:
+            raise StudyError(f"--navigation {self.navigation}: must be one of "
+                             f"{', '.join(NAVIGATIONS)}")
         cases = imu_cases(self.n_cases, self.seed, list(self.presets), self.T_s, self.amp,
                           self.engine, self.mode, self.method, self.backend,
-                          list(self.overrides))
+                          list(self.overrides), NAVIGATIONS[self.navigation])
         base = load_scenario(self.config, cases[0]["overrides"])  # validates up front
         d = maneuver_for(base)  # designed once here, handed to every worker
         for c in cases:
@@ -188,14 +222,19 @@ class ImuStudy:
         paths = {"results": out / "results.parquet", "correlation": out / "correlation.md",
                  "ranges": out / "ranges.md"}
         df.to_parquet(paths["results"], index=False)
-        corr, rng = correlation_table(df), range_table(df)
+        navs = list(dict.fromkeys(df["navigation"])) if "navigation" in df else []
+        corr = (correlation_table(df) if len(navs) <= 1 else pd.concat(
+            {nav: correlation_table(df[df["navigation"] == nav]) for nav in navs}))
+        rng = range_table(df)
         corr.to_csv(out / "correlation.csv")
         rng.to_csv(out / "ranges.csv")
         head = (f"IMU Monte Carlo: {self.n_cases} cases, seed {self.seed}, presets "
                 f"{','.join(self.presets)}, engine {self.engine} {self.mode}, maneuver "
                 f"{self.T_s:g} s / {self.amp:g} ({self.method}), allocation {self.backend}; "
-                f"landed {int(df.landed.sum())}/{len(df)}, crashed cases "
-                f"{int((df.error != '').sum())}\n\n")
+                + "; ".join(f"{nav}: landed {int(sub.landed.sum())}/{len(sub)}"
+                            for nav, sub in (df.groupby("navigation", sort=False)
+                                             if "navigation" in df else [("strapdown", df)]))
+                + f"; crashed cases {int((df.error != '').sum())}\n\n")
         corr_text = head + "Correlation (Tables 2/4 form)\n\n" + corr.to_markdown(
             floatfmt=".3f") + "\n"
         range_text = head + "Min / mean / max (Tables 3/5 form)\n\n" + rng.to_markdown(
@@ -227,13 +266,18 @@ class ImuStudy:
         p.add_argument("--method", choices=("casadi", "simplex", "schroeder"),
                        default="casadi", help="multisine design (default casadi)")
         p.add_argument("--backend", default="osqp", help="allocation backend (default osqp)")
+        p.add_argument("--navigation", choices=tuple(NAVIGATIONS), default="strapdown",
+                       help="strapdown: the paper's IMU-only navigator from the known initial "
+                            "state; eskf: the radar-aided filter, each case also flown "
+                            "unaided from the same drawn initial estimate, side by side "
+                            "(twice the flights)")
         p.add_argument("--out", default="out/study_imu", help="output directory")
 
     @classmethod
     def from_args(cls, a) -> ImuStudy:
         return cls(a.cases, tuple(x.strip() for x in a.preset_range.split(",") if x.strip()),
                    a.T, a.amp, a.engine, a.mode, a.seed, a.method, a.backend, a.config,
-                   tuple(a.set or ()))
+                   tuple(a.set or ()), a.navigation)
 
 
 def run_imu_study(n_cases: int = 2000, *, out_dir="out/study_imu", workers=None,

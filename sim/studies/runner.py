@@ -33,7 +33,7 @@ SUMMARY_COLUMNS = ("landed", "touched_down", "touchdown_speed_mps",
                    "vd_start_fpa_deg", "vd_start_horizontal_speed_mps", "fit_error",
                    "identified_engine", "fuel_used_kg", "throttle_clip_fraction",
                    "allocator_fallbacks", "flight_time_s", "nav_position_error_m",
-                   "nav_velocity_error_mps")
+                   "nav_velocity_error_mps", "nav_altitude_error_m")
 
 
 class StudyError(ValueError):

@@ -353,34 +353,108 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
 GATE_MASS_FRACTION = 0.85
 
 
+# Hover margin to either throttle limit, and the share of its healthy pitch/yaw authority
+# the current vertical-descent set may lose before another set is looked for.
+HOVER_MARGIN = 0.05
+AUTHORITY_KEEP = 0.5
+
+
+@dataclass(frozen=True)
+class VerticalSetScore:
+    """How well a set of lit engines can fly the vertical descent.
+
+    Attributes
+    ----------
+    hovers : bool
+        The zero-moment hover command (the weight less the modelled biases) can be met
+        inside the throttle range with ``HOVER_MARGIN`` to either limit (the least-norm
+        throttles, else the bounded least-squares ones).
+    authority : float
+        The smallest pitch or yaw moment (either sign, scaled units ``M / (T_max D)``) that
+        can be added to that hover without a throttle leaving its range: what the set
+        keeps for control. 0 if it does not hover.
+    violation : float
+        How far the least-norm hover throttles leave the range (0 if they hover).
+    """
+
+    hovers: bool
+    authority: float
+    violation: float
+
+    def key(self) -> tuple:
+        return (self.hovers, self.authority if self.hovers else -self.violation)
+
+
+def vertical_set_score(q_scaled: np.ndarray, combo, target: np.ndarray, lo: np.ndarray,
+                       hi: np.ndarray) -> VerticalSetScore:
+    """Score the engines ``combo`` (indices) for hover command ``target`` (scaled [Fx,
+    My, Mz]) on scaled effectiveness ``q_scaled`` (3, n) with throttle limits ``lo``,
+    ``hi`` (n,)."""
+    idx = list(combo)
+    qs = q_scaled[:, idx]
+    pinv = np.linalg.pinv(qs)
+    t0 = pinv @ target
+    lo_c, hi_c = lo[idx] + HOVER_MARGIN, hi[idx] - HOVER_MARGIN
+    violation = float(max(np.max(lo_c - t0), np.max(t0 - hi_c), 0.0))
+    if violation > 0.0:
+        # The least-norm hover leaves the range; another hover may not (with more engines
+        # than axes there is a family of them): the bounded least-squares one.
+        from scipy.optimize import lsq_linear
+
+        sol = lsq_linear(qs, target, bounds=(lo_c, hi_c), method="bvls")
+        if float(np.linalg.norm(qs @ sol.x - target)) > 1e-6 * max(1.0, abs(target[0])):
+            return VerticalSetScore(False, 0.0, violation)
+        t0 = sol.x
+    room = []
+    for axis in (1, 2):
+        for sign in (1.0, -1.0):
+            d = pinv[:, axis] * sign  # throttle change per unit moment
+            with np.errstate(divide="ignore", invalid="ignore"):
+                up = np.where(d > 1e-12, (hi[idx] - t0) / d, np.inf)
+                down = np.where(d < -1e-12, (lo[idx] - t0) / d, np.inf)
+            room.append(float(min(up.min(), down.min())))
+    return VerticalSetScore(True, min(room), 0.0)
+
+
 def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_out,
                         planned_off, gravity_mps2: float) -> np.ndarray:
-    """Engines to shut in vertical descent (bool mask), avoiding failed ones.
+    """Engines to shut in vertical descent (bool mask), chosen from the plant model.
 
-    Of all sets of the planned size among the healthy engines, keep those whose hover
-    command (weight, no moment) the pseudo-inverse meets inside the throttle range (5 %
-    margin) at ``GATE_MASS_FRACTION`` of ``mass_kg`` (about the gate mass when called at a
-    failure) and site gravity ``gravity_mps2`` [m/s^2], and the best
-    conditioned (largest smallest singular value of the scaled Q) of those: the set that
-    keeps pitch and yaw controllable within the limits. The planned set is kept while it
-    is healthy.
+    Policy (run whenever the model changes, so a weak engine that is not locked out is
+    judged too). A set of the planned size is scored by :func:`vertical_set_score` at
+    ``GATE_MASS_FRACTION`` of ``mass_kg`` (about the gate mass when called at a failure)
+    and site gravity ``gravity_mps2`` [m/s^2], with the estimated efficiencies and biases:
+    does its hover sit inside the throttle range with margin, and how much pitch and yaw
+    moment does it keep on top of the hover.
+
+    - The current set (``planned_off``) is kept if all its engines are healthy (not locked
+      out), it hovers, and it keeps at least ``AUTHORITY_KEEP`` of the authority it has
+      with every engine at full efficiency. So the paper's set stays for any failure
+      outside it, and a weak engine inside it stays lit while it costs less than that.
+    - Otherwise the healthy set that hovers with the most authority is chosen (a weak
+      engine included, if that is best); if none hovers, the one that misses least.
     """
     n = geom.n
     planned_off = np.asarray(planned_off, bool)
     keep = n - int(planned_off.sum())
     healthy = [i for i in range(n) if not locked_out[i]]
     planned = tuple(i for i in range(n) if not planned_off[i])
-    if all(i in healthy for i in planned) or len(healthy) < 3:
+    if len(healthy) < 3:
         return planned_off.copy()  # (fewer than 3 healthy: nothing better to choose)
     q = plant.effectiveness(geom) / scales[:, None]
-    weight = mass_kg * GATE_MASS_FRACTION * gravity_mps2 / scales[0]
+    q_healthy = PlantModel.nominal(n).effectiveness(geom) / scales[:, None]
+    target = np.array([mass_kg * GATE_MASS_FRACTION * gravity_mps2 / scales[0], 0.0, 0.0])
+    target = target - np.asarray(plant.bias, float)
+    lo, hi = geom.throttle_min, geom.throttle_max
+    if all(i in healthy for i in planned):
+        now = vertical_set_score(q, planned, target, lo, hi)
+        full = vertical_set_score(q_healthy, planned, target + np.asarray(plant.bias, float),
+                                  lo, hi)
+        if now.hovers and now.authority >= AUTHORITY_KEEP * full.authority:
+            return planned_off.copy()
     best = None
     for combo in itertools.combinations(healthy, min(keep, len(healthy))):
-        qs = q[:, combo]
-        t = np.linalg.pinv(qs) @ np.array([weight, 0.0, 0.0])
-        lo, hi = geom.throttle_min[list(combo)], geom.throttle_max[list(combo)]
-        ok = np.all(t >= lo + 0.05) and np.all(t <= hi - 0.05)
-        score = (ok, np.linalg.svd(qs, compute_uv=False)[-1])
+        score = vertical_set_score(q, combo, target, lo, hi).key()
         if best is None or score > best[0]:
             best = (score, combo)
     off = np.ones(n, bool)

@@ -15,8 +15,9 @@ Each loop, broken at the actuator input, is
   analysed with the other one closed (loop at a time).
 - ``tau`` is the sample-and-hold of the flight-software rate (half a period) plus half an
   IMU interval (the rate is the mean over the last interval), by a Pade approximant.
-- ``lag`` is a first-order engine throttle lag: ``engine_dynamics.lag_s`` when the scenario
-  has one, else 0.05 s (ASSUMED; the paper's engines have none).
+- ``lag`` is a first-order engine throttle lag and the engines' dead time adds to ``tau``:
+  the scenario's ``engine_dynamics.lag_s`` and ``delay_s`` (0 for the paper's engines), or
+  ``--engine-lag-s`` to ask "what if".
 
 ``python -m gnc.linear_analysis [CONFIG.toml] [--time-s 20 | --phase ...] [--failure ...]``.
 This module reads the scenario TOML's flight-software sections only; it never imports
@@ -37,7 +38,7 @@ import numpy as np
 from gnc.cli import OneLineParser
 from gnc.config import FAILURE_MODES, ConfigError, FailureConfig
 from gnc.guidance import PHASE_LABELS, Phase
-from gnc.linear.loops import ASSUMED_ENGINE_LAG_S, LoopSpec, closed_loop, loops, unit_loop
+from gnc.linear.loops import LoopSpec, closed_loop, loops, unit_loop
 from gnc.linear.margins import bandwidth, margins, step_metrics
 from gnc.linear.operating_point import (
     MODELS,
@@ -50,7 +51,7 @@ from gnc.linear.operating_point import (
 )
 from gnc.linear.plots import bode_figure, step_figure
 
-__all__ = ["ASSUMED_ENGINE_LAG_S", "FailureConfig", "LoopSpec", "OperatingPoint", "Setup",
+__all__ = ["FailureConfig", "LoopSpec", "OperatingPoint", "Setup",
            "allocation_gain", "analyse", "bandwidth", "closed_loop", "load_setup", "loops",
            "main", "margins", "meets_requirement", "operating_points", "step_metrics",
            "sweep", "unit_loop"]
@@ -188,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--history", type=Path, default=None,
                    help="history.parquet of a flown run for the operating points")
     p.add_argument("--engine-lag-s", type=float, default=None,
-                   help=f"engine lag [s] (default: the vehicle's, or {ASSUMED_ENGINE_LAG_S} "
-                        "assumed if it has none)")
+                   help="engine lag [s] (default: the scenario's engine_dynamics.lag_s, "
+                        "0 for the paper's engines)")
     p.add_argument("--sweep", action="store_true",
                    help="tabulate margins over the trajectory and the 24 failure cases")
     p.add_argument("--estimates", type=Path, default=None,

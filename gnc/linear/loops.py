@@ -17,9 +17,6 @@ from gnc.control import Gains
 if TYPE_CHECKING:
     from gnc.linear.operating_point import Setup
 
-ASSUMED_ENGINE_LAG_S = 0.05
-
-
 @dataclass(frozen=True)
 class LoopSpec:
     """Dynamics around the gain: controller, sample-and-hold delay, engine lag."""
@@ -30,11 +27,13 @@ class LoopSpec:
     pade_order: int = 4
 
     @classmethod
-    def from_setup(cls, setup: Setup, engine_lag_s: float | None = None) -> LoopSpec:
+    def from_setup(cls, setup: Setup, engine_lag_s: float | None = None,
+                   engine_delay_s: float | None = None) -> LoopSpec:
+        """The loop of a scenario: its engines' lag and dead time (``[engine_dynamics]``)
+        unless given here; 0 is the paper's engines (thrust = command)."""
         lag = setup.engine_lag_s if engine_lag_s is None else engine_lag_s
-        if engine_lag_s is None and lag == 0.0:
-            lag = ASSUMED_ENGINE_LAG_S
-        delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz
+        dead = setup.engine_delay_s if engine_delay_s is None else engine_delay_s
+        delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz + dead
         return cls(Gains.from_config(setup.control), delay, lag)
 
 

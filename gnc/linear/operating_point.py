@@ -42,7 +42,8 @@ class Setup:
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     imu_rate_hz: float = 100.0
-    engine_lag_s: float = 0.0  # the scenario's [engine_dynamics] lag_s (0 = none given)
+    engine_lag_s: float = 0.0  # the scenario's [engine_dynamics] lag_s
+    engine_delay_s: float = 0.0  # and its dead time delay_s
 
 
 def load_setup(path: str | Path | None = None) -> Setup:
@@ -65,7 +66,12 @@ def load_setup(path: str | Path | None = None) -> Setup:
     if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not 0.0 <= lag <= 2.0:
         raise ConfigError(f"engine_dynamics.lag_s = {lag!r} is out of range: must be in "
                           "[0, 2] s")
-    return Setup(**sections, imu_rate_hz=float(rate), engine_lag_s=float(lag))
+    delay = ed.get("delay_s", 0.0)
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not 0.0 <= delay <= 1.0:
+        raise ConfigError(f"engine_dynamics.delay_s = {delay!r} is out of range: must be in "
+                          "[0, 1] s")
+    return Setup(**sections, imu_rate_hz=float(rate), engine_lag_s=float(lag),
+                 engine_delay_s=float(delay))
 
 
 @dataclass(frozen=True)

@@ -50,16 +50,22 @@ class FailureTimeStudy:
     engines: tuple = tuple(range(1, 9))
     config: str | None = None
     overrides: tuple = ()
+    times_s: tuple = ()
+    efficiencies: tuple = (0.5,)
 
     def params(self) -> dict:
         return dict(step_s=self.step_s, before_touchdown_s=self.before_touchdown_s,
                     modes=list(self.modes), methods=list(self.methods),
-                    engines=list(self.engines), overrides=list(self.overrides))
+                    engines=list(self.engines), overrides=list(self.overrides),
+                    times_s=list(self.times_s), efficiencies=list(self.efficiencies))
 
     def times(self) -> list[float]:
-        """Failure times [s]: from ``step_s`` to ``before_touchdown_s`` before the nominal
-        touchdown (flown once to find it)."""
+        """Failure times [s]: ``times_s`` if given, else from ``step_s`` to
+        ``before_touchdown_s`` before the nominal touchdown (flown once to find it)."""
         from sim.run import Simulation
+
+        if self.times_s:
+            return [float(t) for t in self.times_s]
 
         nominal = Simulation(load_scenario(self.config, list(self.overrides)),
                              history=False).run().summary
@@ -73,6 +79,12 @@ class FailureTimeStudy:
                              f"{', '.join(METHODS)}")
         if not 0.1 <= self.step_s <= 60.0:
             raise StudyError(f"--step-s {self.step_s:g}: must be in [0.1, 60] s")
+        bad_t = [t for t in self.times_s if not 0.0 <= t <= 1e4]
+        if bad_t:
+            raise StudyError(f"--times-s {bad_t[0]:g}: each must be in [0, 10000] s")
+        bad_e = [e for e in self.efficiencies if not 0.0 <= e < 1.0]
+        if bad_e:
+            raise StudyError(f"--efficiencies {bad_e[0]:g}: each must be in [0, 1)")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-time")
         from sim.studies.compare import _method_overrides
 
@@ -80,12 +92,17 @@ class FailureTimeStudy:
         for t in self.times():
             for e in self.engines:
                 for mode in self.modes:
-                    for meth in self.methods:
-                        out.append(dict(
-                            case_id=f"t{t:g}-e{e}-{mode}-{meth}",
-                            overrides=[*_method_overrides(e, mode, meth),
-                                       f"failure.time_s={t!r}", *self.overrides],
-                            meta=dict(engine=e, mode=mode, method=meth, failure_time_s=t)))
+                    effs = self.efficiencies if mode == "partial" else (None,)
+                    for eff in effs:
+                        tag = "" if eff is None or len(effs) == 1 else f"-eff{eff:g}"
+                        extra = [] if eff is None else [f"failure.efficiency={eff!r}"]
+                        for meth in self.methods:
+                            out.append(dict(
+                                case_id=f"t{t:g}-e{e}-{mode}{tag}-{meth}",
+                                overrides=[*_method_overrides(e, mode, meth),
+                                           f"failure.time_s={t!r}", *extra, *self.overrides],
+                                meta=dict(engine=e, mode=mode, method=meth, failure_time_s=t,
+                                          efficiency=np.nan if eff is None else eff)))
         load_scenario(self.config, out[0]["overrides"])
         return out
 
@@ -100,21 +117,29 @@ class FailureTimeStudy:
         gate = float(load_scenario(self.config, list(self.overrides)).guidance.gate_altitude_m)
         df["phase"] = np.where(df.vd_start_time_s.astype(float) <= df.failure_time_s,
                                "vertical descent", "gravity turn")
-        table = (df.groupby(["method", "phase", "mode"]).landed.agg(["sum", "count"])
+        keys = ["method", "phase", "mode"]
+        if len(self.efficiencies) > 1 and "partial" in self.modes:
+            df["efficiency"] = df["efficiency"].astype(float)
+            keys.append("efficiency")
+        table = (df.groupby(keys, dropna=False).landed.agg(["sum", "count"])
                  .rename(columns={"sum": "landed", "count": "cases"}).reset_index())
         table["landed_share"] = table.landed / table.cases
         overall = df.groupby("method").landed.agg(["sum", "count"]).reset_index()
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
         df.to_parquet(paths["results"], index=False)
-        lines = [f"Failure-time sweep: {len(df)} runs; failures every {self.step_s:g} s to "
-                 f"{self.before_touchdown_s:g} s before touchdown; gate {gate:g} m", ""]
+        when = (f"failures at {', '.join(f'{t:g}' for t in self.times_s)} s"
+                if self.times_s else f"failures every {self.step_s:g} s to "
+                f"{self.before_touchdown_s:g} s before touchdown")
+        lines = [f"Failure-time sweep: {len(df)} runs; {when}; partial efficiencies "
+                 f"{', '.join(f'{e:g}' for e in self.efficiencies)}; gate {gate:g} m", ""]
         for _, r in overall.iterrows():
             lines.append(f"  {r['method']:<8s} landed {int(r['sum'])}/{int(r['count'])} "
                          f"({r['sum'] / r['count']:.1%})")
         missed = df[~df.landed]
         lines += ["", table.to_markdown(index=False, floatfmt=".3g"), ""]
         if len(missed):
-            lines += ["Not landed:", "", missed[["method", "engine", "mode", "failure_time_s",
+            lines += ["Not landed:", "", missed[["method", "engine", "mode", "efficiency",
+                                                 "failure_time_s",
                                                  "touchdown_vertical_speed_mps",
                                                  "touchdown_horizontal_speed_mps",
                                                  "touchdown_pitch_deg"]].to_markdown(
@@ -138,6 +163,13 @@ class FailureTimeStudy:
         p.add_argument("--modes", default="loss,stuck,partial")
         p.add_argument("--methods", default="ours,paper")
         p.add_argument("--engines", default="1-8")
+        from sim.cli_types import floats
+
+        p.add_argument("--times-s", type=floats, default="",
+                       help="comma list of failure times [s] instead of the --step-s grid")
+        p.add_argument("--efficiencies", type=floats, default="0.5",
+                       help="comma list of remaining efficiencies of the partial mode "
+                            "(default 0.5)")
         p.add_argument("--out", default="out/study_failure_time", help="output directory")
 
     @classmethod
@@ -146,4 +178,4 @@ class FailureTimeStudy:
 
         return cls(a.step_s, a.before_touchdown_s, tuple(words(a.modes)),
                    tuple(words(a.methods)), tuple(engines(a.engines)), a.config,
-                   tuple(a.set or ()))
+                   tuple(a.set or ()), tuple(a.times_s), tuple(a.efficiencies))

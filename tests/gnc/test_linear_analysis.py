@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from gnc.config import FailureConfig
+from gnc.config import ConfigError, FailureConfig
 from gnc.control import Gains
 from gnc.guidance import Phase
 from gnc.linear_analysis import (
@@ -73,7 +73,24 @@ def test_the_analysed_controller_is_the_flying_one():
     spec = LoopSpec.from_setup(setup)
     assert spec.gains == Gains.from_config(setup.control)
     assert spec.delay_s == pytest.approx(0.5 / 50 + 0.5 / 100)
-    assert spec.engine_lag_s == 0.05  # assumed, since the vehicle has none
+    assert spec.engine_lag_s == 0.0  # the scenario's engines: the paper's, no lag
+
+
+def test_the_loop_takes_lag_and_dead_time_from_the_scenario(tmp_path):
+    cfg = tmp_path / "lagged.toml"
+    cfg.write_text("[engine_dynamics]\nlag_s = 0.1\ndelay_s = 0.02\n")
+    setup = load_setup(cfg)
+    spec = LoopSpec.from_setup(setup)
+    assert spec.engine_lag_s == 0.1
+    assert spec.delay_s == pytest.approx(0.5 / 50 + 0.5 / 100 + 0.02)
+    # Lag and dead time cost phase at crossover: the margin must fall.
+    pm_lagged = margins(unit_loop(spec))["phase_margin_deg"]
+    pm_paper = margins(unit_loop(LoopSpec.from_setup(load_setup(None))))["phase_margin_deg"]
+    assert pm_lagged < pm_paper - 5.0
+    with pytest.raises(ConfigError, match="engine_dynamics.delay_s"):
+        bad = tmp_path / "bad.toml"
+        bad.write_text("[engine_dynamics]\ndelay_s = -1\n")
+        load_setup(bad)
 
 
 def test_allocation_gain_sees_a_failed_engine_and_the_true_model_removes_it():

@@ -212,7 +212,7 @@ class Adaptation:
                                lambda th: regressor(th, self.q0, self.scales),
                                (0.0, self.cfg.engine_lag_max_s),
                                pre_throttles=np.array(self._history) if self._history else None,
-                               fixed=self._fixed())
+                               fixed=self._fixed(), transient=True)
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None

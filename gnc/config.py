@@ -339,6 +339,10 @@ class ControlConfig:
     reset_integrator_at_gate: bool = param(True)
     fsw_hz: float = param(50.0, lo=1.0, hi=1000.0, unit="Hz",
                           doc="rate of navigation-to-allocation flight software")
+    lead_ratio: float = param(0.25, lo=0.05, hi=1.0,
+                              doc="lag compensation (tau s + 1) / (ratio tau s + 1) on the "
+                                  "attitude command for the engine lag tau the flight "
+                                  "software knows (1 = none)")
 
 
 FAILURE_MODES = ("loss", "stuck", "partial")

@@ -9,6 +9,14 @@ damper), and with Iyy = Izz and engines parallel to +x no roll torque arises any
 The law is PID on the pointing error with rate feed-forward of the guidance direction,
 scaled by the estimated inertia, plus the gyroscopic term, so the closed loop is
 ``theta'' + 2 zeta wn theta' + wn^2 theta + ki int(theta) = 0`` on each axis.
+
+Engines that answer with a first-order lag ``tau`` cost the loop ``atan(w tau)`` of phase
+at crossover (18 deg at 3.25 rad/s and 0.1 s, where the margin is 56 deg without it). When
+the flight software knows the lag (given, or identified with the efficiencies), the
+commanded angular acceleration passes through the lead ``(tau s + 1) / (r tau s + 1)``
+(Tustin at the flight-software rate; ``r = control.lead_ratio``): its zero cancels the
+engine's pole, leaving a pole at ``1 / (r tau)``, four times faster at the default.
+``gnc.linear_analysis`` analyses the same compensated loop.
 """
 
 from __future__ import annotations
@@ -69,6 +77,31 @@ class AttitudeController:
         self.integral = np.zeros(3)
         self._prev_dir: np.ndarray | None = None
         self.last_error = np.zeros(3)  # pointing error of the last step [rad], body axes
+        self.lead_ratio = cfg.lead_ratio
+        self.engine_lag_s = 0.0  # the lag compensated for (0: none)
+        self._lead_in: np.ndarray | None = None
+        self._lead_out: np.ndarray | None = None
+
+    def set_engine_lag(self, lag_s: float) -> None:
+        """Compensate an engine lag of ``lag_s`` seconds from the next step (0: none)."""
+        lag_s = float(lag_s)
+        if not (math.isfinite(lag_s) and lag_s >= 0.0):
+            raise ValueError(f"lag_s = {lag_s!r}: must be finite and >= 0 s")
+        self.engine_lag_s = lag_s
+
+    def _lead(self, alpha: np.ndarray) -> np.ndarray:
+        tau = self.engine_lag_s
+        if tau <= 0.0 or self.lead_ratio >= 1.0:
+            self._lead_in = self._lead_out = None
+            return alpha
+        if self._lead_in is None:  # start settled: no kick on the first step
+            self._lead_in, self._lead_out = alpha.copy(), alpha.copy()
+        a = 2.0 * tau / self.dt
+        b = 2.0 * self.lead_ratio * tau / self.dt
+        out = ((1.0 + a) * alpha + (1.0 - a) * self._lead_in
+               - (1.0 - b) * self._lead_out) / (1.0 + b)
+        self._lead_in, self._lead_out = alpha.copy(), out
+        return out
 
     def reset_integrator(self) -> None:
         """Zero the integral and forget the last direction (a new phase starts)."""
@@ -108,7 +141,7 @@ class AttitudeController:
         w_des = dcm_body_to_inertial.T @ w_des_i
         self.integral = np.clip(self.integral + err * self.dt, -self.integral_limit_rad_s,
                                 self.integral_limit_rad_s)
-        alpha = g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps)
+        alpha = self._lead(g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps))
         inertia = self.inertia_per_kg * mass_kg
         moment = inertia * alpha + cross(omega_radps, inertia * omega_radps)
         moment[0] = 0.0

@@ -225,9 +225,12 @@ class FlightSoftware:
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
         fit = getattr(self.adaptation, "lag_fit", None)
-        if fit is not None and fit.status != "not identifiable" and hasattr(self.detector,
-                                                                            "lag"):
-            self.detector.lag = fit.lag_s  # the detector's engine model learns it too
+        if fit is not None and fit.status != "not identifiable":
+            # The identified lag goes where it matters next: the attitude loop compensates
+            # it, and the detector's engine model learns it.
+            self.controller.set_engine_lag(fit.lag_s)
+            if hasattr(self.detector, "lag"):
+                self.detector.lag = fit.lag_s
         cov = np.zeros((self.geom.n + 3, self.geom.n + 3))
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
@@ -344,6 +347,9 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         detector=detector if detector is not None else OracleDetector(()),
         aligner=ImuAligner(imu_dt_s),
     )
+    if isinstance(adaptation.engine_model_lag_s, float):
+        # A known lag (the datasheet's) is compensated from the start.
+        parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
     return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate)
 
 

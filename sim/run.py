@@ -288,7 +288,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                                  else float(scn.adaptation.engine_model_lag_s)),
                engine_lag_estimate_s=None if fit is None else fit.lag_s,
                engine_lag_std_err_s=None if fit is None else fit.lag_std_err_s,
-               engine_lag_status=None if fit is None else fit.status)
+               engine_lag_status=None if fit is None else fit.status,
+               control_compensated_lag_s=float(fsw.controller.engine_lag_s))
     if ad.result is not None:
         truth = theta_true(scn, geom)
         out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),

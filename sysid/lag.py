@@ -11,7 +11,7 @@ squares there (``var = 2 sigma^2 / SSE''``, the profile of a Gaussian least squa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,20 +62,39 @@ class LagFit:
     status: str
 
 
-def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None):
+# Shortest time constant of the transient regressors (two IMU samples at 100 Hz): below
+# it the decay is over within a sample, and after differencing its column is a constant
+# the frequency-domain fit cannot see.
+TRANSIENT_MIN_S = 0.02
+
+
+def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False):
     est = SLSFD(freqs, dt)
     xs = np.array([regressor(uk) for uk in lag_filter(u, tau, dt)[pre:]])
+    n_par = xs.shape[2]
+    if transient:
+        # A failure just before the window leaves the failed engine's thrust decaying
+        # through the lag into it: exp(-t / tau) along some output direction, the same
+        # shape whatever the onset (the exponential forgets it). One column per output
+        # with that shape carries it, so it does not bias the efficiencies.
+        n_out = xs.shape[1]
+        shape = np.exp(-np.arange(len(xs)) * dt / max(tau, TRANSIENT_MIN_S))
+        extra = shape[:, None, None] * np.eye(n_out)[None]
+        xs = np.concatenate([xs, extra], axis=2)
     est.update(xs[0], z[0])
     est.update_batch(xs[1:], z[1:])
     res = est.solve(fixed=fixed)
     a, _ = est.stacked()
     dof = a.shape[0] - (a.shape[1] - len(fixed or {}))
+    if transient:
+        res = replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
+                      std_err=res.std_err[:n_par])
     return res, res.residual_variance * dof, dof
 
 
 def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
                  lag_range_s=(0.0, 0.3), grid: int = 16, iterations: int = 30,
-                 pre_throttles=None, fixed=None) -> LagFit:
+                 pre_throttles=None, fixed=None, transient: bool = False) -> LagFit:
     """Efficiencies, biases and the engine lag from one maneuver's samples.
 
     Parameters
@@ -95,6 +114,10 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         so that the window does not start on engines assumed settled.
     fixed : dict, optional
         Parameters not estimated (index -> value), see :meth:`SLSFD.solve`.
+    transient : bool
+        Also fit a decaying transient ``exp(-t / lag)`` per output from the window's start
+        (a thrust change just before the window still settling through the lag, e.g. the
+        failure that started the maneuver); its coefficients are not reported.
 
     Raises
     ------
@@ -111,14 +134,14 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
     taus = np.linspace(lo, hi, grid)
-    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed)[1] for t in taus])
+    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1] for t in taus])
     k = int(np.argmin(sse))
     a, b = taus[max(k - 1, 0)], taus[min(k + 1, grid - 1)]
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
 
     def f(t):
-        return _solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed)[1]
+        return _solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1]
 
     fc, fd = f(c), f(d)
     for _ in range(iterations):
@@ -131,10 +154,10 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
             d = a + g * (b - a)
             fd = f(d)
     tau = c if fc < fd else d
-    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed)
+    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient)
     if sse.min() < s_min:  # the grid point was better (flat or multimodal)
         tau = float(taus[k])
-        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed)
+        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient)
     h = max(1e-3 * (hi - lo), 0.02 * tau)
     t_lo, t_hi = max(lo, tau - h), min(hi, tau + h)
     if t_hi - t_lo < 1.5 * h:  # at an end: one-sided second difference
@@ -149,7 +172,7 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     # range against chi-square(1) at 95 % (a flat residual cannot name a lag).
     telling = (float(sse.max()) - s_min) / sigma2 > LR_95
     if not telling or not math.isfinite(se) or se > 0.5 * (hi - lo):
-        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed)
+        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed, transient)
         return LagFit(res0, lo, math.nan, "not identifiable")
     return LagFit(res, float(tau), float(se), "at bound" if at_bound else "estimated")
 

@@ -1,7 +1,8 @@
 """The pitch and yaw loops: controller, sample-and-hold delay, engine lag, allocation gain.
 
 ``L(s) = g A(s) C(s) P(s)``, ``P = 1/s^2``, ``C = (kd s^2 + kp s + ki) / s``,
-``A(s) = e^{-s tau} / (lag s + 1)`` (see :mod:`gnc.linear_analysis`).
+``A(s) = e^{-s tau} / (lag s + 1)``, times the controller's lag compensation
+``(tau_c s + 1) / (r tau_c s + 1)`` when it has one (see :mod:`gnc.linear_analysis`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ class LoopSpec:
     delay_s: float
     engine_lag_s: float
     pade_order: int = 4
+    compensated_lag_s: float = 0.0  # the controller's lead (tau s + 1) / (r tau s + 1)
+    lead_ratio: float = 1.0
 
     @classmethod
     def from_setup(cls, setup: Setup, engine_lag_s: float | None = None,
@@ -34,7 +37,11 @@ class LoopSpec:
         lag = setup.engine_lag_s if engine_lag_s is None else engine_lag_s
         dead = setup.engine_delay_s if engine_delay_s is None else engine_delay_s
         delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz + dead
-        return cls(Gains.from_config(setup.control), delay, lag)
+        # The flight software's lead: for the lag it was told, or (identifying it) for the
+        # lag analysed here.
+        comp = lag if setup.compensated_lag_s is None else setup.compensated_lag_s
+        return cls(Gains.from_config(setup.control), delay, lag,
+                   compensated_lag_s=comp, lead_ratio=setup.control.lead_ratio)
 
 
 def unit_loop(spec: LoopSpec) -> control.TransferFunction:
@@ -46,6 +53,9 @@ def unit_loop(spec: LoopSpec) -> control.TransferFunction:
     a = control.tf(num, den)
     if spec.engine_lag_s > 0:
         a = a * control.tf([1.0], [spec.engine_lag_s, 1.0])
+    if spec.compensated_lag_s > 0 and spec.lead_ratio < 1.0:
+        tau = spec.compensated_lag_s
+        a = a * control.tf([tau, 1.0], [spec.lead_ratio * tau, 1.0])
     return a * c * p
 
 

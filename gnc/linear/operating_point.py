@@ -44,6 +44,9 @@ class Setup:
     imu_rate_hz: float = 100.0
     engine_lag_s: float = 0.0  # the scenario's [engine_dynamics] lag_s
     engine_delay_s: float = 0.0  # and its dead time delay_s
+    # The lag the flight software compensates: adaptation.engine_model_lag_s if a number;
+    # None for "estimate": the engines' lag, as identified at a failure.
+    compensated_lag_s: float | None = None
 
 
 def load_setup(path: str | Path | None = None) -> Setup:
@@ -70,8 +73,18 @@ def load_setup(path: str | Path | None = None) -> Setup:
     if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not 0.0 <= delay <= 1.0:
         raise ConfigError(f"engine_dynamics.delay_s = {delay!r} is out of range: must be in "
                           "[0, 1] s")
+    ad = data.get("adaptation", {})
+    model_lag = ad.get("engine_model_lag_s", "estimate") if isinstance(ad, dict) else None
+    if model_lag == "estimate":
+        compensated = None
+    elif isinstance(model_lag, (int, float)) and not isinstance(model_lag, bool) and \
+            0.0 <= model_lag <= 2.0:
+        compensated = float(model_lag)
+    else:
+        raise ConfigError(f"adaptation.engine_model_lag_s = {model_lag!r}: must be "
+                          "'estimate' or a number in [0, 2] s")
     return Setup(**sections, imu_rate_hz=float(rate), engine_lag_s=float(lag),
-                 engine_delay_s=float(delay))
+                 engine_delay_s=float(delay), compensated_lag_s=compensated)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""The attitude controller's engine-lag compensation: the discrete lead against its
+continuous transfer function, and the loop margins it buys (python-control)."""
+
+import cmath
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gnc.config import ControlConfig
+from gnc.control import AttitudeController
+from gnc.linear.loops import LoopSpec, unit_loop
+from gnc.linear.margins import margins
+from gnc.linear.operating_point import Setup
+
+
+def _response(ctrl, f_hz, n_periods=20):
+    """Gain and phase of the lead at ``f_hz`` from a driven sinusoid (steady state)."""
+    dt = ctrl.dt
+    n = int(round(n_periods / f_hz / dt))
+    t = np.arange(n) * dt
+    x = np.sin(2 * math.pi * f_hz * t)
+    y = np.array([ctrl._lead(np.array([0.0, xi, 0.0]))[1] for xi in x])
+    half = n // 2  # drop the start-up transient
+    basis = np.exp(-2j * math.pi * f_hz * t[half:])
+    return complex(y[half:] @ basis) / complex(x[half:] @ basis)
+
+
+@pytest.mark.parametrize("tau", [0.05, 0.1, 0.15])
+def test_lead_matches_its_transfer_function(tau):
+    ctrl = AttitudeController(ControlConfig(), [2.9e5, 3.6e5, 3.6e5], 46400.0)
+    ctrl.set_engine_lag(tau)
+    r = ctrl.lead_ratio
+    for f in (0.2, 0.5, 1.0):
+        s = 2j * math.pi * f
+        want = (tau * s + 1) / (r * tau * s + 1)
+        got = _response(ctrl, f)
+        # Tustin warps frequency by (2/dt) tan(w dt / 2): 0.3 % at 1 Hz and 50 Hz.
+        assert abs(got) == pytest.approx(abs(want), rel=0.01)
+        assert cmath.phase(got) == pytest.approx(cmath.phase(want), abs=0.01)
+
+
+def test_no_lag_no_compensation_and_bad_lag_refused():
+    ctrl = AttitudeController(ControlConfig(), [2.9e5, 3.6e5, 3.6e5], 46400.0)
+    a = np.array([0.0, 0.3, -0.2])
+    np.testing.assert_array_equal(ctrl._lead(a), a)
+    with pytest.raises(ValueError, match="lag_s"):
+        ctrl.set_engine_lag(float("nan"))
+
+
+@pytest.mark.parametrize("lag", [0.05, 0.1, 0.15])
+def test_compensation_keeps_45_degrees_where_the_plain_loop_loses_it(lag):
+    compensated = LoopSpec.from_setup(Setup(), engine_lag_s=lag)
+    plain = replace(compensated, compensated_lag_s=0.0)
+    pm_c = margins(unit_loop(compensated))["phase_margin_deg"]
+    pm_p = margins(unit_loop(plain))["phase_margin_deg"]
+    assert pm_c >= 55.0
+    assert pm_p < pm_c - 0.5 * math.degrees(math.atan(3.2 * lag))
+    if lag >= 0.15:
+        assert pm_p < 45.0  # the uncompensated loop misses the requirement

@@ -90,8 +90,8 @@ def _initial_truth(scn: Scenario):
 def run_consistency(n_runs: int = 100, duration_s: float = 15.0, seed: int = 0,
                     overrides=("imu.preset=ln200", "imu.accel_scale_factor_ppm=0",
                                "imu.gyro_scale_factor_ppm=0"),
-                    filter_noise_scale: float = 1.0, radar_noise_scale: float = 1.0
-                    ) -> ConsistencyResult:
+                    filter_noise_scale: float = 1.0, radar_noise_scale: float = 1.0,
+                    progress: bool = False) -> ConsistencyResult:
     """Fly ``n_runs`` seeded descents and collect NEES and NIS.
 
     Parameters
@@ -132,7 +132,10 @@ def run_consistency(n_runs: int = 100, duration_s: float = 15.0, seed: int = 0,
     lever = np.asarray(veh.imu_position_m, float)
     mass = veh.mass_kg
     nees_all, nis_all, dof_all, times = [], [], [], None
-    for child in np.random.SeedSequence(seed).spawn(n_runs):
+    from tqdm import tqdm
+
+    for child in tqdm(np.random.SeedSequence(seed).spawn(n_runs), desc="consistency runs",
+                      unit="run", disable=not progress):
         imu_seed, radar_seed, init_seed = (int(c.generate_state(1)[0])
                                            for c in child.spawn(3))
         imu = Imu(e, seed=imu_seed)
@@ -175,3 +178,36 @@ def run_consistency(n_runs: int = 100, duration_s: float = 15.0, seed: int = 0,
         times = ts
     return ConsistencyResult(np.array(times), np.array(nees_all), np.array(nis_all),
                              np.array(dof_all))
+
+
+def main(argv=None) -> int:
+    """``python -m sim.nav_consistency [--runs 100] [--seed 0] [--radar-noise-scale 1]``:
+    print the NEES and NIS checks."""
+    from gnc.cli import OneLineParser
+
+    p = OneLineParser(prog="python -m sim.nav_consistency",
+                      description="NEES / NIS consistency of the radar-aided navigation "
+                                  "filter over seeded open-loop descents")
+    p.add_argument("--runs", type=int, default=100, help="seeded runs (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration-s", type=float, default=15.0)
+    p.add_argument("--radar-noise-scale", type=float, default=1.0,
+                   help="the filter's radar noise figures times this (1 = the truth's)")
+    p.add_argument("--imu-noise-scale", type=float, default=1.0,
+                   help="the filter's IMU noise densities times this")
+    a = p.parse_args(argv)
+    if a.runs < 2 or not 1.0 <= a.duration_s <= 60.0 or a.radar_noise_scale <= 0 \
+            or a.imu_noise_scale <= 0:
+        p.error("need --runs >= 2, --duration-s in [1, 60] s and positive noise scales")
+    r = run_consistency(a.runs, a.duration_s, a.seed, filter_noise_scale=a.imu_noise_scale,
+                        radar_noise_scale=a.radar_noise_scale, progress=True)
+    print(f"{a.runs} runs x {len(r.time_s)} altimeter samples, seed {a.seed}")
+    for which in ("nees", "nis"):
+        print(f"  {which.upper():4s} average per degree of freedom {r.average(which):.3f} "
+              f"(1 if consistent); run-average inside its 95 % chi-square bounds at "
+              f"{r.fraction_inside(which):.1%} of the samples")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

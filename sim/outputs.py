@@ -142,6 +142,14 @@ SUMMARY_ROWS = [
     ("detection_time_s", "failure detected at", "s"),
     ("detected_engine", "  engine named", ""),
     ("detected_mode", "  mode named", ""),
+    ("navigation_filter", "navigation", ""),
+    ("nav_position_error_m", "  position error at the end", "m"),
+    ("nav_altitude_error_m", "  altitude error at the end", "m"),
+    ("nav_velocity_error_mps", "  velocity error at the end", "m/s"),
+    ("radar_altimeter_updates", "  radar altimeter updates", ""),
+    ("radar_velocimeter_updates", "  radar velocimeter updates", ""),
+    ("radar_refused_beams", "  radar beams refused", ""),
+    ("control_compensated_lag_s", "engine lag compensated", "s"),
 ]
 
 

@@ -80,17 +80,23 @@ class Radar:
         c = np.array(dcm(tuple(s[6:10])))
         return c, s[0:3] + c @ self.position
 
+    def _returns(self, c, p, beams, kind: str, min_range_m: float = 0.0):
+        """(index, inertial direction, slant range) of each beam that returns."""
+        f = self.f
+        max_off = math.radians(f[f"{kind}_max_off_nadir_deg"])
+        for i, b in enumerate(beams):
+            u = c @ b
+            rho = slant_range(p, u, self.radius)
+            if (math.isfinite(rho) and min_range_m <= rho <= f[f"{kind}_max_range_m"]
+                    and off_nadir_rad(p, u) <= max_off):
+                yield i, u, rho
+
     def altimeter(self, time_s: float, s: np.ndarray) -> RadarMeasurement:
         f = self.f
         c, p = self._antenna(s)
         beams, values = [], []
         noise = self.alt_rng.standard_normal(len(self.alt_beams))
-        for i, b in enumerate(self.alt_beams):
-            u = c @ b
-            rho = slant_range(p, u, self.radius)
-            if (not math.isfinite(rho) or rho > f["altimeter_max_range_m"]
-                    or off_nadir_rad(p, u) > math.radians(f["altimeter_max_off_nadir_deg"])):
-                continue
+        for i, _, rho in self._returns(c, p, self.alt_beams, ALTIMETER):
             sigma = f["altimeter_noise_fraction"] * rho + f["altimeter_noise_floor_m"]
             beams.append(i)
             values.append(rho + self.alt_bias + sigma * noise[i])
@@ -102,13 +108,8 @@ class Radar:
         v_ant = s[3:6] + c @ cross(s[10:13], self.position) - cross(self.omega_p, p)
         beams, values = [], []
         noise = self.vel_rng.standard_normal(len(self.vel_beams))
-        for i, b in enumerate(self.vel_beams):
-            u = c @ b
-            rho = slant_range(p, u, self.radius)
-            if (not math.isfinite(rho) or rho > f["velocimeter_max_range_m"]
-                    or rho < f["velocimeter_min_range_m"]
-                    or off_nadir_rad(p, u) > math.radians(f["velocimeter_max_off_nadir_deg"])):
-                continue
+        for i, u, _ in self._returns(c, p, self.vel_beams, VELOCIMETER,
+                                     f["velocimeter_min_range_m"]):
             v = float(v_ant @ u)
             sigma = f["velocimeter_noise_fraction"] * abs(v) + f["velocimeter_noise_floor_mps"]
             beams.append(i)

@@ -258,6 +258,8 @@ class Simulation:
         summary.update(_identification(scn, fsw, geom))
         summary.update(_detection(scn, fsw))
         summary.update(_navigation(scn, fsw, imu, radar))
+        summary["infeasible_reason"] = infeasible_reason(scn, geom, float(s[13]),
+                                                         planet.surface_gravity_mps2)
         return RunResult(summary, history)
 
 
@@ -297,6 +299,34 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                    fit_error=fit_error(ad.result.theta_all, truth),
                    identified_engine=int(np.argmin(ad.result.theta)) + 1)
     return out
+
+
+def infeasible_reason(scn: Scenario, geom, mass_kg: float, gravity_mps2: float):
+    """Why no hover-capable descent exists for this scenario's failures, or None.
+
+    A stuck engine that cannot shut down must be balanced by the others at their minimum
+    throttle or more (:func:`gnc.feasibility.balanced_thrust`); if that balanced thrust
+    exceeds the weight at ``mass_kg`` (the mass at the end of the run), the vehicle can only
+    decelerate, and the only landing is a terminal burn timed to reach the touchdown speed at
+    the ground, which this guidance does not fly.
+    """
+    from gnc.feasibility import balanced_thrust
+
+    for f in scn.all_failures:
+        if f.mode != "stuck" or f.can_shut_down:
+            continue
+        b = balanced_thrust(geom, f.engine)
+        weight = mass_kg * gravity_mps2
+        if not math.isfinite(b.min_thrust_n):
+            return f"engine {f.engine} stuck and cannot shut: no balanced thrust exists"
+        if b.min_thrust_n > weight:
+            return (f"engine {f.engine} stuck and cannot shut: the smallest balanced thrust "
+                    f"is {b.min_thrust_n / 1e3:.0f} kN (engines {list(b.min_lit)} against "
+                    f"it) against a weight of {weight / 1e3:.0f} kN: no hover or "
+                    f"constant-speed descent; only a terminal burn of at least "
+                    f"{b.min_thrust_n / mass_kg - gravity_mps2:.2f} m/s^2 could land it "
+                    "(not flown by this guidance)")
+    return None
 
 
 def _navigation(scn: Scenario, fsw, imu, radar) -> dict:

@@ -132,6 +132,33 @@ def test_noise_free_identification_of_efficiencies_and_lag(tau):
     assert fit.status == ("at bound" if tau == 0.0 else "estimated")
 
 
+@pytest.mark.parametrize("tau", [0.05, 0.1])
+def test_a_failure_tail_through_the_lag_is_carried_by_the_transient_columns(tau):
+    """Engine 3 fails 10 samples before the window: its thrust decays through the lag into
+    the window. With the transient columns the fit is exact (the tail is exp(-t / tau)
+    along engine 3's column); without them the tail biases the efficiencies."""
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    pre = np.repeat(thr[:1], 50, axis=0)
+    u = np.vstack([pre, thr])
+    u_true = u.copy()
+    u_true[40:, 2] = 0.0  # engine 3 lost: its command no longer reaches its thrust
+    healthy = THETA.copy()
+    healthy[2] = 1.0
+    z = outputs(lag_filter(u_true, tau, DT)[50:], healthy, BIAS)
+
+    def fit(transient):
+        return fit_with_lag(freqs, DT, thr, z, lambda x: regressor(x, Q0, SCALES),
+                            pre_throttles=pre, transient=transient)
+
+    with_tail = fit(True)
+    assert abs(with_tail.lag_s - tau) < 1e-6
+    np.testing.assert_allclose(with_tail.result.theta_all, np.r_[THETA, BIAS], atol=1e-6)
+    without = fit(False)
+    assert np.abs(without.result.theta_all - np.r_[THETA, BIAS]).max() > 1e-3
+
+
 def test_the_lag_standard_error_matches_the_scatter_over_200_noisy_repeats():
     from sysid import fit_with_lag, lag_filter
 

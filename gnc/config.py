@@ -446,6 +446,11 @@ class AllocationConfig:
     backend: str = param("pinv", doc="registered backend name (see gnc.allocation)")
     weights: tuple[float, ...] = param((1.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
                                        doc="row weights on scaled [Fx, My, Mz]")
+    vd_weights: tuple[float, ...] = param(
+        (10.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
+        doc="the same in vertical descent, where the thrust is the descent-rate control: "
+            "attitude-first weights there turn a saturated pitch transient into surplus "
+            "thrust and the vehicle climbs")
     regularization: float = param(1e-6, lo=0.0, hi=1.0, doc="eps on ||t - t_pref||^2")
     rate_limit_per_s: float = param(0.0, lo=0.0, unit="1/s",
                                     doc="throttle rate limit; 0 switches it off")

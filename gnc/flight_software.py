@@ -97,10 +97,13 @@ class FlightSoftware:
         Flight-software step [s].
     reset_integrator_at_gate : bool
         Zero the attitude integrator when the phase changes.
+    vd_weights : (3,), optional
+        Allocation row weights from the vertical descent on (``allocation.vd_weights``).
     """
 
     def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
-                 fsw_dt_s: float, reset_integrator_at_gate: bool = True):
+                 fsw_dt_s: float, reset_integrator_at_gate: bool = True,
+                 vd_weights=None):
         self.vehicle = vehicle
         self.parts = parts
         self.nav = parts.navigator
@@ -115,6 +118,8 @@ class FlightSoftware:
         self.scales = reference_scales(vehicle)
         self.dt = float(fsw_dt_s)
         self.reset_integrator_at_gate = reset_integrator_at_gate
+        # Allocation row weights in vertical descent (None: the allocator's own throughout).
+        self.vd_weights = None if vd_weights is None else np.asarray(vd_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
@@ -267,6 +272,8 @@ class FlightSoftware:
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if cmd.phase != self._phase:
             self._phase = cmd.phase
+            if cmd.phase == Phase.VERTICAL_DESCENT and self.vd_weights is not None:
+                self.allocator.weights = self.vd_weights.copy()
             if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             self.detector.hold_off()  # engines shut, the others step up: a transient
@@ -350,7 +357,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
     if isinstance(adaptation.engine_model_lag_s, float):
         # A known lag (the datasheet's) is compensated from the start.
         parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
-    return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate)
+    return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate,
+                          allocation.vd_weights)
 
 
 # Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing

@@ -163,9 +163,17 @@ def _error_row(case: dict, message: str) -> dict:
 
 
 def _safe(case_fn: Callable, case: dict, config) -> dict:
-    """``case_fn`` with any exception turned into the case's error row."""
+    """``case_fn`` with any exception turned into the case's error row.
+
+    The case runs on one BLAS thread: a multi-threaded BLAS sums in a different order than
+    a single-threaded one (Dask workers start single-threaded), and the rows of a study must
+    be the same to the last bit however it is run.
+    """
+    from threadpoolctl import threadpool_limits
+
     try:
-        return case_fn(case, config)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return case_fn(case, config)
     except Exception as exc:
         return _error_row(case, f"{type(exc).__name__}: {exc}")
 

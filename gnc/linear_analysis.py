@@ -72,7 +72,9 @@ def analyse(setup: Setup, op: OperatingPoint, failure: FailureConfig = NO_FAILUR
                failure_engine=failure.engine, failure_mode=failure.mode if failure.engine else "",
                trimmed=trimmed, lit_engines=[int(i) + 1 for i in np.nonzero(lit)[0]],
                allocation_gain=e.tolist(), delay_s=spec.delay_s,
-               engine_lag_s=spec.engine_lag_s, gains=dict(kp=spec.gains.kp, ki=spec.gains.ki,
+               engine_lag_s=spec.engine_lag_s,
+               compensated_lag_s=spec.compensated_lag_s if spec.lead_ratio < 1.0 else 0.0,
+               gains=dict(kp=spec.gains.kp, ki=spec.gains.ki,
                                                           kd=spec.gains.kd))
     if not trimmed:
         out["pitch"] = out["yaw"] = dict(stable=False)
@@ -248,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"operating point: t = {op.time_s:g} s, {op.phase.label}, mass {op.mass_kg:.0f} kg "
           f"({'flown history' if history is not None else 'constant-throttle model'}); "
           f"model {a.model}; lit engines {result['lit_engines']}")
-    print(f"delay {result['delay_s'] * 1e3:.1f} ms, engine lag {result['engine_lag_s']:g} s, "
+    print(f"delay {result['delay_s'] * 1e3:.1f} ms, engine lag {result['engine_lag_s']:g} s "
+          f"(compensated: {result['compensated_lag_s']:g} s), "
           f"allocation gain [[My/My, My/Mz], [Mz/My, Mz/Mz]] = "
           f"{np.round(np.asarray(result['allocation_gain']), 3).tolist()}")
     if not result["trimmed"]:

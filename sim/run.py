@@ -295,7 +295,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
     if ad.result is not None:
         truth = theta_true(scn, geom)
         out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),
-                   theta_std_err=ad.result.std_err.tolist(),
+                   theta_std_err=np.concatenate([ad.result.std_err,
+                                                 ad.result.bias_std_err]).tolist(),
                    fit_error=fit_error(ad.result.theta_all, truth),
                    identified_engine=int(np.argmin(ad.result.theta)) + 1)
     return out

@@ -41,7 +41,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "detected_mode", "false_alarm", "engine_lag_estimate_s", "fuel_used_kg",
            "throttle_clip_fraction",
            "allocator_fallbacks",
-           "imu_seed", "theta_hat", "error"]
+           "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]
 
 
 def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
@@ -70,8 +70,29 @@ def _row(engine, mode, method, summary) -> dict:
     row = dict(engine=engine, mode=mode, method=method, error="")
     row.update({k: summary.get(k) for k in COLUMNS if k not in row})
     # JSON text, so the table stays flat (gnc.linear_analysis --estimates reads it).
-    row["theta_hat"] = json.dumps(summary["theta_hat"]) if "theta_hat" in summary else ""
+    for key in ("theta_hat", "theta_std_err", "theta_true"):
+        row[key] = json.dumps(summary[key]) if key in summary else ""
     return row
+
+
+def standard_error_calibration(df: pd.DataFrame) -> pd.DataFrame | None:
+    """Closed-loop check of SLSFD's standard errors: per parameter, the RMS of
+    ``(theta_hat - theta_true) / std_err`` over the cases that identified (1 if the reported
+    errors hold; above 1 they are too small). ``None`` without identified cases."""
+    rows = df[(df.get("theta_std_err", pd.Series(dtype=str)).fillna("") != "")
+              & (df.error == "")]
+    if not len(rows):
+        return None
+    est = np.array([json.loads(x) for x in rows.theta_hat])
+    se = np.array([json.loads(x) for x in rows.theta_std_err])
+    true = np.array([json.loads(x) for x in rows.theta_true])
+    z = (est - true) / np.where(se > 0, se, np.nan)
+    n = est.shape[1] - 3
+    names = [f"eff {i + 1}" for i in range(n)] + ["bias Fx", "bias My", "bias Mz"]
+    return pd.DataFrame({"cases": np.isfinite(z).sum(axis=0),
+                         "rms_normalised_error": np.sqrt(np.nanmean(z * z, axis=0)),
+                         "median_abs_normalised_error": np.nanmedian(np.abs(z), axis=0)},
+                        index=names)
 
 
 def fly(engine: int, mode: str, method: str, base_overrides=(), maneuver_T_s=1.5,
@@ -195,13 +216,15 @@ class CompareStudy:
 
         df = df.reindex(columns=(["seed"] if self.seeds else []) + COLUMNS)
         df["error"] = df["error"].fillna("")
-        df["theta_hat"] = df["theta_hat"].fillna("")
+        for key in ("theta_hat", "theta_std_err", "theta_true"):
+            df[key] = df[key].fillna("")
         df["landed"] = df["landed"].fillna(False).astype(bool)
         paths = {"results_csv": out / "results.csv", "results": out / "results.parquet",
                  "results_md": out / "results.md"}
         atomic_write(paths["results_csv"], lambda p: df.to_csv(p, index=False))
         atomic_write(paths["results"], lambda p: df.to_parquet(p, index=False))
-        md = df.drop(columns=["error", "theta_hat"]).to_markdown(index=False, floatfmt=".3g")
+        md = df.drop(columns=["error", "theta_hat", "theta_std_err", "theta_true"]).to_markdown(
+            index=False, floatfmt=".3g")
         atomic_write(paths["results_md"], lambda p: p.write_text(md + "\n"))
         cols = ["engine", "mode", "method", "landed", "touchdown_vertical_speed_mps",
                 "touchdown_horizontal_speed_mps", "touchdown_pitch_deg", "fit_error"]
@@ -237,6 +260,16 @@ class CompareStudy:
                     + spread.to_markdown(floatfmt=".3g") + "\n")
             paths["seeds_md"] = out / "seeds.md"
             atomic_write(paths["seeds_md"], lambda p: p.write_text(text))
+            lines += ["", text]
+        for m in self.methods:
+            cal = standard_error_calibration(df[df.method == m])
+            if cal is None or len(df[df.method == m]) < 20:
+                continue
+            text = (f"SLSFD standard errors in closed loop, {m} (RMS of (estimate - truth) "
+                    "/ reported standard error; 1 if they hold, median |z| 0.67)\n\n"
+                    + cal.to_markdown(floatfmt=".3g") + "\n")
+            paths[f"calibration_{m}"] = out / f"calibration_{m}.md"
+            atomic_write(paths[f"calibration_{m}"], lambda p, t=text: p.write_text(t))
             lines += ["", text]
         return StudyResult(df, paths, "\n".join(lines))
 

@@ -129,3 +129,18 @@ def test_initial_error_is_drawn_when_asked():
     assert known["nav_position_error_m"][0] < 1e-6
     # 1 m per axis: a 3-D error of a few metres at most, never zero.
     assert 0.05 < drawn["nav_position_error_m"][0] < 5.0
+
+
+def test_imu_study_flies_aided_beside_unaided_on_the_same_cases(tmp_path):
+    from sim.studies.imu import run_imu_study
+
+    df, paths = run_imu_study(1, out_dir=tmp_path, workers=1, plots=False, progress=False,
+                              method="simplex", backend="pinv", navigation="eskf")
+    assert sorted(df.navigation) == ["eskf", "strapdown"]
+    assert df.imu_seed.nunique() == 1 and (df.error == "").all()
+    ek = df[df.navigation == "eskf"].iloc[0]
+    sd = df[df.navigation == "strapdown"].iloc[0]
+    assert ek.nav_velocity_error_mps < sd.nav_velocity_error_mps
+    ranges = paths["ranges"].read_text()
+    assert "eskf max" in ranges and "strapdown max" in ranges
+    assert "TD navigation velocity error" in ranges

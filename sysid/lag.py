@@ -134,7 +134,8 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
     taus = np.linspace(lo, hi, grid)
-    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1] for t in taus])
+    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1]
+                    for t in taus])
     k = int(np.argmin(sse))
     a, b = taus[max(k - 1, 0)], taus[min(k + 1, grid - 1)]
     g = (math.sqrt(5.0) - 1.0) / 2.0

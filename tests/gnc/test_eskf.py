@@ -64,7 +64,7 @@ def test_range_jacobian_matches_finite_differences():
         dth = np.zeros(3)
         dth[i] = e
 
-        def rng(sign):
+        def rng(sign, dth=dth):
             cq = np.array(dcm(multiply(q, from_rotvec(tuple(sign * dth)))))
             # The navigated point is fixed; the antenna moves with the attitude.
             return slant_range(p - c @ offset + cq @ offset, cq @ beam, R0)

@@ -14,7 +14,7 @@ def test_calibration_reads_one_for_errors_as_large_as_reported():
     rows = []
     truth = np.r_[np.ones(8), np.zeros(3)]
     se = np.full(11, 0.01)
-    for k in range(4000):
+    for _ in range(4000):
         # The last parameter errs twice as much as it reports.
         est = truth + rng.normal(0.0, 1.0, 11) * se * np.r_[np.ones(10), 2.0]
         rows.append(dict(theta_hat=json.dumps(est.tolist()), theta_std_err=json.dumps(

@@ -109,6 +109,7 @@ class FailureTimeStudy:
     def run_case(self, case: dict, config: str | None) -> dict:
         row = compare_case(case, config)
         row["failure_time_s"] = case["meta"]["failure_time_s"]
+        row["efficiency"] = case["meta"].get("efficiency", np.nan)
         return row
 
     def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:

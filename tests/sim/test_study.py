@@ -174,3 +174,20 @@ def test_imu_cases_carry_the_drawn_errors_into_the_config():
     errs = imu_errors(load_scenario(None, c["overrides"]).imu)
     assert errs["gyro_bias_radps"] == pytest.approx(
         c["meta"]["gyro_bias_deg_hr"] * np.pi / 180 / 3600, rel=1e-12)
+
+
+def test_failure_time_study_tabulates_weak_engines_by_efficiency(tmp_path):
+    from sim.studies import ExecutionOptions, run
+    from sim.studies.failure_time import FailureTimeStudy
+
+    study = FailureTimeStudy(modes=("partial", "loss"), methods=("ours",), engines=(5,),
+                             overrides=("sim.max_time_s=20.5",), times_s=(20.0,),
+                             efficiencies=(0.3, 0.5))
+    res = run(study, ExecutionOptions(tmp_path / "ft", 1, None, plots=False, progress=False))
+    df = res.table
+    assert sorted(df.case_id) == ["t20-e5-loss-ours", "t20-e5-partial-eff0.3-ours",
+                                  "t20-e5-partial-eff0.5-ours"]
+    part = df[df["mode"] == "partial"].sort_values("efficiency")
+    assert part.efficiency.tolist() == [0.3, 0.5]
+    assert df[df["mode"] == "loss"].efficiency.isna().all()
+    assert "efficiency" in res.text and "0.3, 0.5" in res.text

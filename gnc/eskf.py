@@ -124,6 +124,10 @@ class ErrorStateKalmanFilter:
         self.nis_log: list[tuple[str, float, int]] = []
         lever = radar.position_m - self.core.lever if radar is not None else np.zeros(3)
         self._offset = np.asarray(lever, float)  # antenna from the IMU point, body axes
+        # Constants of the velocimeter rows, built once rather than per beam.
+        self._omega_p = planet.omega_vec()
+        self._skew_omega_p = skew(self._omega_p)
+        self._skew_offset = skew(self._offset)
 
     # -- the navigator interface ----------------------------------------------------------
     @property
@@ -214,18 +218,16 @@ class ErrorStateKalmanFilter:
 
     def _velocity_row(self, p, c, beam):
         """Predicted line-of-sight velocity of a beam and its row of H."""
-        omega_p = self.planet.omega_vec()
-        w_body = self.core.omega
         u = c @ beam
-        wxd = quat.cross(w_body, self._offset)
-        w = self.core.v + c @ wxd - quat.cross(omega_p, p)
+        wxd = quat.cross(self.core.omega, self._offset)
+        w = self.core.v + c @ wxd - quat.cross(self._omega_p, p)
         h = np.zeros(N_ERR)
-        sk_o = skew(omega_p)
+        sk_o = self._skew_omega_p
+        c_off = c @ self._skew_offset
         h[R] = -(u @ sk_o)
         h[V] = u
-        h[TH] = (-(w @ c @ skew(beam)) - (u @ c @ skew(wxd))
-                 + (u @ sk_o @ c @ skew(self._offset)))
-        h[BG] = u @ c @ skew(self._offset)
+        h[TH] = -(w @ c @ skew(beam)) - (u @ c @ skew(wxd)) + (u @ sk_o @ c_off)
+        h[BG] = u @ c_off
         return float(u @ w), h
 
     def _correct(self, h: np.ndarray, nu: np.ndarray, r: np.ndarray) -> float:

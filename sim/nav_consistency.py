@@ -18,11 +18,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import chi2
 
-from gnc.eskf import N_ERR, ErrorStateKalmanFilter, FilterNoise, InitialSigma
+from gnc.eskf import N_ERR, ErrorStateKalmanFilter, InitialSigma
 from gnc.fastmath import cross, dcm, from_rotvec, multiply
 from sim.config import Scenario, imu_errors, load_scenario
 from sim.dynamics import N_STATE, BodyParams, rk4_step
 from sim.imu import Imu
+from sim.navigation import filter_noise
 from sim.radar import Radar, radar_model
 
 ALTITUDE0_M = 1500.0
@@ -112,9 +113,9 @@ def run_consistency(n_runs: int = 100, duration_s: float = 15.0, seed: int = 0,
                         tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
                         tuple(veh.imu_position_m), 0.0)
     e = imu_errors(scn.imu)
-    noise = FilterNoise(e["accel_noise_mps2_rthz"] * filter_noise_scale,
-                        e["gyro_noise_radps_rthz"] * filter_noise_scale,
-                        e["accel_bias_mps2"], e["gyro_bias_radps"])
+    base = filter_noise(scn)  # the closed loop's noise model, scaled if asked
+    noise = replace(base, accel_noise_mps2_rthz=base.accel_noise_mps2_rthz * filter_noise_scale,
+                    gyro_noise_radps_rthz=base.gyro_noise_radps_rthz * filter_noise_scale)
     model = radar_model(scn.radar)
     model = replace(model, altimeter_noise_fraction=model.altimeter_noise_fraction
                     * radar_noise_scale,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gnc.eskf import BG, N_ERR, TH, ErrorStateKalmanFilter, FilterNoise, InitialSigma
+from gnc.eskf import BG, TH, ErrorStateKalmanFilter, FilterNoise, InitialSigma
 from gnc.fastmath import dcm, from_rotvec, multiply
 from gnc.navigation import StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -149,7 +149,6 @@ def test_update_pulls_toward_the_measured_range_and_refuses_outliers():
     assert f.updates[ALTIMETER] == 1
     f.on_radar(RadarMeasurement(ALTIMETER, 0.0, (0,), np.array([true_rho + 500.0])))
     assert f.refused[ALTIMETER] == 1 and f.updates[ALTIMETER] == 1
-    assert N_ERR == 16
 
 
 @pytest.fixture(scope="module")

@@ -54,6 +54,9 @@ class ManeuverSpec:
     moment_arms : tuple of tuples or None
         (2, n) pitch and yaw moment per unit throttle [N m], for the ``vehicle``
         objective only (None otherwise, so that it does not split the key).
+    attitude_response : tuple or None
+        Closed-loop impulse response from disturbance moment to pointing angle on the
+        design grid [rad / (N m s)] (``vehicle`` objective; see :func:`design`).
     """
 
     T_s: float
@@ -64,22 +67,28 @@ class ManeuverSpec:
     starts: int = 10
     seed: int = 0
     moment_arms: tuple | None = None
+    attitude_response: tuple | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "T_s", float(self.T_s))
         object.__setattr__(self, "amp", float(self.amp))
         if self.objective != "vehicle":
             object.__setattr__(self, "moment_arms", None)
-        elif self.moment_arms is not None:
+            object.__setattr__(self, "attitude_response", None)
+        if self.moment_arms is not None:
             object.__setattr__(self, "moment_arms", tuple(
                 tuple(float(x) for x in row) for row in np.asarray(self.moment_arms)))
+        if self.attitude_response is not None:
+            object.__setattr__(self, "attitude_response", tuple(
+                float(x) for x in np.asarray(self.attitude_response).ravel()))
 
     def design(self) -> MultisineDesign:
         """Design it (seconds with CasADi at T = 1.5 s)."""
         arms = None if self.moment_arms is None else np.asarray(self.moment_arms)
+        resp = None if self.attitude_response is None else np.asarray(self.attitude_response)
         return design(self.T_s, self.amp, n_inputs=self.n_inputs, method=self.method,
                       objective=self.objective, starts=self.starts, seed=self.seed,
-                      moment_arms=arms)
+                      moment_arms=arms, attitude_response=resp)
 
     def matches(self, d: MultisineDesign) -> bool:
         """Whether ``d`` is a design of this spec (length, amplitude, inputs, method,
@@ -95,7 +104,9 @@ class ManeuverSpec:
         if self.moment_arms is not None:
             import hashlib
 
-            name += "_" + hashlib.sha256(repr(self.moment_arms).encode()).hexdigest()[:10]
+            key = repr(self.moment_arms) + ("" if self.attitude_response is None
+                                            else repr(self.attitude_response))
+            name += "_" + hashlib.sha256(key.encode()).hexdigest()[:10]
         return name + ".json"
 
 
@@ -288,6 +299,22 @@ def net_moment_peaks(signals: np.ndarray, arms: np.ndarray) -> np.ndarray:
     return np.abs(np.asarray(arms, float) @ signals).max(axis=1)
 
 
+def response_matrix(attitude_response: np.ndarray, n_samples: int, dt_s: float) -> np.ndarray:
+    """(K_out, K) convolution matrix of an impulse response sampled at ``dt_s``: the
+    response over ``K_out = len(attitude_response)`` samples to an input of ``n_samples``
+    samples that is zero afterwards (the maneuver, then its tail)."""
+    h = np.asarray(attitude_response, float)
+    j = np.arange(h.size)[:, None] - np.arange(n_samples)[None, :]
+    return np.where(j >= 0, h[np.clip(j, 0, None)], 0.0) * dt_s
+
+
+def attitude_peaks(signals: np.ndarray, arms: np.ndarray, response_mat: np.ndarray
+                   ) -> np.ndarray:
+    """Peak |pointing excursion| per axis [rad] of throttle deviations ``signals`` (n, K)
+    through ``arms`` (2, n) and the closed loop's :func:`response_matrix`."""
+    return np.abs((np.asarray(arms, float) @ signals) @ response_mat.T).max(axis=1)
+
+
 def _flat(freqs_hz, phases_rad) -> InputDesign:
     """An input with flat, unit-rms amplitudes (RPF not yet filled in)."""
     f = np.asarray(freqs_hz)
@@ -295,10 +322,11 @@ def _flat(freqs_hz, phases_rad) -> InputDesign:
 
 
 class _CasadiVehicle:
-    """All inputs' phases at once: minimise the peak net pitch and yaw moment, each input's
+    """All inputs' phases at once: minimise the peak net pitch and yaw moment (or, given the
+    closed loop's ``response_mat``, the peak attitude excursion it drives), each input's
     RPF held under ``rpf_bound`` (epigraph form on the sample grid, unit-rms inputs)."""
 
-    def __init__(self, freqs, t, arms, rpf_bound: float):
+    def __init__(self, freqs, t, arms, rpf_bound: float, response_mat=None):
         import casadi as ca
 
         self.freqs = [np.asarray(f) for f in freqs]
@@ -315,8 +343,26 @@ class _CasadiVehicle:
             rows.append(ca.DM(np.full((1, g), math.sqrt(2.0 / g)))
                         @ ca.sin(w @ trow + ca.repmat(phi, 1, k)))
         u = ca.vertcat(*rows)  # (n, K), unit rms
-        mom = ca.DM(np.asarray(arms, float)) @ u  # (2, K)
         scale = float(np.abs(arms).sum(axis=1).max())  # keeps the constraints O(1)
+        self.response_mat = response_mat
+        if response_mat is None:
+            mom = ca.DM(np.asarray(arms, float)) @ u  # (2, K)
+        else:
+            # The excursion is linear in the moment, and each tone's response is fixed:
+            # R sin(w t + phi) = (R sin w t) cos phi + (R cos w t) sin phi. So the filtered
+            # moment is a sum over tones, not over samples (cheap to build and to solve).
+            r = np.asarray(response_mat, float)
+            tt = np.asarray(t)[None, :]
+            filt = []
+            for f, phi in zip(self.freqs, phis, strict=True):
+                w = 2 * np.pi * np.asarray(f)[:, None]
+                amp = math.sqrt(2.0 / len(f))
+                sin_b, cos_b = r @ np.sin(w * tt).T, r @ np.cos(w * tt).T  # (K_out, g)
+                filt.append(ca.DM(sin_b * amp) @ ca.cos(phi) + ca.DM(cos_b * amp) @ ca.sin(phi))
+            a_arms = np.asarray(arms, float)
+            mom = ca.vertcat(*[sum(float(a_arms[ax, i]) * filt[i].T for i in range(n))
+                               for ax in range(2)])  # (2, K_out)
+            scale *= float(np.abs(r).sum(axis=1).max())
         cons = [ca.vec(u - ca.repmat(b, 1, k)), ca.vec(ca.repmat(a, 1, k) - u),
                 ca.vec(m - mom / scale), ca.vec(m + mom / scale),
                 2 * math.sqrt(2) * rpf_bound - (a - b)]
@@ -330,7 +376,8 @@ class _CasadiVehicle:
     def run(self, phases0: list[np.ndarray]) -> list[np.ndarray]:
         u = np.array([_signal(_flat(f, p), self.t)
                       for f, p in zip(self.freqs, phases0, strict=True)])
-        m0 = net_moment_peaks(u, self.arms).max() / self.scale
+        m0 = (net_moment_peaks(u, self.arms) if self.response_mat is None else
+              attitude_peaks(u, self.arms, self.response_mat)).max() / self.scale
         x0 = np.concatenate([*phases0, u.max(axis=1), u.min(axis=1), [m0]])
         sol = self.solver(x0=x0, lbg=np.zeros(self.n_g), ubg=np.full(self.n_g, np.inf))
         x = np.asarray(sol["x"]).ravel()
@@ -341,9 +388,9 @@ class _CasadiVehicle:
         return out
 
 
-def _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first):
+def _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first, response_mat=None):
     """Best joint phases over ``starts`` (the first from the per-input design ``first``)."""
-    nlp = _CasadiVehicle(freqs, t, arms, rpf_bound)
+    nlp = _CasadiVehicle(freqs, t, arms, rpf_bound, response_mat)
     best = None
     for s in range(starts):
         p0 = first if s == 0 else [rng.uniform(0, 2 * np.pi, len(f)) for f in freqs]
@@ -352,7 +399,8 @@ def _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first):
         sig = np.array([_signal(i, t) for i in ins])
         worst_rpf = max(rpf(u) for u in sig)
         sig /= np.abs(sig).max(axis=1, keepdims=True)
-        peak = float(net_moment_peaks(sig, arms).max())
+        peak = float((net_moment_peaks(sig, arms) if response_mat is None else
+                      attitude_peaks(sig, arms, response_mat)).max())
         key = (worst_rpf > rpf_bound + 1e-6, peak)
         if best is None or key < best[0]:
             best = (key, phases)
@@ -363,7 +411,8 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
            fmax_hz: float = 12.0, fmin_hz: float | None = None, starts: int = 10,
            seed: int = 0, method: str = "casadi", objective: str = "rpf",
            free_amplitudes: bool = False, min_share: float = 0.5,
-           spectrum=None, moment_arms=None, rpf_bound: float = 1.45) -> MultisineDesign:
+           spectrum=None, moment_arms=None, rpf_bound: float = 1.45,
+           attitude_response=None) -> MultisineDesign:
     """Design an orthogonal multi-sine maneuver.
 
     Parameters
@@ -386,8 +435,10 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
     method : {"casadi", "simplex", "schroeder"}
     objective : {"rpf", "vehicle"}
         ``rpf``: each input's own peak factor. ``vehicle`` (CasADi only): all phases
-        jointly, minimising the peak net pitch and yaw moment through ``moment_arms``,
-        with every input's RPF held under ``rpf_bound``; starts from the ``rpf`` design.
+        jointly, minimising the peak pitch and yaw attitude excursion the maneuver drives
+        through the closed loop (``attitude_response``), with every input's RPF held under
+        ``rpf_bound``; starts from the ``rpf`` design. Without ``attitude_response``, the
+        peak net moment itself (which the attitude does not follow: the loop filters it).
     free_amplitudes : bool
         Also optimise each input's tone amplitudes (CasADi only), each tone keeping at
         least ``min_share`` of the flat power.
@@ -398,6 +449,11 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         required there; the CLI reads them from a vehicle TOML).
     rpf_bound : float
         Per-input RPF bound of the ``vehicle`` objective.
+    attitude_response : (K_out,) array, optional
+        Closed-loop impulse response from a disturbance moment to the pointing angle,
+        sampled at ``1 / fs_hz`` from the maneuver's start over the maneuver and its tail
+        [rad / (N m s)] (``vehicle`` objective; the harness builds it from the flight
+        software's gains and inertia, ``gnc.linear.loops.disturbance_response``).
     """
     if method not in METHODS:
         raise DesignError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
@@ -455,7 +511,14 @@ def design(T_s: float, amp: float, n_inputs: int = 8, fs_hz: float = 100.0,
         if arms.shape != (2, n_inputs):
             raise DesignError(f"moment_arms must have shape (2, {n_inputs}), got {arms.shape}")
         first = [i.phases_rad for i in inputs]
-        phases = _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first)
+        mat = None
+        if attitude_response is not None:
+            resp = np.asarray(attitude_response, float).ravel()
+            if resp.size < t.size or not np.isfinite(resp).all():
+                raise DesignError(f"attitude_response has {resp.size} samples: needs at least "
+                                  f"the maneuver's {t.size}, all finite")
+            mat = response_matrix(resp, t.size, 1.0 / fs_hz)
+        phases = _vehicle_phases(freqs, t, arms, rpf_bound, starts, rng, first, mat)
         inputs = []
         for f, p in zip(freqs, phases, strict=True):
             d = _flat(f, p)
@@ -497,6 +560,19 @@ def _cli_vehicle_moment_arms(vehicle=None) -> np.ndarray:
     v = VehicleConfig() if vehicle is None else vehicle
     geom = engine_geometry(v)
     return PlantModel.nominal(geom.n).effectiveness(geom)[1:3]
+
+
+# The vehicle objective minimises the excursion over the maneuver and this tail after it.
+RESPONSE_TAIL_S = 3.0
+
+
+def _cli_attitude_response(vehicle, control_cfg, T_s: float, fs_hz: float) -> np.ndarray:
+    """The flight software's closed-loop attitude impulse response for the CLI (pitch
+    inertia at full mass, the scenario's [control]); the library takes arrays."""
+    from gnc.linear.loops import attitude_impulse_response
+
+    n = int(round((T_s + RESPONSE_TAIL_S) * fs_hz))
+    return attitude_impulse_response(control_cfg, vehicle.inertia_full_kgm2[1], 1.0 / fs_hz, n)
 
 
 def check_design(d: MultisineDesign, rtol: float = 1e-9) -> None:
@@ -554,13 +630,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
     p.add_argument("--method", choices=METHODS, default="casadi")
     p.add_argument("--objective", choices=OBJECTIVES, default="rpf",
-                   help="rpf: each input's peak factor; vehicle: also minimise the peak net "
-                        "pitch and yaw moment on the vehicle (CasADi)")
+                   help="rpf: each input's peak factor; vehicle: all inputs jointly, "
+                        "minimising the peak pitch and yaw attitude excursion through the "
+                        "closed loop (CasADi)")
     p.add_argument("--rpf-bound", type=float, default=1.45,
                    help="per-input RPF bound of the vehicle objective (default 1.45)")
     p.add_argument("--vehicle", type=Path, default=None,
-                   help="scenario TOML whose [vehicle] gives the engine moment arms "
-                        "(default: the shipped vehicle)")
+                   help="scenario TOML whose [vehicle] and [control] give the engine moment "
+                        "arms and the closed loop (default: the shipped vehicle)")
     p.add_argument("--free-amplitudes", action="store_true",
                    help="also shape each input's tone amplitudes (CasADi)")
     p.add_argument("--out", type=Path, help="write the design as JSON here")
@@ -570,16 +647,18 @@ def main(argv: list[str] | None = None) -> int:
         for flag, path in (("--out", a.out), ("--plot", a.plot)):
             if path is not None and path.is_dir():
                 raise DesignError(f"{flag} {path}: is a directory; give a file name")
-        arms = None
+        arms = resp = None
         if a.objective == "vehicle":
-            from gnc.config import ConfigError, VehicleConfig, build, read_toml
+            from gnc.config import ConfigError, ControlConfig, VehicleConfig, build, read_toml
 
             try:
-                veh = build(VehicleConfig, read_toml(a.vehicle).get("vehicle", {}), "vehicle") \
-                    if a.vehicle else None
+                data = read_toml(a.vehicle) if a.vehicle else {}
+                veh = build(VehicleConfig, data.get("vehicle", {}), "vehicle")
+                ctl = build(ControlConfig, data.get("control", {}), "control")
             except ConfigError as exc:
                 raise DesignError(str(exc)) from None
             arms = _cli_vehicle_moment_arms(veh)
+            resp = _cli_attitude_response(veh, ctl, a.T, a.fs)
         _check_numbers(a.T, a.amp, a.fs, a.fmax, a.starts, a.inputs)
         try:
             fmin = _parse_fmin(a.fmin, a.T)
@@ -588,7 +667,7 @@ def main(argv: list[str] | None = None) -> int:
                               "k/T") from None
         d = design(a.T, a.amp, a.inputs, a.fs, a.fmax, fmin, a.starts,
                    a.seed, a.method, a.objective, a.free_amplitudes, moment_arms=arms,
-                   rpf_bound=a.rpf_bound)
+                   rpf_bound=a.rpf_bound, attitude_response=resp)
     except (DesignError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -602,6 +681,10 @@ def main(argv: list[str] | None = None) -> int:
         peaks = net_moment_peaks(d.signals, arms) / 1e3
         print(f"  peak net moment at amp {d.amp:g}: pitch {peaks[0]:.1f} kN m, yaw "
               f"{peaks[1]:.1f} kN m")
+        att = np.degrees(attitude_peaks(d.signals, arms,
+                                        response_matrix(resp, d.signals.shape[1], 1 / d.fs_hz)))
+        print(f"  peak attitude excursion through the closed loop (linear): pitch "
+              f"{att[0]:.3f} deg, yaw {att[1]:.3f} deg")
     if a.out:
         try:
             a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -30,8 +30,9 @@ class AdaptationConfig:
                                 doc="peak throttle deviation, fraction of full thrust")
     method: str = param("casadi", choices=("casadi", "simplex", "schroeder"))
     objective: str = param("rpf", choices=("rpf", "vehicle"),
-                           doc="vehicle: also minimise the net pitch/yaw moment peak (the "
-                               "joint NLP takes seconds at T = 1.5 s, minutes at T = 4 s)")
+                           doc="vehicle: all phases jointly, minimising the peak pitch/yaw "
+                               "attitude excursion the maneuver drives through the closed "
+                               "loop (about a minute at T = 1.5 s)")
     starts: int = param(10, lo=1, hi=100, doc="CasADi starts (each ~0.1 s at T = 1.5 s)")
     seed: int = param(0, lo=0)
     engine_model_lag_s: float | str = param(
@@ -40,6 +41,12 @@ class AdaptationConfig:
             "the paper's model) or \"estimate\" (identified with the efficiencies)")
     engine_lag_max_s: float = param(0.3, lo=0.01, hi=1.0, unit="s",
                                     doc="upper end of the lag search range")
+    checkout_at_s: float | None = param(
+        None, lo=0.0, hi=1e4, unit="s",
+        doc="fly the maneuver once at this time on a healthy vehicle (a check-out, as in "
+            "flight test): the efficiencies, biases and engine lag are identified before "
+            "any failure, and the loops compensate the lag from then on (None: only at a "
+            "failure)")
 
 
 # Throttles kept from before the maneuver's window for the engine model [s] (>= 3 lags).

@@ -17,6 +17,12 @@ commanded angular acceleration passes through the lead ``(tau s + 1) / (r tau s 
 (Tustin at the flight-software rate; ``r = control.lead_ratio``): its zero cancels the
 engine's pole, leaving a pole at ``1 / (r tau)``, four times faster at the default.
 ``gnc.linear_analysis`` analyses the same compensated loop.
+
+From the vertical-descent gate on, four engines near the bottom of their range fly the loop;
+their differential throttle saturates at the floor, and with slew-limited or lagging engines
+the saturated loop at the gravity turn's bandwidth falls into a pitch / thrust limit cycle
+(measured: no nominal landing with a 2 /s slew limit at 2 rad/s). The vertical descent
+therefore runs at ``control.vd_natural_frequency_radps`` (1.5 rad/s).
 """
 
 from __future__ import annotations
@@ -39,8 +45,10 @@ class Gains:
     kd: float
 
     @classmethod
-    def from_config(cls, cfg: ControlConfig) -> Gains:
-        wn = cfg.natural_frequency_radps
+    def from_config(cls, cfg: ControlConfig, natural_frequency_radps: float | None = None
+                    ) -> Gains:
+        wn = cfg.natural_frequency_radps if natural_frequency_radps is None else \
+            natural_frequency_radps
         kp = wn * wn
         return cls(kp=kp, ki=kp * wn * cfg.integral_ratio, kd=2.0 * cfg.damping * wn)
 
@@ -71,6 +79,7 @@ class AttitudeController:
     feedforward_limit_radps = 0.2
 
     def __init__(self, cfg: ControlConfig, inertia_full_kgm2, mass_full_kg: float):
+        self.cfg = cfg
         self.gains = Gains.from_config(cfg)
         self.dt = 1.0 / cfg.fsw_hz
         self.inertia_per_kg = np.asarray(inertia_full_kgm2, float) / mass_full_kg
@@ -102,6 +111,10 @@ class AttitudeController:
                - (1.0 - b) * self._lead_out) / (1.0 + b)
         self._lead_in, self._lead_out = alpha.copy(), out
         return out
+
+    def use_vertical_descent_gains(self) -> None:
+        """From the gate on: the loop at ``control.vd_natural_frequency_radps``."""
+        self.gains = Gains.from_config(self.cfg, self.cfg.vd_natural_frequency_radps)
 
     def reset_integrator(self) -> None:
         """Zero the integral and forget the last direction (a new phase starts)."""

@@ -99,11 +99,17 @@ class FlightSoftware:
         Zero the attitude integrator when the phase changes.
     vd_weights : (3,), optional
         Allocation row weights from the vertical descent on (``allocation.vd_weights``).
+    rate_limit_per_s : float
+        The engines' throttle slew limit as the flight software knows it
+        (``allocation.rate_limit_per_s``; 0 = none). With it the flight software models what
+        the engines fly: each step's throttles stay within the slew of the last, and an
+        engine it shuts keeps thrusting while it ramps down; that thrust is allocated around
+        (a known bias) and is what the detector and the identification are told was flown.
     """
 
     def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
                  fsw_dt_s: float, reset_integrator_at_gate: bool = True,
-                 vd_weights=None):
+                 vd_weights=None, rate_limit_per_s: float = 0.0):
         self.vehicle = vehicle
         self.parts = parts
         self.nav = parts.navigator
@@ -122,6 +128,12 @@ class FlightSoftware:
         self.vd_weights = None if vd_weights is None else np.asarray(vd_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
+        if not (math.isfinite(rate_limit_per_s) and rate_limit_per_s >= 0.0):
+            raise ValueError(f"rate_limit_per_s = {rate_limit_per_s!r}: must be finite and "
+                             ">= 0 1/s")
+        self.slew_per_step = float(rate_limit_per_s) * self.dt  # 0: no slew model
+        self._started = False  # the engines start settled on their first command
+        self._checkout_flown = False
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
@@ -165,6 +177,18 @@ class FlightSoftware:
         without aiding (the strapdown one) ignores it."""
         if hasattr(self.nav, "on_radar"):
             self.nav.on_radar(measurement)
+
+    def _checkout(self, clock_s: float) -> None:
+        """The check-out maneuver (``adaptation.checkout_at_s``): flown once, in the gravity
+        turn, with the detector standing by (the maneuver is not a failure)."""
+        at = self.adaptation.cfg.checkout_at_s
+        if at is None or self._checkout_flown or clock_s < at:
+            return
+        self._checkout_flown = True
+        if self.adaptation.active or self._phase != Phase.GRAVITY_TURN:
+            return
+        self.detector.suspended = True
+        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _detect(self, clock_s: float) -> None:
         det = self.detector.poll(clock_s)
@@ -261,7 +285,9 @@ class FlightSoftware:
     def step(self, clock_s: float | None = None) -> FswOutput:
         """Run detection, guidance, control and allocation once on the latest navigated
         state. ``clock_s`` is the flight computer's clock (default: the navigation time)."""
-        self._detect(self.nav.time_s if clock_s is None else clock_s)
+        clock = self.nav.time_s if clock_s is None else clock_s
+        self._checkout(clock)
+        self._detect(clock)
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
@@ -272,8 +298,10 @@ class FlightSoftware:
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if cmd.phase != self._phase:
             self._phase = cmd.phase
-            if cmd.phase == Phase.VERTICAL_DESCENT and self.vd_weights is not None:
-                self.allocator.weights = self.vd_weights.copy()
+            if cmd.phase == Phase.VERTICAL_DESCENT:
+                self.controller.use_vertical_descent_gains()
+                if self.vd_weights is not None:
+                    self.allocator.weights = self.vd_weights.copy()
             if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             self.detector.hold_off()  # engines shut, the others step up: a transient
@@ -295,13 +323,32 @@ class FlightSoftware:
         room = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
         bias = self.plant.bias_vector(self.scales)
+        ramp = None
+        if self.slew_per_step > 0.0 and self._started:
+            lower, upper, ramp = self._slew_bounds(lit, lower, upper)
+            bias = bias + q_eff @ ramp
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)
+        if ramp is not None:
+            flown = flown + ramp
+        self._started = True
         self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+
+    def _slew_bounds(self, lit, lower, upper):
+        """Throttle range this step under the known slew limit, and the throttles of the
+        engines ramping down after being shut (0 for the others)."""
+        prev = self._held
+        step = self.slew_per_step
+        ramp = np.where(lit, 0.0, np.maximum(prev - step, 0.0))
+        # An engine lit from below its range (relit) slews up from where it is.
+        lo = np.where(lit, np.minimum(np.maximum(lower, prev - step), prev + step), 0.0)
+        hi = np.where(lit, np.maximum(np.minimum(upper, prev + step), lo), 0.0)
+        return lo, hi, ramp
 
 
 def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
@@ -345,8 +392,7 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
         allocator=Allocator(backend=allocation.backend, scales=scales,
                             weights=np.asarray(allocation.weights),
-                            regularization=allocation.regularization,
-                            rate_limit_per_s=allocation.rate_limit_per_s, dt_s=dt),
+                            regularization=allocation.regularization, dt_s=dt),
         adaptation=Adaptation(adaptation, PlantModel.nominal(geom.n).effectiveness(geom),
                               scales, vehicle.imu_position_m, vehicle.inertia_full_kgm2,
                               vehicle.mass_kg, imu_dt_s, allocation.lockout_efficiency,
@@ -358,7 +404,7 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         # A known lag (the datasheet's) is compensated from the start.
         parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
     return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate,
-                          allocation.vd_weights)
+                          allocation.vd_weights, allocation.rate_limit_per_s)
 
 
 # Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing

@@ -66,7 +66,7 @@ def analyse(setup: Setup, op: OperatingPoint, failure: FailureConfig = NO_FAILUR
             model: str = "nominal", theta_hat=None, engine_lag_s: float | None = None,
             mass_estimate_ratio: float = 1.0) -> dict:
     """Margins of both loops at one operating point (a JSON-able dict)."""
-    spec = LoopSpec.from_setup(setup, engine_lag_s)
+    spec = LoopSpec.from_setup(setup, engine_lag_s, phase=op.phase)
     e, trimmed, lit = allocation_gain(setup, op, failure, model, theta_hat)
     out = dict(time_s=op.time_s, phase=op.phase.label, mass_kg=op.mass_kg, model=model,
                failure_engine=failure.engine, failure_mode=failure.mode if failure.engine else "",

@@ -201,6 +201,8 @@ class SimConfig:
     roll_rcs_gain_radps: float = param(1.0, lo=0.0, unit="1/s",
                                        doc="assumed RCS roll-rate damper (throttles have no "
                                            "roll authority)")
+    compiled: bool = param(True, doc="fly the compiled (numba) twins of the per-step hot "
+                                     "paths; false: the plain reference code (sim.compiled)")
 
 
 # The joint vehicle-objective NLP took ~530 s for 10 starts at T = 4 s; longer ones are

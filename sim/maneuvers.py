@@ -12,7 +12,14 @@ import functools
 import json
 from pathlib import Path
 
-from design.multisine import DesignError, ManeuverSpec, MultisineDesign, check_design, from_json
+from design.multisine import (
+    RESPONSE_TAIL_S,
+    DesignError,
+    ManeuverSpec,
+    MultisineDesign,
+    check_design,
+    from_json,
+)
 from gnc.vehicle import PlantModel, engine_geometry
 
 __all__ = ["DesignStore", "ManeuverSpec", "StoreError", "maneuver_for", "spec_for"]
@@ -22,14 +29,25 @@ class StoreError(ValueError):
     """A kept design that cannot be used (the message names the file and what to do)."""
 
 
+DESIGN_FS_HZ = 100.0  # design.multisine's default grid
+
+
 def spec_for(scn) -> ManeuverSpec:
-    """The maneuver spec of a scenario's ``[adaptation]`` and vehicle."""
+    """The maneuver spec of a scenario's ``[adaptation]`` and vehicle. The ``vehicle``
+    objective takes the moment arms and the flight software's closed-loop attitude response
+    (``gnc.linear.loops.attitude_impulse_response``, pitch inertia at full mass)."""
     ad = scn.adaptation
     geom = engine_geometry(scn.vehicle)
-    arms = PlantModel.nominal(geom.n).effectiveness(geom)[1:3] \
-        if ad.objective == "vehicle" else None
+    arms = resp = None
+    if ad.objective == "vehicle":
+        from gnc.linear.loops import attitude_impulse_response
+
+        arms = PlantModel.nominal(geom.n).effectiveness(geom)[1:3]
+        n = int(round((ad.maneuver_T_s + RESPONSE_TAIL_S) * DESIGN_FS_HZ))  # + the tail
+        resp = attitude_impulse_response(scn.control, scn.vehicle.inertia_full_kgm2[1],
+                                         1.0 / DESIGN_FS_HZ, n, scn.sim.rate_hz)
     return ManeuverSpec(ad.maneuver_T_s, ad.maneuver_amp, geom.n, ad.method, ad.objective,
-                        ad.starts, ad.seed, arms)
+                        ad.starts, ad.seed, arms, resp)
 
 
 @functools.lru_cache(maxsize=64)

@@ -180,6 +180,12 @@ class Simulation:
         params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
+        if scn.sim.compiled:
+            from sim import compiled
+
+            step, body = compiled.rk4_step, compiled.pack_params(params)
+        else:
+            step, body = rk4_step, params
         maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
         detector = make_detector(scn, geom)
         est = initial_estimate(scn, init.r_m, init.v_mps, init.q, init.omega_radps)
@@ -225,7 +231,7 @@ class Simulation:
                 clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
                 log.add(t, s, out, eng, omega_p, planet.site_radius_m,
                         fsw.controller.last_error, fsw.detector.statistic)
-            s_new = rk4_step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, params)
+            s_new = step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, body)
             if not np.isfinite(s_new).all():
                 # h <= 0 is false for NaN: without this the run went on to max_time_s
                 # and wrote a summary that looked valid.

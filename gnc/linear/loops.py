@@ -14,6 +14,7 @@ import control
 import numpy as np
 
 from gnc.control import Gains
+from gnc.guidance import Phase
 
 if TYPE_CHECKING:
     from gnc.linear.operating_point import Setup
@@ -31,16 +32,20 @@ class LoopSpec:
 
     @classmethod
     def from_setup(cls, setup: Setup, engine_lag_s: float | None = None,
-                   engine_delay_s: float | None = None) -> LoopSpec:
+                   engine_delay_s: float | None = None, phase=None) -> LoopSpec:
         """The loop of a scenario: its engines' lag and dead time (``[engine_dynamics]``)
-        unless given here; 0 is the paper's engines (thrust = command)."""
+        unless given here; 0 is the paper's engines (thrust = command). In the vertical
+        descent (``phase``) the loop runs at ``control.vd_natural_frequency_radps``, as it
+        flies."""
         lag = setup.engine_lag_s if engine_lag_s is None else engine_lag_s
         dead = setup.engine_delay_s if engine_delay_s is None else engine_delay_s
         delay = 0.5 / setup.control.fsw_hz + 0.5 / setup.imu_rate_hz + dead
         # The flight software's lead: for the lag it was told, or (identifying it) for the
         # lag analysed here.
         comp = lag if setup.compensated_lag_s is None else setup.compensated_lag_s
-        return cls(Gains.from_config(setup.control), delay, lag,
+        wn = (setup.control.vd_natural_frequency_radps
+              if phase == Phase.VERTICAL_DESCENT else None)
+        return cls(Gains.from_config(setup.control, wn), delay, lag,
                    compensated_lag_s=comp, lead_ratio=setup.control.lead_ratio)
 
 
@@ -57,6 +62,38 @@ def unit_loop(spec: LoopSpec) -> control.TransferFunction:
         tau = spec.compensated_lag_s
         a = a * control.tf([tau, 1.0], [spec.lead_ratio * tau, 1.0])
     return a * c * p
+
+
+def disturbance_response(spec: LoopSpec) -> control.TransferFunction:
+    """Closed loop from a disturbance angular acceleration at the plant input [rad/s^2] to
+    the pointing angle [rad]: ``P / (1 + A C P)`` (unit allocation gain). A maneuver's own
+    attitude excursion is its net moment / inertia through this."""
+    p = control.tf([1.0], [1.0, 0.0, 0.0])
+    g = spec.gains
+    c = control.tf([g.kd, g.kp, g.ki], [1.0, 0.0])
+    num, den = control.pade(spec.delay_s, spec.pade_order)
+    a = control.tf(num, den)
+    if spec.engine_lag_s > 0:
+        a = a * control.tf([1.0], [spec.engine_lag_s, 1.0])
+    if spec.compensated_lag_s > 0 and spec.lead_ratio < 1.0:
+        tau = spec.compensated_lag_s
+        a = a * control.tf([tau, 1.0], [spec.lead_ratio * tau, 1.0])
+    return control.feedback(p, a * c)
+
+
+def attitude_impulse_response(control_cfg, inertia_kgm2: float, dt_s: float, n_samples: int,
+                              imu_rate_hz: float = 100.0) -> np.ndarray:
+    """Pointing angle's response to a unit impulse of disturbance moment [rad / (N m s)],
+    sampled at ``dt_s`` from 0 over ``n_samples``: the flight software's loop (its gains,
+    the flight-software and IMU sample-and-hold delay, the paper's engines) with inertia
+    ``inertia_kgm2``. The vehicle-objective maneuver design minimises what it drives."""
+    from gnc.control import Gains
+
+    spec = LoopSpec(Gains.from_config(control_cfg),
+                    0.5 / control_cfg.fsw_hz + 0.5 / imu_rate_hz, 0.0)
+    t = np.arange(int(n_samples)) * float(dt_s)
+    return np.asarray(control.impulse_response(disturbance_response(spec), T=t).outputs,
+                      float).ravel() / float(inertia_kgm2)
 
 
 def loops(spec: LoopSpec, gain_2x2, inertia_ratio: float = 1.0):

@@ -87,6 +87,41 @@ def test_vehicle_objective_cuts_the_net_moment_peak_and_keeps_the_rpf_bound():
         design(1.5, 0.05, method="simplex", objective="vehicle")
 
 
+def test_response_matrix_is_the_convolution():
+    from design.multisine import response_matrix
+
+    rng = np.random.default_rng(3)
+    h, u = rng.normal(size=40), rng.normal(size=25)
+    np.testing.assert_allclose(response_matrix(h, 25, 0.01) @ u,
+                               np.convolve(h, u)[:40] * 0.01, rtol=1e-12, atol=1e-14)
+
+
+def test_vehicle_objective_cuts_the_closed_loop_attitude_excursion():
+    """With the flight software's closed-loop response the vehicle objective minimises the
+    attitude excursion the maneuver drives (linear prediction here; the full simulation's
+    is ``python -m sim.excursion``), keeping each input's RPF under the bound."""
+    from design.multisine import attitude_peaks, response_matrix
+    from gnc.config import ControlConfig, VehicleConfig
+    from gnc.linear.loops import attitude_impulse_response
+    from gnc.vehicle import PlantModel, engine_geometry
+
+    veh_cfg = VehicleConfig()
+    geom = engine_geometry(veh_cfg)
+    arms = PlantModel.nominal(geom.n).effectiveness(geom)[1:3]
+    resp = attitude_impulse_response(ControlConfig(), veh_cfg.inertia_full_kgm2[1], 0.01, 450)
+    base = design(1.5, 0.3, starts=2)
+    veh = design(1.5, 0.3, starts=2, objective="vehicle", moment_arms=arms,
+                 attitude_response=resp)
+    mat = response_matrix(resp, base.signals.shape[1], 0.01)
+    before = attitude_peaks(base.signals, arms, mat).max()
+    after = attitude_peaks(veh.signals, arms, mat).max()
+    assert after < 0.7 * before, (before, after)
+    assert max(i.rpf for i in veh.inputs) <= 1.45 + 1e-6
+    with pytest.raises(DesignError, match="attitude_response"):
+        design(1.5, 0.3, starts=1, objective="vehicle", moment_arms=arms,
+               attitude_response=resp[:100])
+
+
 def _rpf_inclusive(d):
     """RPF of each input on t = 0:dt:T (both ends), the grid SIDPAC reports on."""
     from design.multisine import rpf

@@ -82,14 +82,79 @@ def test_config_section_and_the_moved_key():
         load_scenario(None, ["engine_dynamics.lag_s=-1"])
 
 
-# Measured and left for the engine-dynamics issue: lag 0.15 s (touchdown 1.04 m/s, 5.3
-# deg) and a 2 /s slew limit with lag 0.05 s (0.63 m/s, 4.6 deg) do not land yet.
+# The lag is unknown to the flight software in every case (a nominal flight identifies
+# nothing). Before the vertical descent ran at its own bandwidth, 0.15 s (1.04 m/s, 5.3 deg)
+# and every lag with a 2 /s slew limit (0.62-0.95 m/s) did not land.
 @pytest.mark.parametrize("sets", [["engine_dynamics.lag_s=0.05"],
-                                  ["engine_dynamics.lag_s=0.1"],
-                                  ["engine_dynamics.lag_s=0.05",
-                                   "engine_dynamics.delay_s=0.02"]])
+                                  ["engine_dynamics.lag_s=0.15"],
+                                  ["engine_dynamics.lag_s=0.15",
+                                   "engine_dynamics.delay_s=0.02"],
+                                  ["engine_dynamics.rate_limit_per_s=2"],
+                                  ["engine_dynamics.lag_s=0.1",
+                                   "engine_dynamics.rate_limit_per_s=2",
+                                   "allocation.rate_limit_per_s=2"]])
 def test_nominal_landing_with_engine_dynamics(sets):
     from sim.run import Simulation
 
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert s["landed"], s
+    assert not s["false_alarm"], s
+
+
+def test_flight_software_models_the_slew_it_is_told():
+    """Told the slew limit, the flight software bounds each step's throttles by it, and an
+    engine it shuts ramps down at the limit (its thrust is allocated around) instead of
+    dropping to zero; an engine lit from zero slews up from zero. The model matches the
+    truth's slew limiter step for step."""
+    from gnc.flight_software import FlightSoftware
+
+    class _Stub:  # only the attributes _slew_bounds reads
+        slew_per_step = 0.04
+
+    fsw = _Stub()
+    fsw._held = np.array([0.6, 0.6, 0.21, 0.0, 0.9, 0.02, 0.5, 0.5])
+    lit = np.array([True, True, True, True, True, False, False, True])
+    lo = np.where(lit, 0.2, 0.0)
+    hi = np.where(lit, 1.0, 0.0)
+    lo_r, hi_r, ramp = FlightSoftware._slew_bounds(fsw, lit, lo, hi)
+    np.testing.assert_allclose(lo_r, [0.56, 0.56, 0.2, 0.04, 0.86, 0.0, 0.0, 0.46])
+    np.testing.assert_allclose(hi_r, [0.64, 0.64, 0.25, 0.04, 0.94, 0.0, 0.0, 0.54])
+    np.testing.assert_allclose(ramp, [0, 0, 0, 0, 0, 0.0, 0.46, 0])
+    # The truth's limiter, stepped over the same flight-software step, lands inside.
+    for cmd in (np.zeros(8), np.ones(8)):
+        eng = Engines(GEOM, 0.0, rate_limit_per_s=2.0)
+        eng.step(fsw._held.copy(), np.ones(8, bool), 0.0, 0.01)
+        eng._slewed = fsw._held.copy()  # where the limiter is (a ramp included)
+        eng.step(np.where(lit, cmd, 0.0), lit, 0.01, 0.01)
+        thr = eng.step(np.where(lit, cmd, 0.0), lit, 0.02, 0.01).throttle
+        flown = np.where(lit, np.clip(np.where(lit, np.clip(cmd, 0.2, 1.0), 0), lo_r, hi_r),
+                         ramp)
+        np.testing.assert_allclose(thr, flown, atol=1e-12)
+
+
+def test_vertical_descent_runs_the_loop_at_its_own_bandwidth():
+    from gnc.config import ControlConfig
+    from gnc.control import AttitudeController
+
+    cfg = ControlConfig(natural_frequency_radps=2.0, vd_natural_frequency_radps=1.5)
+    c = AttitudeController(cfg, (1e5, 1e5, 1e5), 1e4)
+    assert c.gains.kp == pytest.approx(4.0)
+    c.use_vertical_descent_gains()
+    assert c.gains.kp == pytest.approx(2.25)
+    assert c.gains.kd == pytest.approx(2.0 * 0.8 * 1.5)
+    assert c.gains.ki == pytest.approx(2.25 * 1.5 * 0.2)
+
+
+def test_a_check_out_maneuver_identifies_the_lag_on_a_healthy_vehicle():
+    """``adaptation.checkout_at_s``: the maneuver flown without a failure identifies the
+    lag (and finds every engine healthy), and the loop compensates it from then on."""
+    from sim.run import Simulation
+
+    s = Simulation(load_scenario(None, ["engine_dynamics.lag_s=0.12",
+                                        "adaptation.checkout_at_s=10"]),
+                   history=False).run().summary
+    assert s["landed"], s
+    assert s["maneuvers"] == 1 and s["locked_out_engines"] == []
+    assert abs(s["engine_lag_estimate_s"] - 0.12) < 0.01 * 0.12
+    assert s["control_compensated_lag_s"] == pytest.approx(s["engine_lag_estimate_s"])
+    assert not s["false_alarm"]

@@ -1,0 +1,120 @@
+"""Compiled (numba) twins of the simulation's per-step hot paths.
+
+``sim.dynamics.rk4_step`` stays the reference, written for reading; the kernels here do the
+same arithmetic in the same order on float64 arrays and are compiled once (numba's on-disk
+cache, so a process after the first pays nothing). ``[sim] compiled = false`` flies the
+reference instead; tests/sim/test_compiled.py holds the two to 1e-9 over a whole flight.
+
+Parameters travel as one float64 array (:func:`pack_params`) because numba compiles a
+function per argument type and a frozen dataclass is not one it accepts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sim.dynamics import BodyParams
+
+# Layout of the packed parameters.
+_MU, _RE, _J2, _IPK, _RHO, _ROLL = 0, 1, 2, 3, 6, 9
+N_PARAMS = 10
+
+
+def pack_params(p: BodyParams) -> np.ndarray:
+    """``BodyParams`` as the float64 array the kernels take."""
+    out = np.empty(N_PARAMS)
+    out[_MU], out[_RE], out[_J2] = p.mu_m3ps2, p.radius_m, p.j2
+    out[_IPK:_IPK + 3] = p.inertia_per_kg
+    out[_RHO:_RHO + 3] = p.imu_position_m
+    out[_ROLL] = p.roll_damping_radps
+    return out
+
+
+@njit(cache=True)
+def _derivative(s, fb, mb, mdot, p, out):
+    x, y, z = s[0], s[1], s[2]
+    vx, vy, vz = s[3], s[4], s[5]
+    q0, q1, q2, q3 = s[6], s[7], s[8], s[9]
+    wx, wy, wz, m = s[10], s[11], s[12], s[13]
+    # dcm((q0, q1, q2, q3)) of gnc.fastmath, scalar last.
+    c00 = 1 - 2 * (q1 * q1 + q2 * q2)
+    c01 = 2 * (q0 * q1 - q2 * q3)
+    c02 = 2 * (q0 * q2 + q1 * q3)
+    c10 = 2 * (q0 * q1 + q2 * q3)
+    c11 = 1 - 2 * (q0 * q0 + q2 * q2)
+    c12 = 2 * (q1 * q2 - q0 * q3)
+    c20 = 2 * (q0 * q2 - q1 * q3)
+    c21 = 2 * (q1 * q2 + q0 * q3)
+    c22 = 1 - 2 * (q0 * q0 + q1 * q1)
+    fx, fy, fz = fb[0], fb[1], fb[2]
+    ax = (c00 * fx + c01 * fy + c02 * fz) / m
+    ay = (c10 * fx + c11 * fy + c12 * fz) / m
+    az = (c20 * fx + c21 * fy + c22 * fz) / m
+    # gravity() of sim.dynamics.
+    mu, re, j2 = p[_MU], p[_RE], p[_J2]
+    r2 = x * x + y * y + z * z
+    r = math.sqrt(r2)
+    zr2 = z * z / r2
+    k = 1.5 * j2 * re * re / r2
+    f = -mu / (r2 * r)
+    fxy = f * (1.0 + k * (1.0 - 5.0 * zr2))
+    gx, gy, gz = fxy * x, fxy * y, f * (1.0 + k * (3.0 - 5.0 * zr2)) * z
+    ix, iy, iz = p[_IPK] * m, p[_IPK + 1] * m, p[_IPK + 2] * m
+    mx = mb[0] - p[_ROLL] * ix * wx
+    dwx = (mx - (iz - iy) * wy * wz) / ix
+    dwy = (mb[1] - (ix - iz) * wz * wx) / iy
+    dwz = (mb[2] - (iy - ix) * wx * wy) / iz
+    rx, ry, rz = p[_RHO], p[_RHO + 1], p[_RHO + 2]
+    cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+    out[0], out[1], out[2] = vx, vy, vz
+    out[3], out[4], out[5] = gx + ax, gy + ay, gz + az
+    # rate() of gnc.fastmath.
+    out[6] = 0.5 * (q3 * wx + q1 * wz - q2 * wy)
+    out[7] = 0.5 * (q3 * wy + q2 * wx - q0 * wz)
+    out[8] = 0.5 * (q3 * wz + q0 * wy - q1 * wx)
+    out[9] = -0.5 * (q0 * wx + q1 * wy + q2 * wz)
+    out[10], out[11], out[12] = dwx, dwy, dwz
+    out[13] = -mdot
+    out[14] = fx / m + (dwy * rz - dwz * ry) + (wy * cz - wz * cy)
+    out[15] = fy / m + (dwz * rx - dwx * rz) + (wz * cx - wx * cz)
+    out[16] = fz / m + (dwx * ry - dwy * rx) + (wx * cy - wy * cx)
+    out[17], out[18], out[19] = wx, wy, wz
+
+
+@njit(cache=True)
+def _rk4(s, dt, fb, mb, mdot, p):
+    n = s.shape[0]
+    s0 = s.copy()
+    s0[14:] = 0.0
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    tmp = np.empty(n)
+    _derivative(s0, fb, mb, mdot, p, k1)
+    for i in range(n):
+        tmp[i] = s0[i] + 0.5 * dt * k1[i]
+    _derivative(tmp, fb, mb, mdot, p, k2)
+    for i in range(n):
+        tmp[i] = s0[i] + 0.5 * dt * k2[i]
+    _derivative(tmp, fb, mb, mdot, p, k3)
+    for i in range(n):
+        tmp[i] = s0[i] + dt * k3[i]
+    _derivative(tmp, fb, mb, mdot, p, k4)
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = s0[i] + dt / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    qn = math.sqrt(out[6] * out[6] + out[7] * out[7] + out[8] * out[8] + out[9] * out[9])
+    for i in range(6, 10):
+        out[i] /= qn
+    return out
+
+
+def rk4_step(s: np.ndarray, dt: float, force_b, moment_b, mdot: float,
+             packed: np.ndarray) -> np.ndarray:
+    """Compiled :func:`sim.dynamics.rk4_step`; ``packed`` from :func:`pack_params`."""
+    return _rk4(s, float(dt), np.asarray(force_b, np.float64),
+                np.asarray(moment_b, np.float64), float(mdot), packed)

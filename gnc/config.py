@@ -344,7 +344,7 @@ class ControlConfig:
                                   "attitude command for the engine lag tau the flight "
                                   "software knows (1 = none)")
     vd_natural_frequency_radps: float = param(
-        1.5, lo=0.0, lo_open=True, hi=50.0, unit="rad/s",
+        1.75, lo=0.0, lo_open=True, hi=50.0, unit="rad/s",
         doc="the loop's natural frequency from the vertical-descent gate on, where four "
             "engines near the bottom of their range fly it: the bandwidth they can follow "
             "(damping and integral ratio as above)")

@@ -21,8 +21,10 @@ engine's pole, leaving a pole at ``1 / (r tau)``, four times faster at the defau
 From the vertical-descent gate on, four engines near the bottom of their range fly the loop;
 their differential throttle saturates at the floor, and with slew-limited or lagging engines
 the saturated loop at the gravity turn's bandwidth falls into a pitch / thrust limit cycle
-(measured: no nominal landing with a 2 /s slew limit at 2 rad/s). The vertical descent
-therefore runs at ``control.vd_natural_frequency_radps`` (1.5 rad/s).
+(measured: no nominal landing with a 2 /s slew limit at 2 rad/s). Two things stop it: the
+integral does not wind up on an axis the allocation could not meet (conditional
+integration, ``saturated`` set by the flight software from the allocation's unmet axes),
+and the vertical descent runs at ``control.vd_natural_frequency_radps`` (1.75 rad/s).
 """
 
 from __future__ import annotations
@@ -90,6 +92,7 @@ class AttitudeController:
         self.engine_lag_s = 0.0  # the lag compensated for (0: none)
         self._lead_in: np.ndarray | None = None
         self._lead_out: np.ndarray | None = None
+        self.saturated = None  # (3,) bool: axes the last allocation could not meet
 
     def set_engine_lag(self, lag_s: float) -> None:
         """Compensate an engine lag of ``lag_s`` seconds from the next step (0: none)."""
@@ -152,7 +155,12 @@ class AttitudeController:
                 w_des_i *= self.feedforward_limit_radps / rate
         self._prev_dir = direction_inertial.copy()
         w_des = dcm_body_to_inertial.T @ w_des_i
-        self.integral = np.clip(self.integral + err * self.dt, -self.integral_limit_rad_s,
+        step = err * self.dt
+        if self.saturated is not None:
+            # Conditional integration (anti-windup): an axis the allocation could not meet
+            # last step does not wind its integral further the same way.
+            step = np.where(self.saturated & (np.sign(err) == np.sign(self.integral)), 0.0, step)
+        self.integral = np.clip(self.integral + step, -self.integral_limit_rad_s,
                                 self.integral_limit_rad_s)
         alpha = self._lead(g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps))
         inertia = self.inertia_per_kg * mass_kg

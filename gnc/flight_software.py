@@ -134,10 +134,13 @@ class FlightSoftware:
         self.slew_per_step = float(rate_limit_per_s) * self.dt  # 0: no slew model
         self._started = False  # the engines start settled on their first command
         self._checkout_flown = False
+        self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
+        # Stuck engines found not to shut: modelled lit at full thrust (a known wrench).
+        self.unshuttable = np.zeros(n, bool)
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
@@ -195,6 +198,10 @@ class FlightSoftware:
         if det is None:
             return
         self.detections.append(det)
+        if det.engine is not None and det.mode == "stuck" and self.locked_out[det.engine - 1]:
+            # Shut, and still pushing at full thrust: it cannot be shut down.
+            self._adopt_unshuttable(det.engine - 1)
+            return
         if det.engine is not None and self._phase == Phase.VERTICAL_DESCENT:
             # Seconds from the ground: fly on the detector's isolation (the engine and
             # mode named from the residual's direction) at once, and confirm or correct it
@@ -205,6 +212,7 @@ class FlightSoftware:
             self.detector.suspended = True
         # The maneuver window starts at the next IMU interval; the estimate starts from
         # the current model (an engine not lit over the window keeps its value).
+        self._bias_before_failure = np.array(self.plant.bias, float)
         self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _time_to_go_s(self) -> float:
@@ -231,6 +239,32 @@ class FlightSoftware:
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant)
 
+    def _adopt_unshuttable(self, i: int) -> None:
+        """Engine ``i`` was shut and still thrusts at full: model it lit at full throttle
+        (its nominal efficiency; its wrench is then known, not estimated), put the bias back
+        to the model's before it failed (the estimate's bias had absorbed that wrench), and
+        let guidance fly what the balanced thrust allows.
+
+        If the smallest thrust that balances it exceeds the weight there is no hover and no
+        constant-speed descent: guidance flies a terminal burn to the ground instead of
+        the vertical descent (:meth:`gnc.guidance.Guidance.terminal_burn`).
+        """
+        from gnc.feasibility import balanced_thrust
+
+        self.unshuttable[i] = True
+        self.locked_out[i] = False
+        eff = np.array(self.plant.efficiency, float)
+        eff[i] = 1.0
+        self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
+        self._q_eff = self.plant.effectiveness(self.geom)
+        b = balanced_thrust(self.geom, i + 1)
+        weight = self.mass_kg * self.planet.surface_gravity_mps2
+        if not np.isfinite(b.min_thrust_n) or b.min_thrust_n > (1.0 - HOVER_MARGIN) * weight:
+            full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum())
+            self.guidance.terminal_burn(min(1.0, b.min_thrust_n / full + HOVER_MARGIN)
+                                        if np.isfinite(b.min_thrust_n) else 1.0)
+        self.detector.rearm(self.plant)
+
     def _adopt(self, result) -> None:
         """Replace the plant model by the estimate; lock out engines found failed.
 
@@ -249,6 +283,10 @@ class FlightSoftware:
             else:
                 self.detector.rearm(self.plant)
             return
+        if self.unshuttable.any():  # known, not re-estimated
+            eff = np.where(self.unshuttable, 1.0, plant.efficiency)
+            plant = PlantModel(eff, plant.bias)
+            failed &= ~self.unshuttable
         self.plant = plant
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
@@ -323,14 +361,25 @@ class FlightSoftware:
         room = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
         bias = self.plant.bias_vector(self.scales)
+        stuck = self.unshuttable & lit
+        if stuck.any():
+            # Lit at full whatever the command: a known wrench the others allocate around.
+            bias = bias + q_eff[:, stuck] @ self.geom.throttle_max[stuck]
+            lower = np.where(stuck, 0.0, lower)
+            upper = np.where(stuck, 0.0, upper)
         ramp = None
         if self.slew_per_step > 0.0 and self._started:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
+        self.controller.saturated = np.array([False, "My" in res.unmet_axes,
+                                              "Mz" in res.unmet_axes])
         throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)
+        if stuck.any():
+            throttle = np.where(stuck, self.geom.throttle_max, throttle)
+            flown = np.where(stuck, self.geom.throttle_max, flown)
         if ramp is not None:
             flown = flown + ramp
         self._started = True

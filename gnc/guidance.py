@@ -204,7 +204,20 @@ class Guidance:
         self._throttle: float | None = None
         self._next_update_s = -np.inf
         self._tilt_gt = math.tan(math.radians(cfg.crossrange_tilt_max_deg))
+        self.terminal = False  # a terminal burn to the ground instead of the vertical descent
+        self._min_throttle = cfg.gt_throttle_min
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
+
+    def terminal_burn(self, min_throttle: float) -> None:
+        """No hover is possible (a stuck engine that cannot shut, balanced by the others,
+        gives more thrust than the weight): fly the gravity turn on to the ground instead,
+        its constant-throttle prediction aimed at the descent speed at zero height, the
+        throttle at least ``min_throttle`` of the lit engines' full thrust (the smallest
+        balanced thrust). A vehicle already in the vertical descent turns back to it."""
+        self.terminal = True
+        self._min_throttle = max(self.cfg.gt_throttle_min, float(min_throttle))
+        self.phase = Phase.GRAVITY_TURN
+        self._next_update_s = -np.inf
 
     def plane_normal(self, time_s: float) -> np.ndarray:
         """The trajectory plane's normal at ``time_s``, inertial (it turns with Mars)."""
@@ -231,7 +244,8 @@ class Guidance:
         up = local_frame(nav.r_m)
         v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
         h = self.planet.altitude(nav.r_m)
-        if self.phase == Phase.GRAVITY_TURN and (h <= cfg.gate_altitude_m or (
+        if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
+                h <= cfg.gate_altitude_m or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
                 and float(v_rel @ up) >= -STALL_DESCENT_MPS)):
             # At the gate, or stopped (or climbing) near it: a vehicle that stops above the
@@ -247,19 +261,36 @@ class Guidance:
         speed = norm(v_rel)
         r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
-        if nav.time_s >= self._next_update_s and h - cfg.gate_altitude_m > 1.0:
+        gate_h = 0.0 if self.terminal else cfg.gate_altitude_m
+        gate_v = cfg.descent_speed_mps if self.terminal else cfg.gate_speed_mps
+        if nav.time_s >= self._next_update_s and h - gate_h > 1.0:
             self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
             fpa_down = -flight_path_angle(nav.r_m, v_rel)
             mdot_full = thrust_full_n / (isp_s * self.g0)
 
             def miss(thr):
-                return predict_gate_miss(thr, speed, fpa_down, h - cfg.gate_altitude_m, mass_kg,
-                                         thrust_full_n, mdot_full, g, r, cfg.gate_speed_mps)
+                return predict_gate_miss(thr, speed, fpa_down, h - gate_h, mass_kg,
+                                         thrust_full_n, mdot_full, g, r, gate_v)
 
-            self._throttle = solve_throttle(miss, cfg.gt_throttle_min, cfg.gt_throttle_max,
+            lo = self._min_throttle
+            self._throttle = solve_throttle(miss, lo, max(cfg.gt_throttle_max, lo),
                                             self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
+        if self.terminal and h <= cfg.gate_altitude_m:
+            # The last metres of a terminal burn: the thrust stays the burn's, the direction
+            # the vertical descent's (upright, nulling the horizontal velocity within
+            # vd_tilt_max_deg), so that it touches down level rather than against a
+            # velocity still some degrees off vertical.
+            v_h = v_rel - float(v_rel @ up) * up
+            a_up = thrust / mass_kg
+            a_h = -cfg.vd_velocity_gain * v_h
+            tan_max = math.tan(math.acos(self._cos_vd))
+            ah = norm(a_h)
+            if ah > a_up * tan_max:
+                a_h *= a_up * tan_max / ah
+            d = a_up * up + a_h
+            return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
         d0 = -v_rel / max(speed, 1e-9)
         n = self.plane_normal(nav.time_s)
         y_c = float(nav.r_m @ n)

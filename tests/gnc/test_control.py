@@ -59,3 +59,25 @@ def test_compensation_keeps_45_degrees_where_the_plain_loop_loses_it(lag):
     assert pm_p < pm_c - 0.5 * math.degrees(math.atan(3.2 * lag))
     if lag >= 0.15:
         assert pm_p < 45.0  # the uncompensated loop misses the requirement
+
+
+def test_integral_does_not_wind_up_on_an_axis_the_allocation_missed():
+    """Conditional integration: with pitch reported unmet, a pitch error of the integral's
+    own sign no longer grows it; yaw integrates as before, and pitch resumes once met."""
+    from gnc.config import ControlConfig
+    from gnc.control import AttitudeController
+
+    c = AttitudeController(ControlConfig(), (1e5, 1e5, 1e5), 1e4)
+    d = np.array([np.cos(0.05), np.sin(0.05) * np.sqrt(0.5), np.sin(0.05) * np.sqrt(0.5)])
+    for _ in range(5):
+        c.moment_command(d, np.eye(3), np.zeros(3), 1e4)
+    held = c.integral.copy()
+    assert held[1] != 0.0 and held[2] != 0.0
+    c.saturated = np.array([False, True, False])
+    for _ in range(5):
+        c.moment_command(d, np.eye(3), np.zeros(3), 1e4)
+    assert c.integral[1] == held[1]
+    assert abs(c.integral[2]) > abs(held[2])
+    c.saturated = np.zeros(3, bool)
+    c.moment_command(d, np.eye(3), np.zeros(3), 1e4)
+    assert abs(c.integral[1]) > abs(held[1])

@@ -137,6 +137,7 @@ def test_vertical_descent_runs_the_loop_at_its_own_bandwidth():
     from gnc.control import AttitudeController
 
     cfg = ControlConfig(natural_frequency_radps=2.0, vd_natural_frequency_radps=1.5)
+    assert ControlConfig().vd_natural_frequency_radps == 1.75
     c = AttitudeController(cfg, (1e5, 1e5, 1e5), 1e4)
     assert c.gains.kp == pytest.approx(4.0)
     c.use_vertical_descent_gains()

@@ -45,30 +45,49 @@ class BalancedThrust:
         return self.min_thrust_n / gravity_mps2
 
 
-def balanced_thrust(geom: EngineGeometry, stuck: int) -> BalancedThrust:
-    """The balanced thrust range of :class:`BalancedThrust` for engine ``stuck`` (1-based)."""
-    n = geom.n
+def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, float]:
+    """Smallest and largest balanced thrust [N] with engine ``stuck`` (1-based) at full and
+    the engines ``lit`` (0-based indices, without it) in their range; NaN if none."""
     i = stuck - 1
     q = geom.arms * geom.max_thrust_n  # (3, n) N and N m per unit throttle
+    idx = list(lit)
+    out = []
+    for sign in (1.0, -1.0):
+        res = linprog(sign * q[0, idx], A_eq=q[1:, idx], b_eq=-q[1:, i] * geom.throttle_max[i],
+                      bounds=[(geom.throttle_min[k], geom.throttle_max[k]) for k in idx],
+                      method="highs")
+        out.append(float(q[0, idx] @ res.x + q[0, i] * geom.throttle_max[i])
+                   if res.status == 0 else float("nan"))
+    return out[0], out[1]
+
+
+def balanced_thrust(geom: EngineGeometry, stuck: int, controllable: bool = False,
+                    min_range_ratio: float = 1.0) -> BalancedThrust:
+    """The balanced thrust range of :class:`BalancedThrust` for engine ``stuck`` (1-based).
+
+    ``controllable``: only sets whose lit engines (the stuck one aside) can turn the vehicle
+    about both pitch and yaw (their moment columns have rank 2) and whose balanced thrust
+    can rise to at least ``min_range_ratio`` times its minimum: the set to fly a descent
+    with, not just to balance the stuck engine.
+    """
+    n = geom.n
+    i = stuck - 1
+    q = geom.arms * geom.max_thrust_n
     others = [k for k in range(n) if k != i]
     best_min = (np.inf, ())
     best_max = (-np.inf, ())
     for r in range(1, len(others) + 1):
         for lit in itertools.combinations(others, r):
-            idx = list(lit)
-            a_eq = q[1:, idx]
-            b_eq = -q[1:, i] * geom.throttle_max[i]
-            bounds = [(geom.throttle_min[k], geom.throttle_max[k]) for k in idx]
-            for sign, best in ((1.0, "min"), (-1.0, "max")):
-                res = linprog(sign * q[0, idx], A_eq=a_eq, b_eq=b_eq, bounds=bounds,
-                              method="highs")
-                if res.status != 0:
-                    continue
-                total = float(q[0, idx] @ res.x + q[0, i] * geom.throttle_max[i])
-                if best == "min" and total < best_min[0]:
-                    best_min = (total, tuple(k + 1 for k in idx))
-                if best == "max" and total > best_max[0]:
-                    best_max = (total, tuple(k + 1 for k in idx))
+            if controllable and np.linalg.matrix_rank(q[1:, list(lit)], tol=1e-6 * np.abs(
+                    q[1:]).max()) < 2:
+                continue
+            lo, hi = subset_thrust_range(geom, stuck, lit)
+            if controllable and not hi >= min_range_ratio * lo:
+                continue
+            if np.isfinite(lo) and lo < best_min[0]:
+                best_min = (lo, tuple(k + 1 for k in lit))
+            if np.isfinite(hi) and hi > best_max[0]:
+                best_max = (hi, tuple(k + 1 for k in lit))
     nan = float("nan")
     return BalancedThrust(stuck, best_min[0] if np.isfinite(best_min[0]) else nan,
                           best_max[0] if np.isfinite(best_max[0]) else nan,

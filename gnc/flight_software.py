@@ -134,6 +134,7 @@ class FlightSoftware:
         self.slew_per_step = float(rate_limit_per_s) * self.dt  # 0: no slew model
         self._started = False  # the engines start settled on their first command
         self._checkout_flown = False
+        self._terminal_leg = False
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
@@ -141,6 +142,7 @@ class FlightSoftware:
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
         # Stuck engines found not to shut: modelled lit at full thrust (a known wrench).
         self.unshuttable = np.zeros(n, bool)
+        self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
@@ -257,12 +259,22 @@ class FlightSoftware:
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
         self._q_eff = self.plant.effectiveness(self.geom)
-        b = balanced_thrust(self.geom, i + 1)
+        from gnc.feasibility import subset_thrust_range
+
+        leg = balanced_thrust(self.geom, i + 1, controllable=True,
+                              min_range_ratio=TERMINAL_RANGE_RATIO)
         weight = self.mass_kg * self.planet.surface_gravity_mps2
-        if not np.isfinite(b.min_thrust_n) or b.min_thrust_n > (1.0 - HOVER_MARGIN) * weight:
+        if not np.isfinite(leg.min_thrust_n) or leg.min_thrust_n > (1.0 - HOVER_MARGIN) * weight:
+            lit = [k for k in range(self.geom.n) if not self.locked_out[k] and k != i]
+            now, _ = subset_thrust_range(self.geom, i + 1, lit)
             full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum())
-            self.guidance.terminal_burn(min(1.0, b.min_thrust_n / full + HOVER_MARGIN)
-                                        if np.isfinite(b.min_thrust_n) else 1.0)
+            # The last leg flies on the stuck engine and the smallest controllable set
+            # against it; until then on every engine still lit.
+            self.terminal_set = np.zeros(self.geom.n, bool)
+            self.terminal_set[[i] + [k - 1 for k in leg.min_lit]] = True
+            self.guidance.terminal_burn(
+                now / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
+                leg.min_thrust_n if np.isfinite(leg.min_thrust_n) else full)
         self.detector.rearm(self.plant)
 
     def _adopt(self, result) -> None:
@@ -318,6 +330,8 @@ class FlightSoftware:
         lit = ~self.locked_out
         if self._phase == Phase.VERTICAL_DESCENT:
             lit &= ~self.vd_off
+        if getattr(self.guidance, "in_terminal_leg", False):
+            lit &= self.terminal_set
         return lit
 
     def step(self, clock_s: float | None = None) -> FswOutput:
@@ -334,9 +348,13 @@ class FlightSoftware:
         flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
         isp = thrust_full / max(float(flow[lit].sum()), 1e-9)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
-        if cmd.phase != self._phase:
+        leg = getattr(self.guidance, "in_terminal_leg", False)
+        if cmd.phase != self._phase or leg != self._terminal_leg:
             self._phase = cmd.phase
-            if cmd.phase == Phase.VERTICAL_DESCENT:
+            self._terminal_leg = leg
+            # A terminal burn's last leg is flown like the vertical descent: thrust is the
+            # descent-rate control, on a smaller set of engines.
+            if cmd.phase == Phase.VERTICAL_DESCENT or leg:
                 self.controller.use_vertical_descent_gains()
                 if self.vd_weights is not None:
                     self.allocator.weights = self.vd_weights.copy()
@@ -465,6 +483,9 @@ GATE_MASS_FRACTION = 0.85
 # Hover margin to either throttle limit, and the share of its healthy pitch/yaw authority
 # the current vertical-descent set may lose before another set is looked for.
 HOVER_MARGIN = 0.05
+# A terminal burn's last leg flies on the set whose balanced thrust can rise to this multiple
+# of its minimum (room to decelerate above it, and to steer).
+TERMINAL_RANGE_RATIO = 1.5
 AUTHORITY_KEEP = 0.5
 
 

@@ -27,6 +27,11 @@ from gnc.planet import PlanetModel
 # than this [m/s]) below this many gate altitudes.
 STALL_GATE_FACTOR = 4.0
 STALL_DESCENT_MPS = 0.1
+# A terminal burn's last leg decelerates at this multiple of the least the balanced thrust
+# gives (plus 0.2 m/s^2), so that a thrust a little above the minimum still lands.
+TERMINAL_DECEL_MARGIN = 1.25
+GATE_MASS_GUESS = 0.95
+LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres  # share of the current mass left at a terminal burn's gate
 
 
 class Phase(enum.IntEnum):
@@ -205,19 +210,38 @@ class Guidance:
         self._next_update_s = -np.inf
         self._tilt_gt = math.tan(math.radians(cfg.crossrange_tilt_max_deg))
         self.terminal = False  # a terminal burn to the ground instead of the vertical descent
+        self._terminal_leg = False  # below the gate of a terminal burn
         self._min_throttle = cfg.gt_throttle_min
+        self._leg_min_thrust_n = 0.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
 
-    def terminal_burn(self, min_throttle: float) -> None:
+    def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
-        gives more thrust than the weight): fly the gravity turn on to the ground instead,
-        its constant-throttle prediction aimed at the descent speed at zero height, the
-        throttle at least ``min_throttle`` of the lit engines' full thrust (the smallest
-        balanced thrust). A vehicle already in the vertical descent turns back to it."""
+        gives more thrust than the weight): the vehicle can only decelerate. Guidance then
+        flies the gravity turn (throttle at least ``min_throttle`` of the lit engines' full
+        thrust, the smallest balanced share) to the gate at the speed from which a constant
+        deceleration a little above the least the last leg's engines give
+        (``leg_min_thrust_n``, balanced) ends at the descent speed on the ground, and from
+        the gate that deceleration, upright (the vertical descent's direction law), instead
+        of the hover-capable vertical descent. A vehicle below the gate flies the leg at
+        once."""
         self.terminal = True
         self._min_throttle = max(self.cfg.gt_throttle_min, float(min_throttle))
+        self._leg_min_thrust_n = float(leg_min_thrust_n)
         self.phase = Phase.GRAVITY_TURN
         self._next_update_s = -np.inf
+
+    @property
+    def in_terminal_leg(self) -> bool:
+        """Below the gate of a terminal burn (the flight software lights the leg's set)."""
+        return self._terminal_leg
+
+    def terminal_gate_speed(self, mass_kg: float, g_mps2: float) -> float:
+        """Speed at the gate of a terminal burn [m/s] for the mass expected there."""
+        c = self.cfg
+        decel = TERMINAL_DECEL_MARGIN * max(self._leg_min_thrust_n / mass_kg - g_mps2, 0.0) \
+            + 0.2
+        return math.sqrt(c.descent_speed_mps ** 2 + 2.0 * decel * c.gate_altitude_m)
 
     def plane_normal(self, time_s: float) -> np.ndarray:
         """The trajectory plane's normal at ``time_s``, inertial (it turns with Mars)."""
@@ -261,8 +285,14 @@ class Guidance:
         speed = norm(v_rel)
         r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
-        gate_h = 0.0 if self.terminal else cfg.gate_altitude_m
-        gate_v = cfg.descent_speed_mps if self.terminal else cfg.gate_speed_mps
+        if self.terminal and (self._terminal_leg or h <= cfg.gate_altitude_m):
+            self._terminal_leg = True
+            return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
+        gate_h = cfg.gate_altitude_m
+        # The gate mass of a terminal burn: what a constant 0.6 mean throttle leaves by then
+        # is close enough (the gate speed moves by a few per cent over the range).
+        gate_v = (self.terminal_gate_speed(mass_kg * GATE_MASS_GUESS, g) if self.terminal
+                  else cfg.gate_speed_mps)
         if nav.time_s >= self._next_update_s and h - gate_h > 1.0:
             self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
             fpa_down = -flight_path_angle(nav.r_m, v_rel)
@@ -277,20 +307,6 @@ class Guidance:
                                             self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
-        if self.terminal and h <= cfg.gate_altitude_m:
-            # The last metres of a terminal burn: the thrust stays the burn's, the direction
-            # the vertical descent's (upright, nulling the horizontal velocity within
-            # vd_tilt_max_deg), so that it touches down level rather than against a
-            # velocity still some degrees off vertical.
-            v_h = v_rel - float(v_rel @ up) * up
-            a_up = thrust / mass_kg
-            a_h = -cfg.vd_velocity_gain * v_h
-            tan_max = math.tan(math.acos(self._cos_vd))
-            ah = norm(a_h)
-            if ah > a_up * tan_max:
-                a_h *= a_up * tan_max / ah
-            d = a_up * up + a_h
-            return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
         d0 = -v_rel / max(speed, 1e-9)
         n = self.plane_normal(nav.time_s)
         y_c = float(nav.r_m @ n)
@@ -302,6 +318,35 @@ class Guidance:
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
         return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
 
+    def _tan_tilt_max(self, h: float) -> float:
+        """Tangent of the tilt the vertical descent may ask for at height ``h``: its
+        ``vd_tilt_max_deg``, shrinking in the last ``LEVEL_HEIGHT_M`` to ``LEVEL_TILT_DEG``
+        on the ground. A little horizontal speed is inside the envelope; a vehicle still
+        tilted to null it when it touches down is not."""
+        top = math.acos(self._cos_vd)
+        low = min(top, math.radians(LEVEL_TILT_DEG))
+        f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)
+        return math.tan(low + (top - low) * f)
+
+    def _terminal(self, nav, mass_kg, thrust_full_n, up, v_rel, h):
+        """The last leg of a terminal burn: the constant deceleration that ends at the
+        descent speed on the ground, upright, nulling the horizontal velocity within
+        ``vd_tilt_max_deg`` (the vertical descent's direction law)."""
+        cfg = self.cfg
+        g = norm(self.planet.gravity(nav.r_m))
+        v_down = -float(v_rel @ up)
+        a_dec = (v_down * abs(v_down) - cfg.descent_speed_mps ** 2) / (2.0 * max(h, 0.5))
+        a_up = max(g + a_dec, 0.1)
+        a_h = -cfg.vd_velocity_gain * (v_rel + v_down * up)
+        tan_max = self._tan_tilt_max(h)
+        ah = norm(a_h)
+        if ah > a_up * tan_max:
+            a_h *= a_up * tan_max / ah
+        d = a_up * up + a_h
+        thrust = mass_kg * norm(d)
+        return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust,
+                               thrust / max(thrust_full_n, 1e-9))
+
     def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
         cfg = self.cfg
         g_vec = self.planet.gravity(nav.r_m)
@@ -310,7 +355,7 @@ class Guidance:
         a_up = float(a_cmd @ up)
         a_h = a_cmd - a_up * up
         a_up = max(a_up, 0.1)
-        tan_max = math.tan(math.acos(self._cos_vd))
+        tan_max = self._tan_tilt_max(self.planet.altitude(nav.r_m))
         ah = norm(a_h)
         if ah > a_up * tan_max:
             a_h *= a_up * tan_max / ah

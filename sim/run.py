@@ -215,8 +215,13 @@ class Simulation:
         dry_kg = veh.mass_kg - veh.propellant_kg
         exhausted_s = None
         end_reason = "max_time"
+        failure_states = {}  # truth conditions and mass when each failure began
         for k in range(n_steps):
             t = k * dt
+            for f in scn.all_failures:
+                if f.engine and f.time_s <= t and f.time_s not in failure_states:
+                    failure_states[f.time_s] = dict(
+                        mass_kg=float(s[13]), **conditions(s, omega_p, planet.site_radius_m))
             if k % ratio == 0:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
@@ -264,7 +269,7 @@ class Simulation:
         summary.update(_identification(scn, fsw, geom))
         summary.update(_detection(scn, fsw))
         summary.update(_navigation(scn, fsw, imu, radar))
-        summary["infeasible_reason"] = infeasible_reason(scn, geom, float(s[13]),
+        summary["infeasible_reason"] = infeasible_reason(scn, geom, failure_states,
                                                          planet.surface_gravity_mps2)
         return RunResult(summary, history)
 
@@ -308,31 +313,40 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
     return out
 
 
-def infeasible_reason(scn: Scenario, geom, mass_kg: float, gravity_mps2: float):
-    """Why no hover-capable descent exists for this scenario's failures, or None.
+def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
+    """Why no landing exists for this scenario's failures, or None.
 
-    A stuck engine that cannot shut down must be balanced by the others at their minimum
-    throttle or more (:func:`gnc.feasibility.balanced_thrust`); if that balanced thrust
-    exceeds the weight at ``mass_kg`` (the mass at the end of the run), the vehicle can only
-    decelerate, and the only landing is a terminal burn timed to reach the touchdown speed at
-    the ground, which this guidance does not fly.
+    A stuck engine that cannot shut down must be balanced by the others; every descent set
+    (:func:`gnc.feasibility.balanced_thrust`, controllable, the flight software's terminal
+    set) then gives more thrust than the weight, so the vehicle can only decelerate, at no
+    less than ``a_min`` upright. From the state when it stuck (height ``h``, speed ``v``) a
+    landing needs the speed still above the envelope's least vertical speed on reaching the
+    ground at that least deceleration: ``v^2 >= v_min^2 + 2 a_min h``. Below that it stops
+    above the ground and climbs whatever is done (tilting away thrust would build up
+    horizontal speed beyond the envelope). Where a hover is possible there is no limit.
     """
     from gnc.feasibility import balanced_thrust
 
+    td = scn.touchdown
     for f in scn.all_failures:
-        if f.mode != "stuck" or f.can_shut_down:
+        if f.mode != "stuck" or f.can_shut_down or f.time_s not in failure_states:
             continue
-        b = balanced_thrust(geom, f.engine)
-        weight = mass_kg * gravity_mps2
+        st = failure_states[f.time_s]
+        b = balanced_thrust(geom, f.engine, controllable=True, min_range_ratio=1.0)
         if not math.isfinite(b.min_thrust_n):
             return f"engine {f.engine} stuck and cannot shut: no balanced thrust exists"
-        if b.min_thrust_n > weight:
-            return (f"engine {f.engine} stuck and cannot shut: the smallest balanced thrust "
-                    f"is {b.min_thrust_n / 1e3:.0f} kN (engines {list(b.min_lit)} against "
-                    f"it) against a weight of {weight / 1e3:.0f} kN: no hover or "
-                    f"constant-speed descent; only a terminal burn of at least "
-                    f"{b.min_thrust_n / mass_kg - gravity_mps2:.2f} m/s^2 could land it "
-                    "(not flown by this guidance)")
+        a_min = b.min_thrust_n / st["mass_kg"] - gravity_mps2
+        if a_min <= 0.0:
+            continue  # it can hover: no limit from this failure
+        v, h = st["speed_mps"], max(st["altitude_m"], 0.0)
+        if v * v < td.vertical_speed_min_mps ** 2 + 2.0 * a_min * h:
+            stop_m = h - max(v * v - td.vertical_speed_min_mps ** 2, 0.0) / (2.0 * a_min)
+            return (f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: the least "
+                    f"balanced thrust ({b.min_thrust_n / 1e3:.0f} kN, engines "
+                    f"{list(b.min_lit)} against it) decelerates {a_min:.2f} m/s^2 upright; "
+                    f"at {v:.1f} m/s and {h:.1f} m the vehicle is below "
+                    f"{td.vertical_speed_min_mps:g} m/s {stop_m:.1f} m above the ground: no "
+                    "landing exists")
     return None
 
 

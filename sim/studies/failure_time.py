@@ -22,6 +22,9 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 
 OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
               "detection.method")
+# A study mode beyond the failure modes: stuck at full thrust and unable to shut down.
+MODES = {"loss": ("loss", []), "stuck": ("stuck", []), "partial": ("partial", []),
+         "stuck-noshut": ("stuck", ["failure.can_shut_down=false"])}
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,9 @@ class FailureTimeStudy:
         bad_e = [e for e in self.efficiencies if not 0.0 <= e < 1.0]
         if bad_e:
             raise StudyError(f"--efficiencies {bad_e[0]:g}: each must be in [0, 1)")
+        bad_m = [m for m in self.modes if m not in MODES]
+        if bad_m:
+            raise StudyError(f"--modes {bad_m[0]}: each must be one of {', '.join(MODES)}")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-time")
         from sim.studies.compare import _method_overrides
 
@@ -96,10 +102,11 @@ class FailureTimeStudy:
                     for eff in effs:
                         tag = "" if eff is None or len(effs) == 1 else f"-eff{eff:g}"
                         extra = [] if eff is None else [f"failure.efficiency={eff!r}"]
+                        fmode, more = MODES[mode]
                         for meth in self.methods:
                             out.append(dict(
                                 case_id=f"t{t:g}-e{e}-{mode}{tag}-{meth}",
-                                overrides=[*_method_overrides(e, mode, meth),
+                                overrides=[*_method_overrides(e, fmode, meth), *more,
                                            f"failure.time_s={t!r}", *extra, *self.overrides],
                                 meta=dict(engine=e, mode=mode, method=meth, failure_time_s=t,
                                           efficiency=np.nan if eff is None else eff)))
@@ -133,9 +140,17 @@ class FailureTimeStudy:
                 f"{self.before_touchdown_s:g} s before touchdown")
         lines = [f"Failure-time sweep: {len(df)} runs; {when}; partial efficiencies "
                  f"{', '.join(f'{e:g}' for e in self.efficiencies)}; gate {gate:g} m", ""]
+        feasible = df["infeasible_reason"].isna() if "infeasible_reason" in df else \
+            pd.Series(True, index=df.index)
         for _, r in overall.iterrows():
+            m = df.method == r["method"]
+            n_inf = int((m & ~feasible).sum())
+            extra = "" if not n_inf else (
+                f"; {n_inf} with no landing (infeasible_reason): landed "
+                f"{int((m & feasible & df.landed).sum())}/{int((m & feasible).sum())} of the "
+                "rest")
             lines.append(f"  {r['method']:<8s} landed {int(r['sum'])}/{int(r['count'])} "
-                         f"({r['sum'] / r['count']:.1%})")
+                         f"({r['sum'] / r['count']:.1%}){extra}")
         missed = df[~df.landed]
         lines += ["", table.to_markdown(index=False, floatfmt=".3g"), ""]
         if len(missed):
@@ -161,7 +176,9 @@ class FailureTimeStudy:
                        help="spacing of the failure times [s] (default 2.5)")
         p.add_argument("--before-touchdown-s", type=float, default=1.0,
                        help="last failure this long before touchdown [s] (default 1)")
-        p.add_argument("--modes", default="loss,stuck,partial")
+        p.add_argument("--modes", default="loss,stuck,partial",
+                       help="comma list of loss, stuck, partial, stuck-noshut (stuck and "
+                            "unable to shut down) (default loss,stuck,partial)")
         p.add_argument("--methods", default="ours,paper")
         p.add_argument("--engines", default="1-8")
         from sim.cli_types import floats

@@ -20,15 +20,50 @@ def test_ring_needs_the_opposite_engine_at_full_thrust(stuck):
     assert b.hover_mass_limit_kg(3.7183) == pytest.approx(200e3 / 3.7183)
 
 
-def test_run_says_why_a_stuck_engine_that_cannot_shut_cannot_hover():
+@pytest.mark.parametrize("stuck", range(1, 9))
+def test_the_descent_set_is_the_cross_around_the_opposite_engine(stuck):
+    """Flying (not just balancing) needs both axes and room above the minimum: the
+    opposite engine and the two at 90 deg from it, 240-400 kN on the ring (the opposite
+    engine alone, 200 kN, cannot steer; the opposite and its neighbours, 212-233 kN, cannot
+    rise 1.5x)."""
+    from gnc.feasibility import subset_thrust_range
+
+    geom = engine_geometry(VehicleConfig())
+    b = balanced_thrust(geom, stuck, controllable=True, min_range_ratio=1.5)
+    opp = (stuck + 3) % 8 + 1
+    # Ties: the cross (opposite and +-90 deg) and two other three-engine sets give 240 kN.
+    assert opp in b.min_lit and len(b.min_lit) == 3
+    assert b.min_thrust_n == pytest.approx(240e3, rel=1e-6)
+    lo, hi = subset_thrust_range(geom, stuck, [k - 1 for k in b.min_lit])
+    assert hi >= 1.5 * lo
+    cross = [opp - 1, (opp + 1) % 8, (opp - 3) % 8]
+    assert subset_thrust_range(geom, stuck, cross) == pytest.approx((240e3, 400e3), rel=1e-6)
+    # Without the room: the opposite engine and its two neighbours at 45 deg, at the floor
+    # (0.2) for the neighbours: 100 (2 + 0.2 (2 - sqrt 2)) kN.
+    loose = balanced_thrust(geom, stuck, controllable=True)
+    assert loose.min_thrust_n == pytest.approx(1e5 * (2 + 0.2 * (2 - 2 ** 0.5)), rel=1e-6)
+
+
+def test_stuck_and_cannot_shut_lands_by_terminal_burn_or_says_why_not():
+    """In the gravity turn a landing exists and is flown (the terminal burn); in the
+    vertical descent the least balanced thrust stops the vehicle above the ground, and the
+    run says so."""
     from sim.config import load_scenario
     from sim.run import Simulation
 
-    base = ["failure.engine=2", "failure.mode=stuck", "sim.max_time_s=20.5",
-            "adaptation.enabled=false"]
-    stuck = Simulation(load_scenario(None, base + ["failure.can_shut_down=false"]),
+    ours = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp"]
+    for engine in (2, 7):
+        s = Simulation(load_scenario(None, ours + [f"failure.engine={engine}"]),
                        history=False).run().summary
-    assert "200 kN" in stuck["infeasible_reason"] and "terminal burn" in stuck[
-        "infeasible_reason"]
-    shut = Simulation(load_scenario(None, base), history=False).run().summary
+        assert s["landed"], (engine, s)
+        assert s["infeasible_reason"] is None
+        assert s["touchdown_pitch_deg"] < 5.0
+    late = Simulation(load_scenario(None, ours + ["failure.engine=2", "failure.time_s=53",
+                                                  "sim.max_time_s=56"]),
+                      history=False).run().summary
+    assert not late["landed"]
+    assert "no landing exists" in late["infeasible_reason"], late["infeasible_reason"]
+    shut = Simulation(load_scenario(None, ["failure.engine=2", "failure.mode=stuck",
+                                           "sim.max_time_s=20.5"]),
+                      history=False).run().summary
     assert shut["infeasible_reason"] is None

@@ -30,8 +30,8 @@ STALL_DESCENT_MPS = 0.1
 # A terminal burn's last leg decelerates at this multiple of the least the balanced thrust
 # gives (plus 0.2 m/s^2), so that a thrust a little above the minimum still lands.
 TERMINAL_DECEL_MARGIN = 1.25
-GATE_MASS_GUESS = 0.95
-LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres  # share of the current mass left at a terminal burn's gate
+GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's gate
+LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
 
 
 class Phase(enum.IntEnum):

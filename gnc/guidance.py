@@ -338,14 +338,19 @@ class Guidance:
         a_dec = (v_down * abs(v_down) - cfg.descent_speed_mps ** 2) / (2.0 * max(h, 0.5))
         a_up = max(g + a_dec, 0.1)
         a_h = -cfg.vd_velocity_gain * (v_rel + v_down * up)
+        return self._upright(Phase.GRAVITY_TURN, a_up, a_h, up, h, mass_kg, thrust_full_n)
+
+    def _upright(self, phase, a_up: float, a_h, up, h: float, mass_kg: float,
+                 thrust_full_n: float) -> GuidanceCommand:
+        """The command for acceleration ``a_up`` along ``up`` and ``a_h`` across it, the
+        tilt limited by :meth:`_tan_tilt_max` at height ``h``."""
         tan_max = self._tan_tilt_max(h)
         ah = norm(a_h)
         if ah > a_up * tan_max:
-            a_h *= a_up * tan_max / ah
+            a_h = a_h * (a_up * tan_max / ah)
         d = a_up * up + a_h
         thrust = mass_kg * norm(d)
-        return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust,
-                               thrust / max(thrust_full_n, 1e-9))
+        return GuidanceCommand(phase, d / norm(d), thrust, thrust / max(thrust_full_n, 1e-9))
 
     def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
         cfg = self.cfg
@@ -354,12 +359,5 @@ class Guidance:
         a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
         a_up = float(a_cmd @ up)
         a_h = a_cmd - a_up * up
-        a_up = max(a_up, 0.1)
-        tan_max = self._tan_tilt_max(self.planet.altitude(nav.r_m))
-        ah = norm(a_h)
-        if ah > a_up * tan_max:
-            a_h *= a_up * tan_max / ah
-        d = a_up * up + a_h
-        thrust = mass_kg * norm(d)
-        return GuidanceCommand(Phase.VERTICAL_DESCENT, d / norm(d), thrust,
-                               thrust / max(thrust_full_n, 1e-9))
+        return self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
+                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)

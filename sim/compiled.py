@@ -16,7 +16,9 @@ import math
 import numpy as np
 from numba import njit
 
-from sim.dynamics import BodyParams
+from sim.dynamics import BodyParams, gravity
+
+_gravity = njit(cache=True)(gravity)  # the reference function itself, compiled
 
 # Layout of the packed parameters.
 _MU, _RE, _J2, _IPK, _RHO, _ROLL = 0, 1, 2, 3, 6, 9
@@ -53,15 +55,7 @@ def _derivative(s, fb, mb, mdot, p, out):
     ax = (c00 * fx + c01 * fy + c02 * fz) / m
     ay = (c10 * fx + c11 * fy + c12 * fz) / m
     az = (c20 * fx + c21 * fy + c22 * fz) / m
-    # gravity() of sim.dynamics.
-    mu, re, j2 = p[_MU], p[_RE], p[_J2]
-    r2 = x * x + y * y + z * z
-    r = math.sqrt(r2)
-    zr2 = z * z / r2
-    k = 1.5 * j2 * re * re / r2
-    f = -mu / (r2 * r)
-    fxy = f * (1.0 + k * (1.0 - 5.0 * zr2))
-    gx, gy, gz = fxy * x, fxy * y, f * (1.0 + k * (3.0 - 5.0 * zr2)) * z
+    gx, gy, gz = _gravity(x, y, z, p[_MU], p[_RE], p[_J2])
     ix, iy, iz = p[_IPK] * m, p[_IPK + 1] * m, p[_IPK + 2] * m
     mx = mb[0] - p[_ROLL] * ix * wx
     dwx = (mx - (iz - iy) * wy * wz) / ix

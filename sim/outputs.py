@@ -150,6 +150,8 @@ SUMMARY_ROWS = [
     ("radar_velocimeter_updates", "  radar velocimeter updates", ""),
     ("radar_refused_beams", "  radar beams refused", ""),
     ("control_compensated_lag_s", "engine lag compensated", "s"),
+    ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
+    ("infeasible_reason", "no landing exists", ""),
 ]
 
 
@@ -160,7 +162,7 @@ def summary_table(summary: dict) -> str:
         if key not in summary:
             continue
         v = summary[key]
-        if v is None:
+        if v is None or (isinstance(v, list) and not v):
             continue  # an event that did not happen (no failure detected, no lag fit)
         if isinstance(v, bool):
             text = "yes" if v else "NO"

@@ -295,7 +295,9 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                adopted_from_isolation=fsw.adopted_from_isolation,
                rejected_estimates=fsw.rejected_estimates,
                maneuver_restarts=ad.restarts, locked_out_engines=[
-        int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]])
+        int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]],
+               unshuttable_engines=[int(i) + 1 for i in np.nonzero(fsw.unshuttable)[0]],
+               terminal_burn=bool(getattr(fsw.guidance, "terminal", False)))
     fit = getattr(ad, "lag_fit", None)
     out.update(engine_lag_model=("estimate" if ad.estimate_lag
                                  else float(scn.adaptation.engine_model_lag_s)),
@@ -342,7 +344,7 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
         if v * v < td.vertical_speed_min_mps ** 2 + 2.0 * a_min * h:
             stop_m = h - max(v * v - td.vertical_speed_min_mps ** 2, 0.0) / (2.0 * a_min)
             return (f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: the least "
-                    f"balanced thrust ({b.min_thrust_n / 1e3:.0f} kN, engines "
+                    f"balanced thrust that can still steer ({b.min_thrust_n / 1e3:.0f} kN, engines "
                     f"{list(b.min_lit)} against it) decelerates {a_min:.2f} m/s^2 upright; "
                     f"at {v:.1f} m/s and {h:.1f} m the vehicle is below "
                     f"{td.vertical_speed_min_mps:g} m/s {stop_m:.1f} m above the ground: no "

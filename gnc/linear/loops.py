@@ -51,6 +51,12 @@ class LoopSpec:
 
 def unit_loop(spec: LoopSpec) -> control.TransferFunction:
     """``A C P`` at unit gain [rad/rad]."""
+    a, c, p = _blocks(spec)
+    return a * c * p
+
+
+def _blocks(spec: LoopSpec):
+    """Actuator (delay, engine lag, the controller's lead), controller and plant."""
     g = spec.gains
     c = control.tf([g.kd, g.kp, g.ki], [1.0, 0.0])
     p = control.tf([1.0], [1.0, 0.0, 0.0])
@@ -61,23 +67,14 @@ def unit_loop(spec: LoopSpec) -> control.TransferFunction:
     if spec.compensated_lag_s > 0 and spec.lead_ratio < 1.0:
         tau = spec.compensated_lag_s
         a = a * control.tf([tau, 1.0], [spec.lead_ratio * tau, 1.0])
-    return a * c * p
+    return a, c, p
 
 
 def disturbance_response(spec: LoopSpec) -> control.TransferFunction:
     """Closed loop from a disturbance angular acceleration at the plant input [rad/s^2] to
     the pointing angle [rad]: ``P / (1 + A C P)`` (unit allocation gain). A maneuver's own
     attitude excursion is its net moment / inertia through this."""
-    p = control.tf([1.0], [1.0, 0.0, 0.0])
-    g = spec.gains
-    c = control.tf([g.kd, g.kp, g.ki], [1.0, 0.0])
-    num, den = control.pade(spec.delay_s, spec.pade_order)
-    a = control.tf(num, den)
-    if spec.engine_lag_s > 0:
-        a = a * control.tf([1.0], [spec.engine_lag_s, 1.0])
-    if spec.compensated_lag_s > 0 and spec.lead_ratio < 1.0:
-        tau = spec.compensated_lag_s
-        a = a * control.tf([tau, 1.0], [spec.lead_ratio * tau, 1.0])
+    a, c, p = _blocks(spec)
     return control.feedback(p, a * c)
 
 

@@ -62,6 +62,8 @@ CASES = [
     (["design.multisine", "--T", "nan", "--amp", "0.05"], "--T"),
     (["design.multisine", "--T", "1.5", "--amp", "0.05", "--fs", "nan"], "--fs"),
     (["design.multisine", "--T", "1.5", "--amp", "0.05", "--out", "{d}"], "--out"),
+    (["sim", "study", "failure-time", "--modes", "stuck-forever", "--out", "{d}/f1"],
+     "--modes"),
     (["sim.excursion", "--objectives", "peak", "--out", "{d}/e1"], "--objectives"),
     (["sim.excursion", "--at-s", "90", "--out", "{d}/e2"], "--at-s"),
     (["sim.excursion", "--amp", "5", "--out", "{d}/e3"], "adaptation.maneuver_amp"),

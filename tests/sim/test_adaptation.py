@@ -38,8 +38,15 @@ def test_ours_lands_inside_insight_envelope_and_finds_the_engine(flown, engine, 
 
 @pytest.mark.parametrize("engine, mode", PAPER_CASES)
 def test_without_adaptation_the_vehicle_does_not_land(flown, engine, mode):
+    """The paper's finding for its loss and partial cases. Engine 6 stuck is the exception
+    since the attitude integral stopped winding up on saturated axes (session 5): it then
+    carries the stuck engine's steady moment on the nominal model, and the vehicle lands
+    without adaptation (24-case compare at lag 0: engines 6 and 7 stuck, 2 / 24)."""
     row, _ = flown[(engine, mode, "none")]
-    assert not row["landed"]
+    if (engine, mode) == (6, "stuck"):
+        assert row["landed"] and row["touchdown_pitch_deg"] < 1.0
+    else:
+        assert not row["landed"]
 
 
 def test_compare_cli_writes_tables(tmp_path, capsys):

@@ -23,6 +23,7 @@ from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleC
 from gnc.control import AttitudeController
 from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec
+from gnc.feasibility import balanced_thrust, subset_thrust_range
 from gnc.guidance import Guidance, GuidanceCommand, Phase
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -251,16 +252,12 @@ class FlightSoftware:
         constant-speed descent: guidance flies a terminal burn to the ground instead of
         the vertical descent (:meth:`gnc.guidance.Guidance.terminal_burn`).
         """
-        from gnc.feasibility import balanced_thrust
-
         self.unshuttable[i] = True
         self.locked_out[i] = False
         eff = np.array(self.plant.efficiency, float)
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
         self._q_eff = self.plant.effectiveness(self.geom)
-        from gnc.feasibility import subset_thrust_range
-
         leg = balanced_thrust(self.geom, i + 1, controllable=True,
                               min_range_ratio=TERMINAL_RANGE_RATIO)
         weight = self.mass_kg * self.planet.surface_gravity_mps2
@@ -379,16 +376,16 @@ class FlightSoftware:
         room = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
         bias = self.plant.bias_vector(self.scales)
+        ramp = None
+        if self.slew_per_step > 0.0 and self._started:
+            lower, upper, ramp = self._slew_bounds(lit, lower, upper)
+            bias = bias + q_eff @ ramp
         stuck = self.unshuttable & lit
         if stuck.any():
             # Lit at full whatever the command: a known wrench the others allocate around.
             bias = bias + q_eff[:, stuck] @ self.geom.throttle_max[stuck]
             lower = np.where(stuck, 0.0, lower)
             upper = np.where(stuck, 0.0, upper)
-        ramp = None
-        if self.slew_per_step > 0.0 and self._started:
-            lower, upper, ramp = self._slew_bounds(lit, lower, upper)
-            bias = bias + q_eff @ ramp
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         self.controller.saturated = np.array([False, "My" in res.unmet_axes,
                                               "Mz" in res.unmet_axes])
@@ -404,7 +401,6 @@ class FlightSoftware:
         self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
-
 
     def _slew_bounds(self, lit, lower, upper):
         """Throttle range this step under the known slew limit, and the throttles of the
@@ -483,10 +479,10 @@ GATE_MASS_FRACTION = 0.85
 # Hover margin to either throttle limit, and the share of its healthy pitch/yaw authority
 # the current vertical-descent set may lose before another set is looked for.
 HOVER_MARGIN = 0.05
+AUTHORITY_KEEP = 0.5
 # A terminal burn's last leg flies on the set whose balanced thrust can rise to this multiple
 # of its minimum (room to decelerate above it, and to steer).
 TERMINAL_RANGE_RATIO = 1.5
-AUTHORITY_KEEP = 0.5
 
 
 @dataclass(frozen=True)

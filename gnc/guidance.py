@@ -289,8 +289,8 @@ class Guidance:
             self._terminal_leg = True
             return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
         gate_h = cfg.gate_altitude_m
-        # The gate mass of a terminal burn: what a constant 0.6 mean throttle leaves by then
-        # is close enough (the gate speed moves by a few per cent over the range).
+        # The mass at a terminal burn's gate: a fixed share of the current one is close
+        # enough (the gate speed moves by a few per cent over the range).
         gate_v = (self.terminal_gate_speed(mass_kg * GATE_MASS_GUESS, g) if self.terminal
                   else cfg.gate_speed_mps)
         if nav.time_s >= self._next_update_s and h - gate_h > 1.0:

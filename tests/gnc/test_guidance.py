@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from gnc.guidance import predict_gate_miss, solve_throttle
 
@@ -23,3 +24,19 @@ def test_solved_throttle_zeroes_the_miss():
     assert 0.2 < thr < 0.8
     below, above = predict_gate_miss(np.array([thr - 0.002, thr + 0.002]), *args)
     assert below > 0.0 > above  # the root is within 0.2 % throttle
+
+
+def test_the_descent_levels_out_over_its_last_metres():
+    """The tilt the vertical descent may ask for: vd_tilt_max_deg down to 5 m, shrinking
+    linearly to 1 deg on the ground (a vehicle still tilted to null a little horizontal
+    speed at touchdown is outside the envelope; the speed is not)."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance
+    from gnc.planet import PlanetModel
+
+    mars = PlanetModel(4.28e13, 3.39e6, 0.0, 7e-5, 3.39e6)
+    g = Guidance(GuidanceConfig(vd_tilt_max_deg=4.0), mars, np.array([0, 0, 1.0]))
+    for h, deg in ((100.0, 4.0), (5.0, 4.0), (2.5, 2.5), (0.0, 1.0), (-1.0, 1.0)):
+        assert math.degrees(math.atan(g._tan_tilt_max(h))) == pytest.approx(deg, abs=1e-12)
+    flat = Guidance(GuidanceConfig(vd_tilt_max_deg=0.5), mars, np.array([0, 0, 1.0]))
+    assert math.degrees(math.atan(flat._tan_tilt_max(0.0))) == pytest.approx(0.5)

@@ -32,6 +32,7 @@ STALL_DESCENT_MPS = 0.1
 TERMINAL_DECEL_MARGIN = 1.25
 GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's gate
 LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
+LEG_TILT_DEG = 20.0  # a terminal leg begun high may tilt this far
 
 
 class Phase(enum.IntEnum):
@@ -285,8 +286,9 @@ class Guidance:
         speed = norm(v_rel)
         r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
-        if self.terminal and (self._terminal_leg or h <= cfg.gate_altitude_m):
+        if self.terminal and h <= cfg.gate_altitude_m:
             self._terminal_leg = True
+        if self._terminal_leg:
             return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
         gate_h = cfg.gate_altitude_m
         # The mass at a terminal burn's gate: a fixed share of the current one is close
@@ -303,6 +305,11 @@ class Guidance:
                                          thrust_full_n, mdot_full, g, r, gate_v)
 
             lo = self._min_throttle
+            if self.terminal and miss(np.array([lo]))[0] < 0.0:
+                # Even the least thrust of every engine lit slows the vehicle to the gate
+                # speed above the gate: the leg (its smaller set) starts here.
+                self._terminal_leg = True
+                return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
             self._throttle = solve_throttle(miss, lo, max(cfg.gt_throttle_max, lo),
                                             self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
@@ -318,12 +325,20 @@ class Guidance:
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
         return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
 
-    def _tan_tilt_max(self, h: float) -> float:
+    def _tan_tilt_max(self, h: float, leg: bool = False) -> float:
         """Tangent of the tilt the vertical descent may ask for at height ``h``: its
         ``vd_tilt_max_deg``, shrinking in the last ``LEVEL_HEIGHT_M`` to ``LEVEL_TILT_DEG``
         on the ground. A little horizontal speed is inside the envelope; a vehicle still
-        tilted to null it when it touches down is not."""
+        tilted to null it when it touches down is not. ``leg``: a terminal burn's last leg,
+        which above the gate may tilt up to ``LEG_TILT_DEG``."""
         top = math.acos(self._cos_vd)
+        gate = self.cfg.gate_altitude_m
+        if leg and h > gate:
+            # A terminal leg begun above the gate still carries the gravity turn's
+            # horizontal speed: up to LEG_TILT_DEG to take it out, back to the descent's at
+            # the gate.
+            f = min((h - gate) / (2.0 * gate), 1.0)
+            return math.tan(top + (max(math.radians(LEG_TILT_DEG), top) - top) * f)
         low = min(top, math.radians(LEVEL_TILT_DEG))
         f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)
         return math.tan(low + (top - low) * f)
@@ -338,13 +353,14 @@ class Guidance:
         a_dec = (v_down * abs(v_down) - cfg.descent_speed_mps ** 2) / (2.0 * max(h, 0.5))
         a_up = max(g + a_dec, 0.1)
         a_h = -cfg.vd_velocity_gain * (v_rel + v_down * up)
-        return self._upright(Phase.GRAVITY_TURN, a_up, a_h, up, h, mass_kg, thrust_full_n)
+        return self._upright(Phase.GRAVITY_TURN, a_up, a_h, up, h, mass_kg, thrust_full_n,
+                             leg=True)
 
     def _upright(self, phase, a_up: float, a_h, up, h: float, mass_kg: float,
-                 thrust_full_n: float) -> GuidanceCommand:
+                 thrust_full_n: float, leg: bool = False) -> GuidanceCommand:
         """The command for acceleration ``a_up`` along ``up`` and ``a_h`` across it, the
         tilt limited by :meth:`_tan_tilt_max` at height ``h``."""
-        tan_max = self._tan_tilt_max(h)
+        tan_max = self._tan_tilt_max(h, leg)
         ah = norm(a_h)
         if ah > a_up * tan_max:
             a_h = a_h * (a_up * tan_max / ah)

@@ -216,12 +216,13 @@ class Simulation:
         exhausted_s = None
         end_reason = "max_time"
         failure_states = {}  # truth conditions and mass when each failure began
+        # Failure times still to come, soonest last (the loop pops them as they pass).
+        pending = sorted({f.time_s for f in scn.all_failures if f.engine}, reverse=True)
         for k in range(n_steps):
             t = k * dt
-            for f in scn.all_failures:
-                if f.engine and f.time_s <= t and f.time_s not in failure_states:
-                    failure_states[f.time_s] = dict(
-                        mass_kg=float(s[13]), **conditions(s, omega_p, planet.site_radius_m))
+            while pending and pending[-1] <= t:
+                failure_states[pending.pop()] = dict(
+                    mass_kg=float(s[13]), **conditions(s, omega_p, planet.site_radius_m))
             if k % ratio == 0:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback

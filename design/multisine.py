@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize
+
+from design.simplex_search import simplex_search
 
 METHODS = ("casadi", "simplex", "schroeder")
 OBJECTIVES = ("rpf", "vehicle")
@@ -214,6 +215,7 @@ def mkmsswp_phases(freqs_hz, amplitudes, T_s: float, dt_s: float, start=None,
     t = np.arange(int(round(T_s / dt_s)) + 1) * dt_s
     basis = w[:, None] * t[None, :]
     power = a * a / np.sum(a * a) if power_share is None else np.asarray(power_share, float)
+    weight = np.sqrt(power)
     if start is None:
         ph = np.zeros(f.size)
         for n in range(1, f.size):  # Schroeder's Eq. 5, any frequencies and spectrum
@@ -222,21 +224,24 @@ def mkmsswp_phases(freqs_hz, amplitudes, T_s: float, dt_s: float, start=None,
         ph = np.asarray(start, float).copy()
 
     def cost(p):
-        return rpf(a @ np.cos(basis + p[:, None]))
+        # Tone by tone, as SIDPAC's pf_cost sums them: the restarts chain, and the same
+        # arithmetic keeps the chain on the path SIDPAC's figures came from.
+        # (numpy reduces axis 0 of a C-ordered array row after row: the same order)
+        return rpf((weight[:, None] * np.cos(basis + p[:, None])).sum(axis=0))
 
     pf = cost(ph)
-    taus = np.arange(1, int(T_s / MKMSSWP_SHIFT_S) + 2) * MKMSSWP_SHIFT_S
-    n = f.size
+    n_shift = int(T_s / MKMSSWP_SHIFT_S) + 2
+    # Offsets accumulated step by step (a running sum, as mkmsswp's loop adds them).
+    offsets = np.cumsum(np.broadcast_to(MKMSSWP_SHIFT_S * w, (n_shift, f.size)), axis=0)
     for _ in range(MKMSSWP_LOOPS):
         if pf <= MKMSSWP_GOAL:
             break
-        res = minimize(cost, ph, method="Nelder-Mead",
-                       options=dict(xatol=1e-4, fatol=1e-4, maxiter=200 * n, maxfev=200 * n))
-        ph = np.asarray(res.x, float)
-        u0 = a @ np.cos(ph[:, None] + w[:, None] * taus[None, :])
-        sign0 = np.sign(a @ np.cos(ph))
-        k = int(np.argmax(np.sign(u0) != sign0))
-        ph = ph + taus[k] * w
+        ph = simplex_search(cost, ph).x
+        sign0 = np.sign(np.sum(weight * np.cos(ph)))
+        signs = np.sign(np.sum(weight * np.cos(ph[None, :] + offsets), axis=1))
+        crossed = np.flatnonzero(signs != sign0)
+        if crossed.size:  # a zero-mean signal always crosses within one period
+            ph = ph + offsets[crossed[0]]
         pf = cost(ph)
     # cos(x + ph) = sin(x + ph + pi/2)
     return np.mod(ph + 0.5 * np.pi, 2.0 * np.pi)

@@ -132,27 +132,24 @@ def _rpf_inclusive(d):
         for i in d.inputs])
 
 
-@pytest.mark.parametrize("T,sidpac_median", [(1.5, 1.362), (4.0, 1.225)])
-def test_simplex_is_mkmsswps_procedure(T, sidpac_median):
-    """The paper's route at its best: SIDPAC mkmsswp's restarts with zero-crossing shifts.
-    Its median RPF over the 8 inputs is SIDPAC's own figure (run in GNU Octave, quoted by
-    the estimation-fidelity issue) to 0.005, and it beats one Nelder-Mead run from
-    Schroeder's phases (the old baseline) on the worst input."""
-    from scipy.optimize import minimize
+# Per input, mkmsswp's procedure on GNU Octave 7.3's own fminsearch
+# (`octave --eval "mkmsswp_procedure(T);"` in benchmarks/octave), RPF on t = 0:dt:T.
+OCTAVE_RPF = {1.5: [1.186006, 1.388886, 1.090797, 1.387566, 1.342997, 1.381290, 1.106849,
+                    1.416272],
+              4.0: [1.211573, 1.238927, 1.045799, 1.245365, 1.244272, 1.248361, 1.022004,
+                    1.204760]}
 
-    from design.multisine import InputDesign, _signal, rpf, schroeder_phases
 
+@pytest.mark.parametrize("T,sidpac_worst,sidpac_median", [(1.5, 1.416, 1.362),
+                                                          (4.0, 1.248, 1.225)])
+def test_simplex_is_mkmsswps_procedure(T, sidpac_worst, sidpac_median):
+    """The paper's route at its best: SIDPAC mkmsswp's restarts with zero-crossing shifts,
+    on Octave fminsearch's simplex. Its worst and median RPF over the 8 inputs are SIDPAC's
+    own figures (run in GNU Octave, quoted by the estimation-fidelity issue) to 0.005, and
+    every input ends where the same procedure on Octave's fminsearch ends (to 1e-4: the
+    50 chained restarts follow the same path, not merely a path as good)."""
     d = design(T, 0.05, method="simplex")
     vals = _rpf_inclusive(d)
     assert abs(np.median(vals) - sidpac_median) < 0.005, np.median(vals)
-    t = np.arange(int(round(T * 100))) / 100
-    old = []
-    for inp in d.inputs:
-        g = len(inp.freqs_hz)
-        base = np.full(g, np.sqrt(2.0 / g))
-        res = minimize(lambda p, f=inp.freqs_hz, b=base: rpf(_signal(InputDesign(f, b, p, 0),
-                                                                     t)),
-                       schroeder_phases(g), method="Nelder-Mead",
-                       options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000))
-        old.append(res.fun)
-    assert max(i.rpf for i in d.inputs) < max(old)
+    assert abs(vals.max() - sidpac_worst) < 0.005, vals.max()
+    np.testing.assert_allclose(vals, OCTAVE_RPF[T], atol=1e-4)

@@ -114,6 +114,54 @@ def lorden_threshold(n_tests: int, rate_per_s: float, dt_s: float) -> float:
     return math.log(n_tests / (dt_s * rate_per_s))
 
 
+_NO_COV = np.zeros((0, 0))
+
+
+def widen_sigmas(cols, thr, cov, sig_f: float, sig_m, jump):
+    """The residual's expected spread: the IMU's (``sig_f``, ``sig_m``), the five-point
+    stencil's view of a commanded-moment jump, and (``cov`` non-empty) the plant model's
+    own parameter uncertainty, counted at 3 sigma since it is fixed over a flight."""
+    sig_m = np.hypot(sig_m, jump)
+    if cov.size:
+        xa = np.hstack([cols * thr, np.eye(3)])  # d z_hat / d theta
+        pred = np.einsum("ij,jk,ik->i", xa, cov, xa)
+        sig_f = math.hypot(sig_f, 3.0 * math.sqrt(max(pred[0], 0.0)))
+        sig_m = np.hypot(sig_m, 3.0 * np.sqrt(np.maximum(pred[1:], 0.0)))
+    return sig_f, sig_m
+
+
+def cusum_update(cols, thr, eff, slow, r, sig_m, frac: float, tmax, g, start,
+                 count: int) -> float:
+    """One sample of the per-engine CUSUMs (``g`` and ``start`` updated in place); returns
+    the largest statistic. The reference for :func:`gnc.detection_kernels.cusum_update`."""
+    # Whitened moment residual and each engine's whitened moment column.
+    xm = r[1:] / sig_m
+    # The lag nuisance: the moments an engine lag up to the allowance would leave
+    # unexplained. Along that direction, the part of the residual it can explain is
+    # not evidence of a failure (a dead zone of its size).
+    nuis = (cols[1:] @ ((slow - thr) * eff)) / sig_m
+    size = float(np.hypot(*nuis))
+    if size > 1e-12:
+        v = nuis / size
+        along = float(v @ xm)
+        xm = xm - np.clip(along, -size, size) * v
+    cm = cols[1:] / sig_m[:, None]  # (2, n)
+    norm = np.sqrt((cm * cm).sum(axis=0))
+    u = cm / norm
+    proj = u.T @ xm  # (n,) along each engine's moment direction
+    # Smallest change of interest in sigma: a fraction of the engine's throttle lost
+    # (loss side), or the same fraction of its room to full thrust gained (stuck side).
+    m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
+    # An engine already near full thrust that sticks there changes little: the stuck
+    # side is tuned to at least ``frac`` of full thrust gained (else a model-form
+    # moment bias of a fraction of a sigma, integrated, reads as "stuck").
+    m_stuck = np.maximum(frac * np.maximum(tmax - thr, frac) * norm, 1e-9)
+    new = cusum_step(g, np.vstack([-proj, proj]), np.vstack([m_loss, m_stuck]))
+    start[(g == 0.0) & (new > 0.0)] = count
+    g[:] = new
+    return float(g.max())
+
+
 class ResidualDetector:
     """Failure detection and isolation from the IMU residual against the plant model.
 
@@ -152,12 +200,21 @@ class ResidualDetector:
         The IMU's datasheet noise densities (``cfg`` overrides them if it sets them).
     engine_model_lag_s : float
         The flight software's engine lag model (0 = thrust follows the command).
+    compiled : bool
+        Run the per-sample arithmetic in :mod:`gnc.detection_kernels` (numba) instead of
+        the reference functions here (:func:`widen_sigmas`, :func:`cusum_update`).
     """
 
     def __init__(self, cfg, nominal_effectiveness, scales, imu_position_m, inertia_full_kgm2,
                  mass_full_kg: float, imu_dt_s: float, throttle_max, accel_noise_mps2_rthz=0.0,
-                 gyro_noise_radps_rthz=0.0, engine_model_lag_s: float = 0.0):
+                 gyro_noise_radps_rthz=0.0, engine_model_lag_s: float = 0.0,
+                 compiled: bool = False):
         self.cfg = cfg
+        if compiled:
+            from gnc import detection_kernels as k
+            self._widen, self._cusum = k.widen_sigmas, k.cusum_update
+        else:
+            self._widen, self._cusum = widen_sigmas, cusum_update
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
         self.n = self.cols.shape[1]
@@ -245,47 +302,17 @@ class ResidualDetector:
             self.statistic = 0.0
             return
         sig_f, sig_m = self._sigmas(mass_kg)
-        sig_m = np.hypot(sig_m, jump)
-        if self.model_cov is not None:
-            xa = np.hstack([self.cols * thr, np.eye(3)])  # d z_hat / d theta
-            pred = np.einsum("ij,jk,ik->i", xa, self.model_cov, xa)
-            # Parameter errors are fixed over a flight, not white: counted at 3 sigma.
-            sig_f = math.hypot(sig_f, 3.0 * math.sqrt(max(pred[0], 0.0)))
-            sig_m = np.hypot(sig_m, 3.0 * np.sqrt(np.maximum(pred[1:], 0.0)))
+        cov = _NO_COV if self.model_cov is None else self.model_cov
+        sig_f, sig_m = self._widen(self.cols, thr, cov, sig_f, sig_m, jump)
         if self._alarm is not None:  # collecting samples to isolate
             side, engine, since = self._alarm
             if self.count - since >= self.cfg.isolation_samples + 2:
                 self._pending = self._isolate(since + 2, sig_f, sig_m, eff)
                 self._alarm = None
             return
-        # Whitened moment residual and each engine's whitened moment column.
-        xm = r[1:] / sig_m
-        # The lag nuisance: the moments an engine lag up to the allowance would leave
-        # unexplained. Along that direction, the part of the residual it can explain is
-        # not evidence of a failure (a dead zone of its size).
-        nuis = (self.cols[1:] @ ((self._slow - thr) * eff)) / sig_m
-        size = float(np.hypot(*nuis))
-        if size > 1e-12:
-            v = nuis / size
-            along = float(v @ xm)
-            xm = xm - np.clip(along, -size, size) * v
-        cm = self.cols[1:] / sig_m[:, None]  # (2, n)
-        norm = np.sqrt((cm * cm).sum(axis=0))
-        u = cm / norm
-        proj = u.T @ xm  # (n,) along each engine's moment direction
-        # Smallest change of interest in sigma: a fraction of the engine's throttle lost
-        # (loss side), or the same fraction of its room to full thrust gained (stuck side).
-        frac = self.cfg.min_thrust_change
-        m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
-        # An engine already near full thrust that sticks there changes little: the stuck
-        # side is tuned to at least ``frac`` of full thrust gained (else a model-form
-        # moment bias of a fraction of a sigma, integrated, reads as "stuck").
-        m_stuck = np.maximum(frac * np.maximum(self.tmax - thr, frac) * norm, 1e-9)
-        new = cusum_step(self.g, np.vstack([-proj, proj]), np.vstack([m_loss, m_stuck]))
-        left_zero = (self.g == 0.0) & (new > 0.0)
-        self.start[left_zero] = self.count
-        self.g = new
-        self.statistic = float(self.g.max())
+        self.statistic = self._cusum(self.cols, thr, eff, self._slow, r, sig_m,
+                                     self.cfg.min_thrust_change, self.tmax, self.g,
+                                     self.start, self.count)
         if self.statistic > self.max_statistic:
             self.max_statistic = self.statistic
             for lv in self.levels:

@@ -94,13 +94,15 @@ class ErrorStateKalmanFilter:
         The radar datasheet; ``None``: no aiding (the filter then only propagates).
     innovation_gate : float
         Largest normalised innovation squared of a beam that is accepted.
+    compiled : bool
+        Propagate the nominal state with the compiled strapdown step.
     """
 
     def __init__(self, planet: PlanetModel, imu_position_m, r_m, v_mps, q, omega_radps,
                  noise: FilterNoise, initial: InitialSigma, radar: RadarModel | None = None,
-                 innovation_gate: float = 25.0, time_s: float = 0.0):
+                 innovation_gate: float = 25.0, time_s: float = 0.0, compiled: bool = False):
         self.core = StrapdownNavigator(planet, imu_position_m, r_m, v_mps, q, omega_radps,
-                                       time_s)
+                                       time_s, compiled=compiled)
         self.planet = planet
         self.noise = noise
         self.radar = radar

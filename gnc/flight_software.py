@@ -32,6 +32,9 @@ from sysid.regressors import ImuAligner
 
 # Time a maneuver needs beyond its length before touchdown (fit, model update, settling).
 MANEUVER_MARGIN_S = 3.0
+# A stuck engine detected less than this before the gate is shut at once, to learn early
+# whether it can be (a stuck engine that cannot shut needs a terminal burn) [s].
+LATE_STUCK_S = 12.0
 
 
 @dataclass(frozen=True)
@@ -205,6 +208,16 @@ class FlightSoftware:
             # Shut, and still pushing at full thrust: it cannot be shut down.
             self._adopt_unshuttable(det.engine - 1)
             return
+        if det.engine is not None and det.mode == "stuck" and \
+                self._phase == Phase.GRAVITY_TURN and self._time_to_gate_s() < LATE_STUCK_S:
+            # Close to the gate, whether the engine still shuts decides the descent: one
+            # that cannot needs a terminal burn, and the earlier it starts the more of the
+            # envelope it reaches. Shut it now and let the re-armed detector see whether it
+            # still pushes (the maneuver would take that long again); an engine that shut
+            # is flown on the isolation, as in the vertical descent.
+            self._bias_before_failure = np.array(self.plant.bias, float)
+            self._adopt_isolation(det)
+            return
         if det.engine is not None and self._phase == Phase.VERTICAL_DESCENT:
             # Seconds from the ground: fly on the detector's isolation (the engine and
             # mode named from the residual's direction) at once, and confirm or correct it
@@ -225,6 +238,14 @@ class FlightSoftware:
             return math.inf
         h = self.planet.altitude(self.nav.state().r_m)
         return max(h, 0.0) / self.guidance.cfg.descent_speed_mps
+
+    def _time_to_gate_s(self) -> float:
+        """Time to the gate altitude [s] at the current descent rate (0 below it)."""
+        nav = self.nav.state()
+        h = self.planet.altitude(nav.r_m) - self.guidance.cfg.gate_altitude_m
+        up = nav.r_m / math.sqrt(float(nav.r_m @ nav.r_m))
+        v_down = -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
+        return max(h, 0.0) / max(v_down, 1.0)
 
     def _adopt_isolation(self, det) -> None:
         """The plant model of the detector's isolation: the named engine at its remaining
@@ -419,7 +440,7 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
                           adaptation: AdaptationConfig, planet: PlanetModel, r_m, v_mps, q,
                           omega_radps, plane_normal_planet, imu_dt_s: float = 0.01,
                           maneuver=None, detector: Detector | None = None,
-                          navigator=None) -> FlightSoftware:
+                          navigator=None, compiled: bool = False) -> FlightSoftware:
     """The default flight software from its config sections (the factory).
 
     Parameters
@@ -444,6 +465,9 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         The navigator (``update``, ``state``, ``time_s``; ``on_radar`` and ``corrected``
         if it is aided, as :class:`gnc.eskf.ErrorStateKalmanFilter`); default the
         strapdown navigator started from the given state.
+    compiled : bool
+        Fly the compiled (numba) twins of the flight software's hot paths (the guidance
+        predictor; the detector and navigator are passed in built).
     """
     geom = engine_geometry(vehicle)
     scales = reference_scales(vehicle)
@@ -451,7 +475,7 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
     parts = FswParts(
         navigator=navigator if navigator is not None else StrapdownNavigator(
             planet, vehicle.imu_position_m, r_m, v_mps, q, omega_radps),
-        guidance=Guidance(guidance, planet, plane_normal_planet),
+        guidance=Guidance(guidance, planet, plane_normal_planet, compiled=compiled),
         controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
         allocator=Allocator(backend=allocation.backend, scales=scales,
                             weights=np.asarray(allocation.weights),

@@ -198,11 +198,19 @@ class Guidance:
     planet : PlanetModel
     plane_normal_planet : (3,)
         Unit normal of the initial trajectory plane, planet-fixed axes at t = 0.
+    compiled : bool
+        Predict the gravity turn with :mod:`gnc.guidance_kernels` (numba) instead of the
+        reference :func:`predict_gate_miss`.
     """
 
     def __init__(self, cfg: GuidanceConfig, planet: PlanetModel,
-                 plane_normal_planet: np.ndarray):
+                 plane_normal_planet: np.ndarray, compiled: bool = False):
         self.cfg = cfg
+        if compiled:
+            from gnc.guidance_kernels import predict_gate_miss as predict
+        else:
+            predict = predict_gate_miss
+        self._predict = predict
         self.planet = planet
         self.normal0 = np.asarray(plane_normal_planet, float)
         self.g0 = planet.g0_mps2
@@ -301,8 +309,8 @@ class Guidance:
             mdot_full = thrust_full_n / (isp_s * self.g0)
 
             def miss(thr):
-                return predict_gate_miss(thr, speed, fpa_down, h - gate_h, mass_kg,
-                                         thrust_full_n, mdot_full, g, r, gate_v)
+                return self._predict(thr, speed, fpa_down, h - gate_h, mass_kg,
+                                     thrust_full_n, mdot_full, g, r, gate_v)
 
             lo = self._min_throttle
             if self.terminal and miss(np.array([lo]))[0] < 0.0:

@@ -49,11 +49,19 @@ class StrapdownNavigator:
         IMU location from the CoM, body axes [m].
     r_m, v_mps, q, omega_radps
         Known initial CoM state (inertial), attitude (body -> inertial) and body rates.
+    compiled : bool
+        Propagate with :mod:`gnc.navigation_kernels` (numba), the same arithmetic.
     """
 
     def __init__(self, planet: PlanetModel, imu_position_m, r_m, v_mps, q, omega_radps,
-                 time_s: float = 0.0):
+                 time_s: float = 0.0, compiled: bool = False):
         self.planet = planet
+        self._kernel = None
+        if compiled:
+            from gnc.navigation_kernels import strapdown_step
+            self._kernel = strapdown_step
+            self._gravity_params = (float(planet.mu_m3ps2), float(planet.radius_m),
+                                    float(planet.j2))
         self.lever = np.asarray(imu_position_m, float)
         self.q = quat.normalize(tuple(q))
         c = np.array(quat.dcm(self.q))
@@ -65,6 +73,11 @@ class StrapdownNavigator:
 
     def update(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Propagate over one IMU interval of ``dt_s`` seconds."""
+        if self._kernel is not None:
+            self.r, self.v, self.q, self.omega = self._kernel(
+                self.r, self.v, self.q, dv_mps, dtheta_rad, dt_s, *self._gravity_params)
+            self.time_s += dt_s
+            return
         # Plain floats: this runs at the IMU rate, where numpy's per-call cost dominates.
         dth = (float(dtheta_rad[0]), float(dtheta_rad[1]), float(dtheta_rad[2]))
         half = quat.multiply(self.q, quat.from_rotvec((0.5 * dth[0], 0.5 * dth[1],

@@ -65,9 +65,11 @@ def make_navigator(scn: Scenario, planet: PlanetModel, r_m, v_mps, q, omega_radp
     """The navigator of ``navigation.filter`` started from the given estimate."""
     veh, nav = scn.vehicle, scn.navigation
     if nav.filter == "strapdown":
-        return StrapdownNavigator(planet, veh.imu_position_m, r_m, v_mps, q, omega_radps)
+        return StrapdownNavigator(planet, veh.imu_position_m, r_m, v_mps, q, omega_radps,
+                                  compiled=scn.sim.compiled)
     radar = radar_model(scn.radar) if scn.radar.enabled else None
     sigma = InitialSigma(nav.initial_position_sigma_m, nav.initial_velocity_sigma_mps,
                          math.radians(nav.initial_attitude_sigma_deg))
     return ErrorStateKalmanFilter(planet, veh.imu_position_m, r_m, v_mps, q, omega_radps,
-                                  filter_noise(scn), sigma, radar, nav.innovation_gate)
+                                  filter_noise(scn), sigma, radar, nav.innovation_gate,
+                                  compiled=scn.sim.compiled)

@@ -81,7 +81,7 @@ def make_detector(scn: Scenario, geom):
                             veh.mass_kg, 1.0 / scn.sim.rate_hz, geom.throttle_max,
                             errs["accel_noise_mps2_rthz"], errs["gyro_noise_radps_rthz"],
                             lag if isinstance(lag := scn.adaptation.engine_model_lag_s, float)
-                            else 0.0)
+                            else 0.0, compiled=scn.sim.compiled)
 
 
 def engine_lags(ed, n: int) -> np.ndarray:
@@ -193,7 +193,8 @@ class Simulation:
                                     scn.adaptation, planet, *est, init.plane_normal,
                                     imu_dt_s=1.0 / scn.sim.rate_hz, maneuver=maneuver,
                                     detector=detector,
-                                    navigator=make_navigator(scn, planet, *est))
+                                    navigator=make_navigator(scn, planet, *est),
+                                    compiled=scn.sim.compiled)
         # The radar is flown only for a navigator that uses it.
         radar = (Radar(scn.radar, planet.site_radius_m, omega_p, scn.sim.rate_hz)
                  if scn.radar.enabled and scn.navigation.filter != "strapdown" else None)

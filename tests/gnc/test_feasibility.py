@@ -67,3 +67,22 @@ def test_stuck_and_cannot_shut_lands_by_terminal_burn_or_says_why_not():
                                            "sim.max_time_s=20.5"]),
                       history=False).run().summary
     assert shut["infeasible_reason"] is None
+
+
+@pytest.mark.parametrize("engine", [3, 6])
+def test_a_late_stuck_engine_is_shut_at_once_to_learn_whether_it_can_be(engine):
+    """5.5 s before the gate there is no time for the maneuver first: the engine is shut on
+    the detector's word, the re-armed detector finds it still pushing within a second, and
+    the terminal burn lands (before this, the maneuver came first and 3 of 8 engines at
+    45 s touched down tilted 5-8 deg)."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            f"failure.engine={engine}", "failure.time_s=45"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    first, second = s["detection_times_s"][:2]
+    assert second - first < 1.0, s["detection_times_s"]
+    assert s["unshuttable_engines"] == [engine] and s["terminal_burn"]
+    assert s["landed"], s
+    assert s["touchdown_pitch_deg"] < 5.0

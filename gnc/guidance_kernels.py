@@ -1,0 +1,72 @@
+"""Compiled (numba) twin of the gravity-turn predictor.
+
+:func:`gnc.guidance.predict_gate_miss` is the reference, vectorised over the candidate
+throttles for reading; this runs each candidate's midpoint integration as a scalar loop
+(the predictor is called a few dozen times per update, each a few hundred small steps, and
+numpy's per-operation overhead was 2 ms of it). Same arithmetic in the same order;
+tests/gnc/test_guidance_kernels.py holds the two together.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _deriv(v, gam, h, m, a_full, mdot, g, radius):
+    sg, cg = math.sin(gam), math.cos(gam)
+    return (-a_full / m + g * sg, g * cg / max(v, 1e-3) - v * cg / (radius + h), -v * sg,
+            -mdot)
+
+
+@njit(cache=True)
+def _miss(thr, speed, fpa_down, height, mass, thrust_full, mdot_full, g, radius, v_gate,
+          max_steps):
+    k = thr.size
+    out = np.empty(k)
+    t_go = 2.0 * max(height, 0.0) / max(speed * math.sin(max(fpa_down, 0.05)) + v_gate, 1e-3)
+    dt = min(max(t_go / 40.0, 0.02), 1.0)
+    half_pi = 0.5 * math.pi
+    for i in range(k):
+        a_full = thr[i] * thrust_full
+        mdot = thr[i] * mdot_full
+        v, gam, h, m = speed, fpa_down, height, mass
+        done = False
+        for _ in range(max_steps):
+            dv, dg, dh, dm = _deriv(v, gam, h, m, a_full, mdot, g, radius)
+            v2, g2, h2, m2 = _deriv(v + 0.5 * dt * dv, gam + 0.5 * dt * dg, h + 0.5 * dt * dh,
+                                    m + 0.5 * dt * dm, a_full, mdot, g, radius)
+            vn = v + dt * v2
+            gn = min(gam + dt * g2, half_pi)
+            hn = h + dt * h2
+            mn = m + dt * m2
+            if hn <= 0.0:
+                f = h / max(h - hn, 1e-12)
+                vg = v + f * (vn - v)
+                out[i] = vg * vg - v_gate ** 2
+                done = True
+                break
+            if vn <= v_gate:
+                f = (v - v_gate) / max(v - vn, 1e-12)
+                a_net = max(a_full / m - g, 0.1)
+                out[i] = -2.0 * a_net * (h + f * (hn - h))
+                done = True
+                break
+            v, gam, h, m = vn, gn, hn, mn
+        if not done:
+            out[i] = -2.0 * g * h
+    return out
+
+
+def predict_gate_miss(throttle, speed_mps: float, fpa_down_rad: float,
+                      height_to_gate_m: float, mass_kg: float, thrust_full_n: float,
+                      mdot_full_kgps: float, g_mps2: float, radius_m: float,
+                      gate_speed_mps: float, max_steps: int = 400) -> np.ndarray:
+    """Compiled :func:`gnc.guidance.predict_gate_miss` (same arguments, same result)."""
+    return _miss(np.asarray(throttle, dtype=np.float64).ravel(), float(speed_mps),
+                 float(fpa_down_rad), float(height_to_gate_m), float(mass_kg),
+                 float(thrust_full_n), float(mdot_full_kgps), float(g_mps2), float(radius_m),
+                 float(gate_speed_mps), int(max_steps))

@@ -62,7 +62,48 @@ def main(argv=None) -> int:
         print(f"{b:<8s} {med:12.1f} {p99:10.1f} {med / base:14.2f} {frac:9.0%} {med_sat:26.1f}")
     print("(times include the common front end: input checks, lockout, fallback guard; "
           "'interior' steps touch no bound and are answered in closed form)")
+    raw, front = _raw_daqp(q, cmds, lo, hi, scales)
+    print(f"bound active: raw DAQP (update + solve on the built QP) {raw:.1f} us, Allocator "
+          f"daqp {front:.1f} us: {front / raw:.2f}x (target <= 2x)")
     return 0
+
+
+def _raw_daqp(q, cmds, lo, hi, scales) -> tuple[float, float]:
+    """Median time [us] of DAQP's own update + solve on the saturated steps' QPs, and of
+    the Allocator's daqp solve on the same steps (same run)."""
+    import daqp
+
+    from gnc.allocation import AllocationProblem, scaled_rows
+
+    weights = np.array([1.0, 10, 10])
+    alloc = Allocator(backend="daqp", scales=scales, weights=weights)
+    active = hi > 0.0
+    built, front = [], []
+    for c in cmds:
+        t0 = time.perf_counter()
+        r = alloc.solve(q, c, lo, hi)
+        dt = time.perf_counter() - t0
+        if r.detail == "interior":
+            continue
+        front.append(dt)
+        prob = AllocationProblem(q[:, active], c, lo[active], hi[active], np.zeros(3),
+                                 weights, scales, alloc.regularization,
+                                 0.5 * (lo[active] + hi[active]))
+        a, y = scaled_rows(prob)
+        n = prob.n
+        eps = max(prob.regularization, 1e-12)
+        built.append((2.0 * (a.T @ a + eps * np.eye(n)),
+                      -2.0 * (a.T @ y + eps * prob.preferred), prob.lower, prob.upper))
+    model = daqp.Model()
+    h0, f0, l0, u0 = built[0]
+    model.setup(h0, f0, np.zeros((0, len(f0))), u0, l0, np.zeros(len(f0), dtype=np.int32))
+    raw = []
+    for h, f, lw, up in built:
+        t0 = time.perf_counter()
+        model.update(H=h, f=f, bupper=up, blower=lw)
+        model.solve()
+        raw.append(time.perf_counter() - t0)
+    return float(np.median(raw) * 1e6), float(np.median(front) * 1e6)
 
 
 if __name__ == "__main__":

@@ -41,6 +41,10 @@ class AdaptationConfig:
             "the paper's model) or \"estimate\" (identified with the efficiencies)")
     engine_lag_max_s: float = param(0.3, lo=0.01, hi=1.0, unit="s",
                                     doc="upper end of the lag search range")
+    covariance: str = param(
+        "sandwich", choices=("sandwich", "paper"),
+        doc="form of the estimate's reported covariance: per-harmonic residual power in a "
+            "sandwich (holds under coloured residuals) or the paper's pooled Eq. 7")
     checkout_at_s: float | None = param(
         None, lo=0.0, hi=1e4, unit="s",
         doc="fly the maneuver once at this time on a healthy vehicle (a check-out, as in "
@@ -141,7 +145,7 @@ class Adaptation:
         self.start_s = time_s
         self._first = int(interval) + 2
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
-        self._est = SLSFD(freqs, self.dt)
+        self._est = SLSFD(freqs, self.dt, covariance=self.cfg.covariance)
         self._seen = 0
         self._lagged = None
         self._samples = []
@@ -219,7 +223,8 @@ class Adaptation:
                                lambda th: regressor(th, self.q0, self.scales),
                                (0.0, self.cfg.engine_lag_max_s),
                                pre_throttles=np.array(self._history) if self._history else None,
-                               fixed=self._fixed(), transient=True)
+                               fixed=self._fixed(), transient=True,
+                               covariance=self.cfg.covariance)
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None

@@ -313,7 +313,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                    theta_std_err=np.concatenate([ad.result.std_err,
                                                  ad.result.bias_std_err]).tolist(),
                    fit_error=fit_error(ad.result.theta_all, truth),
-                   identified_engine=int(np.argmin(ad.result.theta)) + 1)
+                   identified_engine=int(np.argmin(ad.result.theta)) + 1,
+                   slsfd_covariance=ad.result.covariance)
     return out
 
 

@@ -68,8 +68,9 @@ class LagFit:
 TRANSIENT_MIN_S = 0.02
 
 
-def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False):
-    est = SLSFD(freqs, dt)
+def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
+           covariance="sandwich"):
+    est = SLSFD(freqs, dt, covariance=covariance)
     xs = np.array([regressor(uk) for uk in lag_filter(u, tau, dt)[pre:]])
     n_par = xs.shape[2]
     if transient:
@@ -94,7 +95,8 @@ def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False):
 
 def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
                  lag_range_s=(0.0, 0.3), grid: int = 16, iterations: int = 30,
-                 pre_throttles=None, fixed=None, transient: bool = False) -> LagFit:
+                 pre_throttles=None, fixed=None, transient: bool = False,
+                 covariance: str = "sandwich") -> LagFit:
     """Efficiencies, biases and the engine lag from one maneuver's samples.
 
     Parameters
@@ -118,6 +120,8 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         Also fit a decaying transient ``exp(-t / lag)`` per output from the window's start
         (a thrust change just before the window still settling through the lag, e.g. the
         failure that started the maneuver); its coefficients are not reported.
+    covariance : {"sandwich", "paper"}
+        Form of the reported covariance (see :class:`sysid.SLSFD`).
 
     Raises
     ------
@@ -155,10 +159,12 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
             d = a + g * (b - a)
             fd = f(d)
     tau = c if fc < fd else d
-    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient)
+    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
+                             covariance)
     if sse.min() < s_min:  # the grid point was better (flat or multimodal)
         tau = float(taus[k])
-        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient)
+        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
+                                 covariance)
     h = max(1e-3 * (hi - lo), 0.02 * tau)
     t_lo, t_hi = max(lo, tau - h), min(hi, tau + h)
     if t_hi - t_lo < 1.5 * h:  # at an end: one-sided second difference
@@ -173,7 +179,8 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     # range against chi-square(1) at 95 % (a flat residual cannot name a lag).
     telling = (float(sse.max()) - s_min) / sigma2 > LR_95
     if not telling or not math.isfinite(se) or se > 0.5 * (hi - lo):
-        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed, transient)
+        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed, transient,
+                           covariance)
         return LagFit(res0, lo, math.nan, "not identifiable")
     return LagFit(res, float(tau), float(se), "at bound" if at_bound else "estimated")
 

@@ -117,3 +117,21 @@ def test_an_attitude_step_is_not_a_failure():
     s = Simulation(load_scenario(), history=False, pointing_offset=lambda t: np.array(
         [0.0, step if t >= 30.0 else 0.0, 0.0])).run().summary
     assert s["detection_time_s"] is None and s["landed"]
+
+
+@pytest.mark.parametrize("form", ["sandwich", "paper"])
+def test_the_covariance_form_is_chosen_in_config_and_reported(form):
+    """``adaptation.covariance`` reaches the flight's estimate (the same estimate, another
+    reported spread) and the summary says which was used."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.engine=3", "detection.method=oracle", "sim.max_time_s=23",
+            f"adaptation.covariance={form}"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["slsfd_covariance"] == form
+    other = "paper" if form == "sandwich" else "sandwich"
+    t = Simulation(load_scenario(None, sets[:-1] + [f"adaptation.covariance={other}"]),
+                   history=False).run().summary
+    assert s["theta_hat"] == pytest.approx(t["theta_hat"], rel=1e-12)
+    assert s["theta_std_err"] != pytest.approx(t["theta_std_err"], rel=1e-3)

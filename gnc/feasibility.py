@@ -92,3 +92,34 @@ def balanced_thrust(geom: EngineGeometry, stuck: int, controllable: bool = False
     return BalancedThrust(stuck, best_min[0] if np.isfinite(best_min[0]) else nan,
                           best_max[0] if np.isfinite(best_max[0]) else nan,
                           best_min[1], best_max[1])
+
+
+def terminal_leg_set(geom: EngineGeometry, stuck: int, min_range_ratio: float = 1.5,
+                     slack: float = 1.1) -> tuple[tuple[int, ...], float]:
+    """The engines (1-based, the stuck one aside) a terminal burn's last leg flies on, and
+    their least balanced thrust [N].
+
+    Among the controllable sets (:func:`balanced_thrust`), those whose least balanced
+    thrust is within ``slack`` of the smallest; of them the one with the most engines (then
+    the least thrust). Why not simply the smallest: it balances the stuck engine with the
+    opposite one at full throttle, so along that axis it can turn the vehicle one way only
+    and cannot right a tilt the other way; the opposite engine's neighbours share that
+    load for a little more thrust and give back both signs.
+    """
+    i = stuck - 1
+    q = geom.arms * geom.max_thrust_n
+    others = [k for k in range(geom.n) if k != i]
+    cands = []
+    for r in range(1, len(others) + 1):
+        for lit in itertools.combinations(others, r):
+            if np.linalg.matrix_rank(q[1:, list(lit)], tol=1e-6 * np.abs(q[1:]).max()) < 2:
+                continue
+            lo, hi = subset_thrust_range(geom, stuck, lit)
+            if np.isfinite(lo) and hi >= min_range_ratio * lo:
+                cands.append((lo, lit))
+    if not cands:
+        return (), float("nan")
+    least = min(lo for lo, _ in cands)
+    lo, lit = min(((lo, lit) for lo, lit in cands if lo <= slack * least),
+                  key=lambda c: (-len(c[1]), c[0]))
+    return tuple(k + 1 for k in lit), float(lo)

@@ -23,7 +23,7 @@ from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleC
 from gnc.control import AttitudeController
 from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec
-from gnc.feasibility import balanced_thrust, subset_thrust_range
+from gnc.feasibility import subset_thrust_range, terminal_leg_set
 from gnc.guidance import Guidance, GuidanceCommand, Phase
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -279,20 +279,19 @@ class FlightSoftware:
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
         self._q_eff = self.plant.effectiveness(self.geom)
-        leg = balanced_thrust(self.geom, i + 1, controllable=True,
-                              min_range_ratio=TERMINAL_RANGE_RATIO)
+        leg_lit, leg_min_n = terminal_leg_set(self.geom, i + 1, TERMINAL_RANGE_RATIO)
         weight = self.mass_kg * self.planet.surface_gravity_mps2
-        if not np.isfinite(leg.min_thrust_n) or leg.min_thrust_n > (1.0 - HOVER_MARGIN) * weight:
+        if not np.isfinite(leg_min_n) or leg_min_n > (1.0 - HOVER_MARGIN) * weight:
             lit = [k for k in range(self.geom.n) if not self.locked_out[k] and k != i]
             now, _ = subset_thrust_range(self.geom, i + 1, lit)
             full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum())
             # The last leg flies on the stuck engine and the smallest controllable set
             # against it; until then on every engine still lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
-            self.terminal_set[[i] + [k - 1 for k in leg.min_lit]] = True
+            self.terminal_set[[i] + [k - 1 for k in leg_lit]] = True
             self.guidance.terminal_burn(
                 now / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
-                leg.min_thrust_n if np.isfinite(leg.min_thrust_n) else full)
+                leg_min_n if np.isfinite(leg_min_n) else full)
         self.detector.rearm(self.plant)
 
     def _adopt(self, result) -> None:

@@ -1,6 +1,7 @@
 """Balanced thrust with a stuck engine that cannot shut (gnc.feasibility), against the
 closed form of the ring layout, and the run's infeasible_reason."""
 
+import numpy as np
 import pytest
 
 from gnc.config import VehicleConfig
@@ -86,3 +87,45 @@ def test_a_late_stuck_engine_is_shut_at_once_to_learn_whether_it_can_be(engine):
     assert s["unshuttable_engines"] == [engine] and s["terminal_burn"]
     assert s["landed"], s
     assert s["touchdown_pitch_deg"] < 5.0
+
+
+def _moment_margin(geom, stuck, lit, direction, thrust_cap_n):
+    """Largest moment [N m] along ``direction`` (pitch, yaw) the engines ``lit`` (0-based)
+    give with ``stuck`` at full and the total thrust at most ``thrust_cap_n`` (an LP)."""
+    from scipy.optimize import linprog
+
+    q = geom.arms * geom.max_thrust_n
+    i = stuck - 1
+    idx = list(lit)
+    d = np.asarray(direction, float)
+    res = linprog(-(d @ q[1:, idx]), A_ub=q[0:1, idx],
+                  b_ub=[thrust_cap_n - q[0, i] * geom.throttle_max[i]],
+                  bounds=[(geom.throttle_min[k], geom.throttle_max[k]) for k in idx],
+                  method="highs")
+    assert res.status == 0
+    return float(d @ (q[1:, idx] @ res.x + q[1:, i] * geom.throttle_max[i]))
+
+
+@pytest.mark.parametrize("stuck", range(1, 9))
+def test_the_terminal_leg_can_turn_the_vehicle_both_ways(stuck):
+    """The leg's set turns the vehicle both ways about both axes at 1.2 x its least thrust
+    (an LP per direction); the cross (the opposite engine and the two at 90 deg, as small
+    a set, 240 kN) cannot turn it one way along the stuck engine's axis: its opposite
+    engine is already at full."""
+    from gnc.feasibility import subset_thrust_range, terminal_leg_set
+
+    geom = engine_geometry(VehicleConfig())
+    lit, lo = terminal_leg_set(geom, stuck)
+    i = stuck - 1
+    assert set(lit) == {k + 1 for k in range(8)} - {stuck, (i + 1) % 8 + 1, (i - 1) % 8 + 1}
+    assert lo <= 1.1 * 240e3
+    arm = (geom.arms * geom.max_thrust_n)[1:, i]
+    axis = arm / np.linalg.norm(arm)
+    perp = np.array([-axis[1], axis[0]])
+    for d in (axis, -axis, perp, -perp):
+        assert _moment_margin(geom, stuck, [k - 1 for k in lit], d, 1.2 * lo) > 5e3, d
+    cross = [(i + 4) % 8, (i + 2) % 8, (i - 2) % 8]
+    c_lo, _ = subset_thrust_range(geom, stuck, cross)
+    assert c_lo == pytest.approx(240e3, rel=1e-6)
+    worst = min(_moment_margin(geom, stuck, cross, d, 1.2 * c_lo) for d in (axis, -axis))
+    assert worst < 1.0

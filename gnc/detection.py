@@ -60,9 +60,10 @@ class Detector(Protocol):
     def poll(self, clock_s: float) -> Detection | None:
         """Once per flight-software step: a new detection, or None."""
 
-    def rearm(self, plant, cov=None) -> None:
+    def rearm(self, plant, cov=None, holdoff_s: float | None = None) -> None:
         """The plant model was updated: test against it from now on. ``cov`` is the
-        covariance of its estimated parameters (efficiencies then biases), if any."""
+        covariance of its estimated parameters (efficiencies then biases), if any;
+        ``holdoff_s`` the pause before testing (None: the detector's own)."""
 
     def hold_off(self) -> None:
         """A transient the plant model does not hold is coming (a phase change)."""
@@ -90,7 +91,7 @@ class OracleDetector:
             return Detection(clock_s)
         return None
 
-    def rearm(self, plant, cov=None) -> None:
+    def rearm(self, plant, cov=None, holdoff_s=None) -> None:
         return None
 
     def hold_off(self) -> None:
@@ -337,16 +338,18 @@ class ResidualDetector:
         self.suspended = True  # the maneuver and the estimate take it from here
         return Detection(clock_s, det.engine, det.mode, det.statistic, det.efficiency)
 
-    def rearm(self, plant, cov=None) -> None:
-        """Test against the new model from now on, after a hold-off. An estimated model
-        predicts with its own uncertainty: ``cov`` (the estimate's covariance, efficiencies
-        then biases) widens the residual's expected spread (``x Sigma x^T`` per sample)."""
+    def rearm(self, plant, cov=None, holdoff_s: float | None = None) -> None:
+        """Test against the new model from now on, after a hold-off (``holdoff_s``, default
+        the config's). An estimated model predicts with its own uncertainty: ``cov`` (the
+        estimate's covariance, efficiencies then biases) widens the residual's expected
+        spread (``x Sigma x^T`` per sample)."""
         self.model_cov = None if cov is None else np.asarray(cov, float)
         self.suspended = False
         self._alarm = None
         self.g[:] = 0.0
         self.buffer.clear()
-        self._armed_at_s = self._time_s + self.cfg.holdoff_s
+        self._armed_at_s = self._time_s + (self.cfg.holdoff_s if holdoff_s is None
+                                           else holdoff_s)
 
     def hold_off(self) -> None:
         """A transient the model does not hold is coming (a phase change): pause the test

@@ -35,6 +35,10 @@ MANEUVER_MARGIN_S = 3.0
 # A stuck engine detected less than this before the gate is shut at once, to learn early
 # whether it can be (a stuck engine that cannot shut needs a terminal burn) [s].
 LATE_STUCK_S = 12.0
+# The detector's hold-off after that shutdown [s]: an engine still pushing at full is a
+# residual many sigma wide at once, and every tenth of a second of it costs the terminal
+# burn height (the usual hold-off lets a model the loop must settle to settle).
+CONFIRM_HOLDOFF_S = 0.15
 
 
 @dataclass(frozen=True)
@@ -216,7 +220,7 @@ class FlightSoftware:
             # still pushes (the maneuver would take that long again); an engine that shut
             # is flown on the isolation, as in the vertical descent.
             self._bias_before_failure = np.array(self.plant.bias, float)
-            self._adopt_isolation(det)
+            self._adopt_isolation(det, holdoff_s=CONFIRM_HOLDOFF_S)
             return
         if det.engine is not None and self._phase == Phase.VERTICAL_DESCENT:
             # Seconds from the ground: fly on the detector's isolation (the engine and
@@ -247,9 +251,10 @@ class FlightSoftware:
         v_down = -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
         return max(h, 0.0) / max(v_down, 1.0)
 
-    def _adopt_isolation(self, det) -> None:
+    def _adopt_isolation(self, det, holdoff_s: float | None = None) -> None:
         """The plant model of the detector's isolation: the named engine at its remaining
-        thrust (a loss or a stuck engine is locked out)."""
+        thrust (a loss or a stuck engine is locked out). ``holdoff_s``: the detector's
+        hold-off after it (default its own)."""
         eff = np.array(self.plant.efficiency, float)
         i = det.engine - 1
         eff[i] = 0.0 if det.mode in ("loss", "stuck") or not np.isfinite(det.efficiency) \
@@ -261,7 +266,7 @@ class FlightSoftware:
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
         self.adopted_from_isolation += 1
-        self.detector.rearm(self.plant)
+        self.detector.rearm(self.plant, holdoff_s=holdoff_s)
 
     def _adopt_unshuttable(self, i: int) -> None:
         """Engine ``i`` was shut and still thrusts at full: model it lit at full throttle

@@ -70,20 +70,21 @@ def test_stuck_and_cannot_shut_lands_by_terminal_burn_or_says_why_not():
     assert shut["infeasible_reason"] is None
 
 
-@pytest.mark.parametrize("engine", [3, 6])
-def test_a_late_stuck_engine_is_shut_at_once_to_learn_whether_it_can_be(engine):
-    """5.5 s before the gate there is no time for the maneuver first: the engine is shut on
-    the detector's word, the re-armed detector finds it still pushing within a second, and
-    the terminal burn lands (before this, the maneuver came first and 3 of 8 engines at
-    45 s touched down tilted 5-8 deg)."""
+@pytest.mark.parametrize("engine,time_s", [(3, 45.0), (6, 45.0), (7, 50.0)])
+def test_a_late_stuck_engine_is_shut_at_once_to_learn_whether_it_can_be(engine, time_s):
+    """5.5 s (or 1.5 s) before the gate there is no time for the maneuver first: the engine
+    is shut on the detector's word, the re-armed detector finds it still pushing within a
+    few tenths of a second, and the terminal burn lands (before this, the maneuver came
+    first: 3 of 8 engines at 45 s touched down tilted 5-8 deg, and at 50 s every one turned
+    over)."""
     from sim.config import load_scenario
     from sim.run import Simulation
 
     sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
-            f"failure.engine={engine}", "failure.time_s=45"]
+            f"failure.engine={engine}", f"failure.time_s={time_s}"]
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     first, second = s["detection_times_s"][:2]
-    assert second - first < 1.0, s["detection_times_s"]
+    assert second - first < 0.4, s["detection_times_s"]
     assert s["unshuttable_engines"] == [engine] and s["terminal_burn"]
     assert s["landed"], s
     assert s["touchdown_pitch_deg"] < 5.0

@@ -341,11 +341,11 @@ class Guidance:
         which above the gate may tilt up to ``LEG_TILT_DEG``."""
         top = math.acos(self._cos_vd)
         gate = self.cfg.gate_altitude_m
-        if leg and h > gate:
-            # A terminal leg begun above the gate still carries the gravity turn's
-            # horizontal speed: up to LEG_TILT_DEG to take it out, back to the descent's at
-            # the gate.
-            f = min((h - gate) / (2.0 * gate), 1.0)
+        if leg and h > LEVEL_HEIGHT_M:
+            # A terminal leg still carries the gravity turn's horizontal speed and has no
+            # time to lose: up to LEG_TILT_DEG to take it out, back to the descent's tilt
+            # where the levelling begins.
+            f = min((h - LEVEL_HEIGHT_M) / (3.0 * gate - LEVEL_HEIGHT_M), 1.0)
             return math.tan(top + (max(math.radians(LEG_TILT_DEG), top) - top) * f)
         low = min(top, math.radians(LEVEL_TILT_DEG))
         f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)

@@ -222,6 +222,12 @@ class FlightSoftware:
             self._bias_before_failure = np.array(self.plant.bias, float)
             self._adopt_isolation(det, holdoff_s=CONFIRM_HOLDOFF_S)
             return
+        if det.engine is not None and self._phase == Phase.GRAVITY_TURN and \
+                self._time_to_gate_s() < self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S:
+            # The maneuver would end at the gate, where the lit set changes under it: fly
+            # the isolation at once, as in the vertical descent.
+            self._adopt_isolation(det)
+            return
         if det.engine is not None and self._phase == Phase.VERTICAL_DESCENT:
             # Seconds from the ground: fly on the detector's isolation (the engine and
             # mode named from the residual's direction) at once, and confirm or correct it

@@ -28,6 +28,17 @@ def test_a_lit_engine_failing_in_the_vertical_descent_is_found_and_landed(engine
         assert s["locked_out_engines"] == [engine]
 
 
+@pytest.mark.parametrize("engine,mode", [(5, "loss"), (1, "loss"), (8, "partial")])
+def test_a_failure_seconds_before_the_gate_is_flown_on_the_isolation(engine, mode):
+    """1.5 s before the gate a maneuver would end where the lit set changes: the detector's
+    isolation is flown at once. Before: the loss of engines 1, 4, 5, 8 at 50 s touched down
+    at 3.3-3.4 m/s, 2.8-3.5 m/s horizontal and 4.4-9.2 deg (the only misses of the sweep)."""
+    s = fly(f"failure.engine={engine}", f"failure.mode={mode}", "failure.time_s=50")
+    assert s["landed"], s
+    assert s["detected_engine"] == engine and s["maneuvers"] == 0
+    assert s["touchdown_pitch_deg"] < 2.0 and s["touchdown_horizontal_speed_mps"] < 0.5
+
+
 @pytest.mark.parametrize("t", [49.5, 50.1, 50.6])
 def test_a_stuck_engine_just_before_the_gate_does_not_flip_the_vehicle(t):
     """Before: engine 6 stuck 1.3 s before the gate stopped the vehicle 0.4 m above the

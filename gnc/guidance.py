@@ -33,6 +33,7 @@ TERMINAL_DECEL_MARGIN = 1.25
 GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's gate
 LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
 LEG_TILT_DEG = 20.0  # a terminal leg begun high may tilt this far
+LEG_GROUND_TILT_DEG = 3.0  # and levels out to this on the ground (the envelope: 5 deg)
 
 
 class Phase(enum.IntEnum):
@@ -338,7 +339,9 @@ class Guidance:
         ``vd_tilt_max_deg``, shrinking in the last ``LEVEL_HEIGHT_M`` to ``LEVEL_TILT_DEG``
         on the ground. A little horizontal speed is inside the envelope; a vehicle still
         tilted to null it when it touches down is not. ``leg``: a terminal burn's last leg,
-        which above the gate may tilt up to ``LEG_TILT_DEG``."""
+        which above the levelling may tilt up to ``LEG_TILT_DEG`` and levels out to
+        ``LEG_GROUND_TILT_DEG``: it has seconds, not a descent, to take out the horizontal
+        speed, and spends part of the tilt margin on it."""
         top = math.acos(self._cos_vd)
         gate = self.cfg.gate_altitude_m
         if leg and h > LEVEL_HEIGHT_M:
@@ -347,7 +350,7 @@ class Guidance:
             # where the levelling begins.
             f = min((h - LEVEL_HEIGHT_M) / (3.0 * gate - LEVEL_HEIGHT_M), 1.0)
             return math.tan(top + (max(math.radians(LEG_TILT_DEG), top) - top) * f)
-        low = min(top, math.radians(LEVEL_TILT_DEG))
+        low = min(top, math.radians(LEG_GROUND_TILT_DEG if leg else LEVEL_TILT_DEG))
         f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)
         return math.tan(low + (top - low) * f)
 

@@ -45,6 +45,33 @@ class BalancedThrust:
         return self.min_thrust_n / gravity_mps2
 
 
+def balanced_range(q: np.ndarray, lit, lower, upper) -> tuple[float, float]:
+    """Smallest and largest total thrust [N] of the engines ``lit`` (0-based indices)
+    with zero pitch and yaw moment, each throttle in ``[lower, upper]``.
+
+    Parameters
+    ----------
+    q : (3, n)
+        Thrust [N] and pitch/yaw moment [N m] per unit throttle of each engine.
+    lit : sequence of int
+    lower, upper : (n,)
+        Throttle bounds (a stuck engine: both at its throttle).
+
+    Returns
+    -------
+    (lo, hi) : NaN where no throttles balance.
+    """
+    idx = list(lit)
+    if not idx:
+        return float("nan"), float("nan")
+    out = []
+    for sign in (1.0, -1.0):
+        res = linprog(sign * q[0, idx], A_eq=q[1:, idx], b_eq=np.zeros(2),
+                      bounds=[(lower[k], upper[k]) for k in idx], method="highs")
+        out.append(float(q[0, idx] @ res.x) if res.status == 0 else float("nan"))
+    return out[0], out[1]
+
+
 def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, float]:
     """Smallest and largest balanced thrust [N] with engine ``stuck`` (1-based) at full and
     the engines ``lit`` (0-based indices, without it) in their range; NaN if none."""

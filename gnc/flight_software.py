@@ -23,7 +23,7 @@ from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleC
 from gnc.control import AttitudeController
 from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec
-from gnc.feasibility import subset_thrust_range, terminal_leg_set
+from gnc.feasibility import balanced_range, subset_thrust_range, terminal_leg_set
 from gnc.guidance import Guidance, GuidanceCommand, Phase
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -151,6 +151,7 @@ class FlightSoftware:
         # Stuck engines found not to shut: modelled lit at full thrust (a known wrench).
         self.unshuttable = np.zeros(n, bool)
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
+        self._balanced_key = None  # (lit, model) the guidance's balanced share is for
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
@@ -373,6 +374,7 @@ class FlightSoftware:
         q_eff = self._q_eff
         fx_full = q_eff[0] * self.geom.throttle_max
         thrust_full = float(fx_full[lit].sum())
+        self._update_balanced_share(lit, q_eff, thrust_full)
         flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
         isp = thrust_full / max(float(flow[lit].sum()), 1e-9)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
@@ -432,6 +434,19 @@ class FlightSoftware:
         self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+    def _update_balanced_share(self, lit, q_eff, thrust_full: float) -> None:
+        """Tell guidance the share of the lit engines' full thrust they give with zero
+        pitch and yaw moment (a linear program, solved again only when the lit set or the
+        model changes): an unbalanced set cannot be flown at its sum."""
+        key = (lit.tobytes(), q_eff.tobytes(), self.unshuttable.tobytes())
+        if key == self._balanced_key:
+            return
+        self._balanced_key = key
+        lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
+        _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max)
+        share = hi / thrust_full if np.isfinite(hi) and thrust_full > 0 else 1.0
+        self.guidance.balanced_share = float(min(max(share, 0.0), 1.0))
 
     def _slew_bounds(self, lit, lower, upper):
         """Throttle range this step under the known slew limit, and the throttles of the

@@ -223,6 +223,9 @@ class Guidance:
         self._terminal_leg = False  # below the gate of a terminal burn
         self._min_throttle = cfg.gt_throttle_min
         self._leg_min_thrust_n = 0.0
+        # Largest share of the lit engines' full thrust they give with zero moment (1: all
+        # of it); the flight software sets it from the plant model.
+        self.balanced_share = 1.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
@@ -319,8 +322,11 @@ class Guidance:
                 # speed above the gate: the leg (its smaller set) starts here.
                 self._terminal_leg = True
                 return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
-            self._throttle = solve_throttle(miss, lo, max(cfg.gt_throttle_max, lo),
-                                            self._throttle)
+            # The turn cannot ask for more than the lit engines give balanced: two engines
+            # lost on one side leave 343 kN of 600 (the plan would be met by 0.8 x 600 and
+            # the vehicle would reach the gate fast).
+            hi = max(min(cfg.gt_throttle_max, self.balanced_share), lo)
+            self._throttle = solve_throttle(miss, lo, hi, self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
         d0 = -v_rel / max(speed, 1e-9)

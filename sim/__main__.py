@@ -98,6 +98,8 @@ def _study_parser(sub) -> None:
              "imu": "IMU-error Monte Carlo (Tables 2-5)",
              "detection": "failure detector: false alarms vs delay per IMU preset (ROC)",
              "failure-time": "every engine and mode failing every few seconds of the descent",
+             "failure-pairs": "every pair of engines lost in one flight, beside whether six "
+                              "can hover",
              "compare": "failure cases x methods (also: python -m sim compare)"}
     for name, cls in registry().items():
         p = kinds.add_parser(name, help=helps.get(name, ""),

@@ -118,9 +118,10 @@ def registry() -> dict:
     simulation, which imports this package's runner."""
     from sim.studies.compare import CompareStudy
     from sim.studies.detection import DetectionStudy
+    from sim.studies.failure_pairs import FailurePairsStudy
     from sim.studies.failure_time import FailureTimeStudy
     from sim.studies.imu import ImuStudy
     from sim.studies.maneuver import ManeuverStudy
 
     return {s.name: s for s in (ManeuverStudy, ImuStudy, DetectionStudy, FailureTimeStudy,
-                                CompareStudy)}
+                                FailurePairsStudy, CompareStudy)}

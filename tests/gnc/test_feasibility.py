@@ -130,3 +130,64 @@ def test_the_terminal_leg_can_turn_the_vehicle_both_ways(stuck):
     assert c_lo == pytest.approx(240e3, rel=1e-6)
     worst = min(_moment_margin(geom, stuck, cross, d, 1.2 * c_lo) for d in (axis, -axis))
     assert worst < 1.0
+
+
+def test_balanced_range_of_the_ring():
+    """All eight lit: 160-800 kN (every engine at its floor / at full, moments cancel by
+    symmetry). One lost: no balanced throttles above the LP's maximum among 20 000 random
+    balanced ones (each found by moving two engines to cancel the moment), and the LP's
+    answer itself balances."""
+    from gnc.feasibility import balanced_range
+
+    geom = engine_geometry(VehicleConfig())
+    q = geom.arms * geom.max_thrust_n
+    lo, hi = balanced_range(q, range(8), geom.throttle_min, geom.throttle_max)
+    assert (lo, hi) == pytest.approx((160e3, 800e3), rel=1e-9)
+    lit = list(range(1, 8))
+    lo7, hi7 = balanced_range(q, lit, geom.throttle_min, geom.throttle_max)
+    assert 160e3 < lo7 < hi7 < 700e3
+    rng = np.random.default_rng(5)
+    best = 0.0
+    for _ in range(20000):
+        t = rng.uniform(0.2, 1.0, 7)
+        a, b = rng.choice(7, 2, replace=False)
+        # solve the two chosen throttles so that the pitch and yaw moments vanish
+        m = q[1:, lit]
+        rest = [k for k in range(7) if k not in (a, b)]
+        try:
+            x = np.linalg.solve(m[:, [a, b]], -m[:, rest] @ t[rest])
+        except np.linalg.LinAlgError:
+            continue
+        if (x >= 0.2).all() and (x <= 1.0).all():
+            t[[a, b]] = x
+            best = max(best, float(q[0, lit] @ t))
+    assert 0.8 * hi7 < best <= hi7 * (1 + 1e-9)
+
+
+def test_guidance_is_told_what_the_lit_engines_give_balanced():
+    """Two adjacent engines locked out: the six give about 57 % of their full thrust with
+    zero moment, and the gravity turn's throttle is capped there; one engine out leaves
+    about 85 %, above the turn's own 0.8 cap, so single failures fly as before."""
+    from gnc.feasibility import balanced_range
+    from gnc.flight_software import build_flight_software
+    from sim.config import load_scenario
+    from sim.maneuvers import maneuver_for
+    from sim.run import initial_state, planet_model
+
+    scn = load_scenario()
+    init = initial_state(scn)
+    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
+                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
+                                init.q, init.omega_radps, init.plane_normal,
+                                maneuver=maneuver_for(scn))
+    fsw.step()
+    assert fsw.guidance.balanced_share == pytest.approx(1.0)
+    q = fsw._q_eff
+    for out, share in (([0, 1], 0.572), ([0], 0.845)):
+        fsw.locked_out[:] = False
+        fsw.locked_out[out] = True
+        fsw.step()
+        lit = [k for k in range(8) if k not in out]
+        _, hi = balanced_range(q, lit, fsw.geom.throttle_min, fsw.geom.throttle_max)
+        assert fsw.guidance.balanced_share == pytest.approx(hi / q[0, lit].sum(), rel=1e-9)
+        assert fsw.guidance.balanced_share == pytest.approx(share, abs=1e-3)

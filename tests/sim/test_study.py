@@ -191,3 +191,21 @@ def test_failure_time_study_tabulates_weak_engines_by_efficiency(tmp_path):
     assert part.efficiency.tolist() == [0.3, 0.5]
     assert df[df["mode"] == "loss"].efficiency.isna().all()
     assert "efficiency" in res.text and "0.3, 0.5" in res.text
+
+
+def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, capsys):
+    """Two pairs: each flight loses both engines at the given times, and the table says
+    whether six engines can hover (both pairs can: a balanced set of the six holds the
+    touchdown weight)."""
+    out = tmp_path / "pairs"
+    rc = main(["study", "failure-pairs", "--engines", "1,2,5", "--methods", "ours",
+               "--workers", "2", "--no-plots", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "six engines can hover with 3 / 3" in text and str(out / "summary.md") in text
+    df = pd.read_parquet(out / "results.parquet")
+    assert sorted(zip(df["first"], df["second"], strict=True)) == [(1, 2), (1, 5), (2, 5)]
+    assert (df.detections >= 1).all() and df.landed.all()
+    assert main(["study", "failure-pairs", "--first-s", "30", "--second-s", "20",
+                 "--out", str(tmp_path / "bad")]) == 2
+    assert "--first-s 30" in capsys.readouterr().err

@@ -1,0 +1,179 @@
+"""Two engines lost in one flight: every pair, and whether the six left can hover.
+
+``python -m sim study failure-pairs [--first-s 15] [--second-s 53] [--methods ours,paper]``:
+for every pair of engines (i < j), engine i is lost at ``--first-s`` and engine j at
+``--second-s``; each failure is detected (or announced), flown with its own maneuver and
+re-identified from the model the flight software has then. Beside each pair, whether the
+six engines left can hover at all: whether some set of them has a balanced (zero pitch and
+yaw moment) thrust range that holds the weight at the nominal touchdown (a linear program
+per set), so that a pair no method could land is told apart from a miss; and the balanced
+range with all six lit, which bounds what the gravity turn can ask of them.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pandas as pd
+
+from sim.config import load_scenario
+from sim.studies import ExecutionOptions, StudyResult
+from sim.studies.compare import METHODS, _method_overrides, _row
+from sim.studies.runner import StudyError, refuse_owned_overrides
+
+OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
+              "detection.method")
+
+
+@dataclass(frozen=True)
+class FailurePairsStudy:
+    """Every pair of engine losses in one flight (a :class:`sim.studies.Study`).
+
+    Attributes
+    ----------
+    first_s, second_s : float
+        Onset of the first and second loss [s].
+    methods : tuple of str
+        Keys of :data:`sim.studies.compare.METHODS`.
+    engines : tuple of int
+        Engines the pairs are drawn from.
+    config, overrides
+        Scenario TOML and ``--set`` values every case starts from.
+    """
+
+    name: ClassVar[str] = "failure-pairs"
+    first_s: float = 15.0
+    second_s: float = 53.0
+    methods: tuple = ("ours", "paper")
+    engines: tuple = tuple(range(1, 9))
+    config: str | None = None
+    overrides: tuple = ()
+
+    def params(self) -> dict:
+        return dict(first_s=self.first_s, second_s=self.second_s, methods=list(self.methods),
+                    engines=list(self.engines), overrides=list(self.overrides))
+
+    def cases(self, options: ExecutionOptions) -> list[dict]:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad:
+            raise StudyError(f"--methods {','.join(bad)}: each must be one of "
+                             f"{', '.join(METHODS)}")
+        if not 0.0 <= self.first_s < self.second_s <= 1e4:
+            raise StudyError(f"--first-s {self.first_s:g}, --second-s {self.second_s:g}: "
+                             "need 0 <= first < second <= 10000 s")
+        if len(self.engines) < 2:
+            raise StudyError("--engines: needs at least two engines to pair")
+        refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-pairs")
+        out = []
+        for i, j in itertools.combinations(self.engines, 2):
+            for meth in self.methods:
+                out.append(dict(
+                    case_id=f"e{i}-e{j}-{meth}",
+                    overrides=[*_method_overrides(i, "loss", meth),
+                               f"failure.time_s={self.first_s!r}", *self.overrides],
+                    meta=dict(first=i, second=j, method=meth)))
+        load_scenario(self.config, out[0]["overrides"])
+        return out
+
+    def run_case(self, case: dict, config: str | None) -> dict:
+        from gnc.config import FailureConfig
+        from sim.run import Simulation
+
+        m = case["meta"]
+        scn = load_scenario(config, case["overrides"])
+        scn = replace(scn, failures=(FailureConfig(engine=m["second"], mode="loss",
+                                                   time_s=self.second_s),))
+        s = Simulation(scn, history=False).run().summary
+        row = _row(m["first"], "loss", m["method"], s)
+        row.update(case_id=case["case_id"], first=m["first"], second=m["second"],
+                   detections=len(s.get("detection_times_s") or []),
+                   maneuvers=s.get("maneuvers"),
+                   locked_out=",".join(str(k) for k in s.get("locked_out_engines", [])))
+        return row
+
+    def hover_table(self) -> pd.DataFrame:
+        """Per pair: the six engines' balanced thrust range with all six lit, and whether
+        some set of them (the vertical descent may shut some) balances the touchdown
+        weight inside its throttle range."""
+        from gnc.feasibility import balanced_range
+        from gnc.vehicle import engine_geometry
+        from sim.run import Simulation, planet_model
+
+        scn = load_scenario(self.config, list(self.overrides))
+        geom = engine_geometry(scn.vehicle)
+        q = geom.arms * geom.max_thrust_n
+        nominal = Simulation(scn, history=False).run().summary
+        mass = scn.vehicle.mass_kg - float(nominal["fuel_used_kg"])
+        weight = mass * planet_model(scn).surface_gravity_mps2
+        rows = []
+        for i, j in itertools.combinations(self.engines, 2):
+            six = [k for k in range(geom.n) if k not in (i - 1, j - 1)]
+            lo, hi = balanced_range(q, six, geom.throttle_min, geom.throttle_max)
+            sets = []
+            for r in range(2, len(six) + 1):
+                for sub in itertools.combinations(six, r):
+                    a, b = balanced_range(q, sub, geom.throttle_min, geom.throttle_max)
+                    if np.isfinite(a) and a <= weight <= b:
+                        sets.append(sub)
+            rows.append(dict(first=i, second=j, six_min_thrust_n=lo, six_max_thrust_n=hi,
+                             touchdown_weight_n=weight, hover_sets=len(sets),
+                             six_can_hover=bool(sets)))
+        return pd.DataFrame(rows)
+
+    def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
+        df = df.copy()
+        df["landed"] = df["landed"].fillna(False).astype(bool)
+        hover = self.hover_table()
+        df = df.merge(hover, on=["first", "second"], how="left")
+        paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
+        df.to_parquet(paths["results"], index=False)
+        lines = [f"Engine-loss pairs: {len(hover)} pairs, first lost at {self.first_s:g} s, "
+                 f"second at {self.second_s:g} s; six engines can hover with "
+                 f"{int(hover.six_can_hover.sum())} / {len(hover)} (touchdown weight "
+                 f"{hover.touchdown_weight_n.iloc[0] / 1e3:.1f} kN)", ""]
+        for meth, g in df.groupby("method", sort=False):
+            can = g.six_can_hover
+            lines.append(f"  {meth:<8s} landed {int(g.landed.sum())}/{len(g)}; of the pairs "
+                         f"six engines can hover with {int((g.landed & can).sum())}/"
+                         f"{int(can.sum())}")
+        cols = ["first", "second", "six_min_thrust_n", "six_max_thrust_n", "hover_sets",
+                "six_can_hover"]
+        wide = hover[cols].copy()
+        for meth, g in df.groupby("method", sort=False):
+            wide = wide.merge(g[["first", "second", "landed", "touchdown_vertical_speed_mps",
+                                 "touchdown_horizontal_speed_mps", "touchdown_pitch_deg"]]
+                              .rename(columns=lambda c, m=meth: c if c in ("first", "second")
+                                      else f"{m}_{c}"), on=["first", "second"], how="left")
+        wide["six_min_thrust_n"] = wide["six_min_thrust_n"] / 1e3
+        wide["six_max_thrust_n"] = wide["six_max_thrust_n"] / 1e3
+        wide = wide.rename(columns={"six_min_thrust_n": "six_min_thrust_kN",
+                                    "six_max_thrust_n": "six_max_thrust_kN"})
+        lines += ["", wide.to_markdown(index=False, floatfmt=".3g"), ""]
+        text = "\n".join(lines)
+        paths["summary"].write_text(text)
+        return StudyResult(df, paths, text)
+
+    def plot(self, df: pd.DataFrame, out: Path) -> dict:
+        return {}
+
+    @staticmethod
+    def add_arguments(p) -> None:
+        """The study's own CLI flags (``python -m sim study failure-pairs``)."""
+        p.add_argument("--first-s", type=float, default=15.0,
+                       help="onset of the first loss [s] (default 15)")
+        p.add_argument("--second-s", type=float, default=53.0,
+                       help="onset of the second loss [s] (default 53, in the vertical descent)")
+        p.add_argument("--methods", default="ours,paper")
+        p.add_argument("--engines", default="1-8")
+        p.add_argument("--out", default="out/study_failure_pairs", help="output directory")
+
+    @classmethod
+    def from_args(cls, a) -> FailurePairsStudy:
+        from sim.cli_types import engines, words
+
+        return cls(a.first_s, a.second_s, tuple(words(a.methods)), tuple(engines(a.engines)),
+                   a.config, tuple(a.set or ()))

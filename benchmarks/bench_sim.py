@@ -60,22 +60,26 @@ def main() -> int:
         print(f"{backend:<5s} nominal run: {sim_s:.1f} s simulated in {wall:.2f} s wall = "
               f"{sim_s / wall:.0f}x real time")
     from gnc.flight_software import build_flight_software
+    from sim.maneuvers import maneuver_for
     from sim.run import initial_state, planet_model
 
     scn = load_scenario()
     init = initial_state(scn)
-    from sim.maneuvers import maneuver_for
-
-    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
-                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
-                                init.q, init.omega_radps, init.plane_normal,
-                                maneuver=maneuver_for(scn))
-    n = 500
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fsw.step()
-    print(f"one flight-software step (guidance+control+pinv allocation): "
-          f"{(time.perf_counter() - t0) / n * 1e6:.0f} us")
+    per_step = {}
+    for compiled in (False, True):
+        fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
+                                    scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
+                                    init.q, init.omega_radps, init.plane_normal,
+                                    maneuver=maneuver_for(scn), compiled=compiled)
+        fsw.step()  # warm: the compiled predictor's cache, the first allocation
+        n = 500
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fsw.step()
+        per_step[compiled] = (time.perf_counter() - t0) / n * 1e6
+    print(f"one flight-software step (guidance+control+pinv allocation, gravity turn): "
+          f"reference {per_step[False]:.0f} us, compiled {per_step[True]:.0f} us "
+          f"(target <= 20 us)")
     return 0
 
 

@@ -286,3 +286,33 @@ def plot_failure_time(df):
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def plot_failure_pairs(df):
+    """Outcome of every pair of engine losses: per method a matrix of first (rows) against
+    second (columns) engine lost, green where it landed, red where not, a cross where six
+    engines cannot hover.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    methods = list(dict.fromkeys(df.method))
+    engines = sorted(set(df["first"]) | set(df["second"]))
+    pos = {e: k for k, e in enumerate(engines)}
+    fig, axes = plt.subplots(1, len(methods), figsize=(4.0 * len(methods), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], methods, strict=True):
+        grid = np.full((len(engines), len(engines)), np.nan)
+        for _, r in df[df.method == m].iterrows():
+            grid[pos[r["first"]], pos[r["second"]]] = 1.0 if r["landed"] else 0.0
+            if not r.get("six_can_hover", True):
+                ax.plot(pos[r["second"]], pos[r["first"]], "kx")
+        ax.imshow(grid, cmap="RdYlGn", vmin=0, vmax=1)
+        ax.set_xticks(range(len(engines)), engines)
+        ax.set_yticks(range(len(engines)), engines)
+        ax.set_xlabel("second engine lost")
+        ax.set_ylabel("first engine lost")
+        n = df[df.method == m]
+        ax.set_title(f"{m}: {int(n.landed.sum())} / {len(n)} landed")
+    fig.tight_layout()
+    return fig

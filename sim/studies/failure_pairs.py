@@ -158,7 +158,9 @@ class FailurePairsStudy:
         return StudyResult(df, paths, text)
 
     def plot(self, df: pd.DataFrame, out: Path) -> dict:
-        return {}
+        from sim.plots import plot_failure_pairs, save_figure
+
+        return {"plot": save_figure(plot_failure_pairs(df), out / "landed_pairs.png")}
 
     @staticmethod
     def add_arguments(p) -> None:

@@ -199,13 +199,14 @@ def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, c
     touchdown weight)."""
     out = tmp_path / "pairs"
     rc = main(["study", "failure-pairs", "--engines", "1,2,5", "--methods", "ours",
-               "--workers", "2", "--no-plots", "--out", str(out)])
+               "--workers", "2", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "six engines can hover with 3 / 3" in text and str(out / "summary.md") in text
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(zip(df["first"], df["second"], strict=True)) == [(1, 2), (1, 5), (2, 5)]
     assert (df.detections >= 1).all() and df.landed.all()
+    assert (out / "landed_pairs.png").stat().st_size > 0
     assert main(["study", "failure-pairs", "--first-s", "30", "--second-s", "20",
                  "--out", str(tmp_path / "bad")]) == 2
     assert "--first-s 30" in capsys.readouterr().err

@@ -297,8 +297,8 @@ class FlightSoftware:
             lit = [k for k in range(self.geom.n) if not self.locked_out[k] and k != i]
             now, _ = subset_thrust_range(self.geom, i + 1, lit)
             full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum())
-            # The last leg flies on the stuck engine and the smallest controllable set
-            # against it; until then on every engine still lit.
+            # The last leg flies on the stuck engine and the leg's set against it (see
+            # terminal_leg_set: both ways about both axes); until then on every engine lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
             self.terminal_set[[i] + [k - 1 for k in leg_lit]] = True
             self.guidance.terminal_burn(

@@ -215,9 +215,10 @@ class CompareStudy:
         from sim.outputs import atomic_write
 
         df = df.reindex(columns=(["seed"] if self.seeds else []) + COLUMNS)
-        df["error"] = df["error"].fillna("")
-        for key in ("theta_hat", "theta_std_err", "theta_true"):
-            df[key] = df[key].fillna("")
+        # Text columns: a column the reindex made (all missing) is float; cast it first (a
+        # text fill value on floats is refused by newer pandas).
+        for key in ("error", "theta_hat", "theta_std_err", "theta_true"):
+            df[key] = df[key].astype(object).fillna("")
         df["landed"] = df["landed"].fillna(False).astype(bool)
         paths = {"results_csv": out / "results.csv", "results": out / "results.parquet",
                  "results_md": out / "results.md"}

@@ -127,7 +127,7 @@ class DetectionStudy:
 
     def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
         df = df.copy()
-        df["error"] = df["error"].fillna("") if "error" in df else ""
+        df["error"] = df["error"].astype(object).fillna("") if "error" in df else ""
         table = roc_table(df)
         default = default_threshold_table(df)
         paths = {"results": out / "results.parquet", "roc": out / "roc.csv",

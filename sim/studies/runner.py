@@ -421,7 +421,7 @@ def results_frame(out_dir: str | Path, case_ids: list[str]) -> pd.DataFrame:
     rows = read_rows(out_dir)
     df = pd.DataFrame([rows[i] for i in case_ids if i in rows])
     if "error" in df:
-        df["error"] = df["error"].fillna("")
+        df["error"] = df["error"].astype(object).fillna("")
     if "landed" in df:
         df["landed"] = df["landed"].fillna(False).astype(bool)
     return df

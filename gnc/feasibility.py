@@ -76,16 +76,28 @@ def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, f
     """Smallest and largest balanced thrust [N] with engine ``stuck`` (1-based) at full and
     the engines ``lit`` (0-based indices, without it) in their range; NaN if none."""
     i = stuck - 1
-    q = geom.arms * geom.max_thrust_n  # (3, n) N and N m per unit throttle
-    idx = list(lit)
-    out = []
-    for sign in (1.0, -1.0):
-        res = linprog(sign * q[0, idx], A_eq=q[1:, idx], b_eq=-q[1:, i] * geom.throttle_max[i],
-                      bounds=[(geom.throttle_min[k], geom.throttle_max[k]) for k in idx],
-                      method="highs")
-        out.append(float(q[0, idx] @ res.x + q[0, i] * geom.throttle_max[i])
-                   if res.status == 0 else float("nan"))
-    return out[0], out[1]
+    lower = np.array(geom.throttle_min, float)
+    lower[i] = geom.throttle_max[i]  # stuck: pinned at full
+    return balanced_range(geom.arms * geom.max_thrust_n, [i, *lit], lower, geom.throttle_max)
+
+
+def _balancing_sets(geom: EngineGeometry, stuck: int, controllable: bool,
+                    min_range_ratio: float):
+    """``(lit, lo, hi)`` for every subset ``lit`` (0-based) of the other engines, with its
+    balanced thrust range (:func:`subset_thrust_range`); ``controllable`` keeps only the
+    sets that can turn the vehicle about both axes (moment columns of rank 2) and whose
+    balanced thrust can rise to ``min_range_ratio`` times its minimum."""
+    q = geom.arms * geom.max_thrust_n
+    tol = 1e-6 * np.abs(q[1:]).max()
+    others = [k for k in range(geom.n) if k != stuck - 1]
+    for r in range(1, len(others) + 1):
+        for lit in itertools.combinations(others, r):
+            if controllable and np.linalg.matrix_rank(q[1:, list(lit)], tol=tol) < 2:
+                continue
+            lo, hi = subset_thrust_range(geom, stuck, lit)
+            if controllable and not hi >= min_range_ratio * lo:
+                continue
+            yield lit, lo, hi
 
 
 def balanced_thrust(geom: EngineGeometry, stuck: int, controllable: bool = False,
@@ -97,24 +109,13 @@ def balanced_thrust(geom: EngineGeometry, stuck: int, controllable: bool = False
     can rise to at least ``min_range_ratio`` times its minimum: the set to fly a descent
     with, not just to balance the stuck engine.
     """
-    n = geom.n
-    i = stuck - 1
-    q = geom.arms * geom.max_thrust_n
-    others = [k for k in range(n) if k != i]
     best_min = (np.inf, ())
     best_max = (-np.inf, ())
-    for r in range(1, len(others) + 1):
-        for lit in itertools.combinations(others, r):
-            if controllable and np.linalg.matrix_rank(q[1:, list(lit)], tol=1e-6 * np.abs(
-                    q[1:]).max()) < 2:
-                continue
-            lo, hi = subset_thrust_range(geom, stuck, lit)
-            if controllable and not hi >= min_range_ratio * lo:
-                continue
-            if np.isfinite(lo) and lo < best_min[0]:
-                best_min = (lo, tuple(k + 1 for k in lit))
-            if np.isfinite(hi) and hi > best_max[0]:
-                best_max = (hi, tuple(k + 1 for k in lit))
+    for lit, lo, hi in _balancing_sets(geom, stuck, controllable, min_range_ratio):
+        if np.isfinite(lo) and lo < best_min[0]:
+            best_min = (lo, tuple(k + 1 for k in lit))
+        if np.isfinite(hi) and hi > best_max[0]:
+            best_max = (hi, tuple(k + 1 for k in lit))
     nan = float("nan")
     return BalancedThrust(stuck, best_min[0] if np.isfinite(best_min[0]) else nan,
                           best_max[0] if np.isfinite(best_max[0]) else nan,
@@ -133,17 +134,8 @@ def terminal_leg_set(geom: EngineGeometry, stuck: int, min_range_ratio: float = 
     and cannot right a tilt the other way; the opposite engine's neighbours share that
     load for a little more thrust and give back both signs.
     """
-    i = stuck - 1
-    q = geom.arms * geom.max_thrust_n
-    others = [k for k in range(geom.n) if k != i]
-    cands = []
-    for r in range(1, len(others) + 1):
-        for lit in itertools.combinations(others, r):
-            if np.linalg.matrix_rank(q[1:, list(lit)], tol=1e-6 * np.abs(q[1:]).max()) < 2:
-                continue
-            lo, hi = subset_thrust_range(geom, stuck, lit)
-            if np.isfinite(lo) and hi >= min_range_ratio * lo:
-                cands.append((lo, lit))
+    cands = [(lo, lit) for lit, lo, _ in _balancing_sets(geom, stuck, True, min_range_ratio)
+             if np.isfinite(lo)]
     if not cands:
         return (), float("nan")
     least = min(lo for lo, _ in cands)

@@ -13,22 +13,12 @@ import numpy as np
 from numba import njit
 
 from gnc import fastmath
+from gnc.planet import j2_gravity_xyz
 
+_gravity = njit(cache=True)(j2_gravity_xyz)
 _dcm = njit(cache=True)(fastmath.dcm)  # the reference functions themselves, compiled
 _multiply = njit(cache=True)(fastmath.multiply)
 _from_rotvec = njit(cache=True)(fastmath.from_rotvec)
-
-
-@njit(cache=True)
-def _gravity(x, y, z, mu, radius, j2):
-    # gnc.planet.PlanetModel.gravity_xyz
-    r2 = x * x + y * y + z * z
-    r = math.sqrt(r2)
-    zr2 = z * z / r2
-    k = 1.5 * j2 * radius ** 2 / r2
-    f = -mu / (r2 * r)
-    fxy = f * (1 + k * (1 - 5 * zr2))
-    return fxy * x, fxy * y, f * (1 + k * (3 - 5 * zr2)) * z
 
 
 @njit(cache=True)

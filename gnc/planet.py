@@ -17,6 +17,19 @@ MARS_J2 = 1.96045e-3
 MARS_ROTATION_RADPS = 7.088218e-5
 
 
+def j2_gravity_xyz(x: float, y: float, z: float, mu_m3ps2: float, radius_m: float,
+                   j2: float) -> tuple:
+    """J2 gravitational acceleration [m/s^2] at inertial ``(x, y, z)`` [m], on plain floats
+    (the strapdown hot path; :mod:`gnc.navigation_kernels` compiles this very function)."""
+    r2 = x * x + y * y + z * z
+    r = math.sqrt(r2)
+    zr2 = z * z / r2
+    k = 1.5 * j2 * radius_m ** 2 / r2
+    f = -mu_m3ps2 / (r2 * r)
+    fxy = f * (1 + k * (1 - 5 * zr2))
+    return fxy * x, fxy * y, f * (1 + k * (3 - 5 * zr2)) * z
+
+
 @dataclass(frozen=True)
 class PlanetModel:
     """What the flight software knows about the planet and the site.
@@ -67,13 +80,7 @@ class PlanetModel:
 
     def gravity_xyz(self, x: float, y: float, z: float) -> tuple:
         """:meth:`gravity` on plain floats (the strapdown hot path)."""
-        r2 = x * x + y * y + z * z
-        r = math.sqrt(r2)
-        zr2 = z * z / r2
-        k = 1.5 * self.j2 * self.radius_m ** 2 / r2
-        f = -self.mu_m3ps2 / (r2 * r)
-        fxy = f * (1 + k * (1 - 5 * zr2))
-        return fxy * x, fxy * y, f * (1 + k * (3 - 5 * zr2)) * z
+        return j2_gravity_xyz(x, y, z, self.mu_m3ps2, self.radius_m, self.j2)
 
     def omega_vec(self) -> np.ndarray:
         """Planet rotation vector [rad/s], inertial frame."""

@@ -23,10 +23,8 @@ import pandas as pd
 from sim.config import load_scenario
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.compare import METHODS, _method_overrides, _row
+from sim.studies.failure_time import OWNED_KEYS
 from sim.studies.runner import StudyError, refuse_owned_overrides
-
-OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
-              "detection.method")
 
 
 @dataclass(frozen=True)

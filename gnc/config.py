@@ -321,6 +321,12 @@ class GuidanceConfig:
     crossrange_tilt_max_deg: float = param(5.0, lo=0.0, hi=30.0, unit="deg")
     vd_velocity_gain: float = param(1.0, lo=0.0, lo_open=True, unit="1/s")
     vd_tilt_max_deg: float = param(4.0, lo=0.0, hi=30.0, unit="deg")
+    vd_accel_trim_time_s: float = param(
+        0.7, lo=0.0, hi=10.0, unit="s",
+        doc="time constant of the vertical descent's acceleration trim: the gap between "
+            "the vertical acceleration asked and the one navigated (a thrust-model or mass "
+            "error) is filtered and added to the command, so the proportional velocity "
+            "loop does not carry it as a steady speed error (0 = off)")
 
     def validate(self, section: str) -> None:
         if self.gt_throttle_min > self.gt_throttle_max:

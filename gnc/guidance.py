@@ -34,6 +34,7 @@ GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's ga
 LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
 LEG_TILT_DEG = 20.0  # a terminal leg begun high may tilt this far
 LEG_GROUND_TILT_DEG = 3.0  # and levels out to this on the ground (the envelope: 5 deg)
+TRIM_MAX_G = 0.05  # the vertical descent's acceleration trim stays within this share of g0
 
 
 class Phase(enum.IntEnum):
@@ -227,6 +228,8 @@ class Guidance:
         # of it); the flight software sets it from the plant model.
         self.balanced_share = 1.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
+        self.vd_trim_mps2 = 0.0  # vertical acceleration error the descent adds back [m/s^2]
+        self._vd_last = None  # (time, relative velocity, acceleration expected) one step ago
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -390,7 +393,33 @@ class Guidance:
         g_vec = self.planet.gravity(nav.r_m)
         v_ref = -cfg.descent_speed_mps * up
         a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
-        a_up = float(a_cmd @ up)
-        a_h = a_cmd - a_up * up
-        return self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
-                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
+        a_up = float(a_cmd @ up) - self._accel_trim(nav.time_s, v_rel, up)
+        a_h = a_cmd - float(a_cmd @ up) * up
+        cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
+                            self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
+        # What the command should do to the velocity, to be compared with what it did.
+        free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
+        expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec
+        self._vd_last = (nav.time_s, v_rel, expected, free)
+        return cmd
+
+    def _accel_trim(self, time_s: float, v_rel, up) -> float:
+        """The vertical acceleration error [m/s^2] (navigated minus expected), filtered
+        over ``vd_accel_trim_time_s``: a thrust model a few per cent off, or a mass
+        estimate, would otherwise leave the proportional velocity loop a steady speed
+        error of that error over its gain at touchdown. It learns only while the last
+        command was inside the throttle range (no wind-up at a limit) and is bounded by
+        ``TRIM_MAX_G`` of the gravity; the velocity loop's response to the speed it meets
+        at the gate is unchanged."""
+        tau = self.cfg.vd_accel_trim_time_s
+        last = self._vd_last
+        if tau <= 0.0 or last is None:
+            return self.vd_trim_mps2
+        t0, v0, expected, free = last
+        dt = time_s - t0
+        if free and dt > 0.0:
+            err = float(((v_rel - v0) / dt - expected) @ up)
+            trim = self.vd_trim_mps2 + min(dt / tau, 1.0) * (err - self.vd_trim_mps2)
+            lim = TRIM_MAX_G * self.g0
+            self.vd_trim_mps2 = min(max(trim, -lim), lim)
+        return self.vd_trim_mps2

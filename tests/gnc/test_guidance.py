@@ -46,3 +46,48 @@ def test_the_descent_levels_out_over_its_last_metres():
             deg, abs=1e-12)
     flat = Guidance(GuidanceConfig(vd_tilt_max_deg=0.5), mars, np.array([0, 0, 1.0]))
     assert math.degrees(math.atan(flat._tan_tilt_max(0.0))) == pytest.approx(0.5)
+
+
+def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n=4e5):
+    """A point mass on a non-rotating Mars, flown from 12 m by the vertical descent, whose
+    engines give ``thrust_share`` of the thrust asked (a thrust model that far off).
+    Returns the touchdown speed [m/s] and the guidance's final trim [m/s^2]."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance, Phase
+    from gnc.navigation import NavState
+    from gnc.planet import PlanetModel
+
+    mu, radius = 4.2828e13, 3.3962e6
+    mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
+    g = Guidance(GuidanceConfig(vd_accel_trim_time_s=trim_time_s), mars,
+                 np.array([0.0, 0.0, 1.0]))
+    r, v, m, dt, t = np.array([radius + 12.0, 0.0, 0.0]), np.array([-2.5, 0.0, 0.0]), \
+        4.0e4, 0.02, 0.0
+    while r[0] > radius:
+        nav = NavState(t, r.copy(), v.copy(), (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
+        cmd = g.command(nav, m, thrust_full_n, 360.0)
+        assert cmd.phase == Phase.VERTICAL_DESCENT
+        acc = cmd.direction * cmd.thrust_n * thrust_share / m - mu * r / np.linalg.norm(r) ** 3
+        r, v, t = r + v * dt + 0.5 * acc * dt ** 2, v + acc * dt, t + dt
+    return float(np.linalg.norm(v)), g.vd_trim_mps2
+
+
+def test_vertical_descent_trims_out_a_thrust_model_error():
+    """Engines giving 8 % less than asked: the proportional loop alone (gain 1 /s) touches
+    down about 0.08 g / 1 /s = 0.3 m/s fast; the acceleration trim learns the shortfall and
+    lands at the descent speed. Told the truth, the trim stays near zero."""
+    g_mars = 4.2828e13 / 3.3962e6 ** 2
+    v_p, _ = _fly_vertical_descent(0.0, 0.92)
+    assert v_p - 2.5 == pytest.approx(0.08 * g_mars / 0.92, rel=0.1)
+    v_t, trim = _fly_vertical_descent(0.7, 0.92)
+    assert abs(v_t - 2.5) < 0.02
+    assert trim == pytest.approx(-0.08 * g_mars, rel=0.15)
+    v_0, trim_0 = _fly_vertical_descent(0.7, 1.0)
+    assert abs(v_0 - 2.5) < 0.005 and abs(trim_0) < 0.01
+
+
+def test_vertical_descent_trim_does_not_wind_up_at_full_thrust():
+    """Asked for more than the engines have (throttle above the trim's range), the trim
+    does not learn: the gap is a limit, not a model error."""
+    _, trim = _fly_vertical_descent(0.7, 0.5, thrust_full_n=1.5e5)
+    assert trim == 0.0

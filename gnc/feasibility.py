@@ -142,3 +142,86 @@ def terminal_leg_set(geom: EngineGeometry, stuck: int, min_range_ratio: float = 
     lo, lit = min(((lo, lit) for lo, lit in cands if lo <= slack * least),
                   key=lambda c: (-len(c[1]), c[0]))
     return tuple(k + 1 for k in lit), float(lo)
+
+
+STEER_MARGIN = 0.05  # of the largest single-engine moment: the authority kept both ways
+
+
+def steering_margin_nm(geom: EngineGeometry) -> float:
+    """The pitch and yaw moment [N m] a set must still add both ways to count as steering:
+    ``STEER_MARGIN`` of the largest moment one engine gives at full throttle."""
+    return STEER_MARGIN * float(np.abs((geom.arms * geom.max_thrust_n)[1:]).max())
+
+
+def steering_range(geom: EngineGeometry, stuck: int, lit, moment_margin_nm: float
+                   ) -> tuple[float, float]:
+    """Least and largest total thrust [N] at which the engines ``lit`` (0-based, without
+    the stuck one) hold engine ``stuck`` (1-based) at full and can still add
+    ``moment_margin_nm`` of either sign about pitch and about yaw; NaN if none.
+
+    Zero moment alone is not steering: the least balanced thrust often holds an engine at
+    full against the stuck one, and from there the vehicle turns one way only. The
+    attainable (thrust, moment) set is convex, so a thrust at which the four corner moments
+    are attainable has the whole diamond between them, zero among them: the range is the
+    intersection of the four corners' thrust ranges (eight linear programs).
+    """
+    i = stuck - 1
+    q = geom.arms * geom.max_thrust_n
+    idx = [i, *lit]
+    lower = np.array(geom.throttle_min, float)
+    lower[i] = geom.throttle_max[i]
+    bounds = [(lower[k], geom.throttle_max[k]) for k in idx]
+    lo, hi = -np.inf, np.inf
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            m = np.zeros(2)
+            m[axis] = sign * moment_margin_nm
+            for cost_sign in (1.0, -1.0):
+                res = linprog(cost_sign * q[0, idx], A_eq=q[1:, idx], b_eq=m, bounds=bounds,
+                              method="highs")
+                if res.status != 0:
+                    return float("nan"), float("nan")
+                t = float(q[0, idx] @ res.x)
+                lo, hi = (max(lo, t), hi) if cost_sign > 0 else (lo, min(hi, t))
+    return (lo, hi) if lo <= hi else (float("nan"), float("nan"))
+
+
+def steering_sets(geom: EngineGeometry, stuck: int, moment_margin_nm: float | None = None
+                  ) -> list[tuple[tuple[int, ...], float, float]]:
+    """The sets that can fly engine ``stuck`` (1-based) held at full, as ``(lit, lo, hi)``
+    (1-based engines besides it, :func:`steering_range` in N): the Pareto front, by least
+    thrust, each set reaching higher than every set below it. A terminal leg picks from it
+    the set whose range best holds the thrust it needs (:func:`leg_set_for`)."""
+    margin = steering_margin_nm(geom) if moment_margin_nm is None else moment_margin_nm
+    key = (stuck, margin, geom.arms.tobytes(), np.asarray(geom.max_thrust_n).tobytes(),
+           np.asarray(geom.throttle_min).tobytes(), np.asarray(geom.throttle_max).tobytes())
+    if key not in _FRONTS:  # some 600 linear programs: once per vehicle and engine
+        _FRONTS[key] = _steering_front(geom, stuck, margin)
+    return list(_FRONTS[key])
+
+
+_FRONTS: dict = {}
+
+
+def _steering_front(geom: EngineGeometry, stuck: int, margin: float):
+    rows = []
+    for lit, lo, hi in _balancing_sets(geom, stuck, True, 1.0):
+        if not (np.isfinite(lo) and hi > lo):
+            continue
+        s_lo, s_hi = steering_range(geom, stuck, lit, margin)
+        if np.isfinite(s_lo):
+            rows.append((s_lo, -s_hi, -len(lit), lit))
+    front, top = [], -np.inf
+    for s_lo, neg_hi, _, lit in sorted(rows):
+        if -neg_hi > top:
+            front.append((tuple(k + 1 for k in lit), s_lo, -neg_hi))
+            top = -neg_hi
+    return front
+
+
+def leg_set_for(front, thrust_n: float) -> tuple[tuple[int, ...], float, float]:
+    """The set of a :func:`steering_sets` front whose range best holds ``thrust_n`` [N]:
+    the largest of ``min(thrust / lo, hi / thrust)`` (the nearer edge, as a ratio), so the
+    thrust can move both ways; a thrust outside every range gets the nearest edge."""
+    return max(front, key=lambda row: (min(thrust_n / row[1], row[2] / thrust_n),
+                                       len(row[0])))

@@ -23,7 +23,13 @@ from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleC
 from gnc.control import AttitudeController
 from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec
-from gnc.feasibility import balanced_range, subset_thrust_range, terminal_leg_set
+from gnc.feasibility import (
+    balanced_range,
+    leg_set_for,
+    steering_sets,
+    subset_thrust_range,
+    terminal_leg_set,
+)
 from gnc.guidance import Guidance, GuidanceCommand, Phase
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
@@ -151,6 +157,7 @@ class FlightSoftware:
         # Stuck engines found not to shut: modelled lit at full thrust (a known wrench).
         self.unshuttable = np.zeros(n, bool)
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
+        self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
         self._balanced_key = None  # (lit, model) the guidance's balanced share is for
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
@@ -301,6 +308,7 @@ class FlightSoftware:
             # terminal_leg_set: both ways about both axes); until then on every engine lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
             self.terminal_set[[i] + [k - 1 for k in leg_lit]] = True
+            self._steering_front = steering_sets(self.geom, i + 1)
             self.guidance.terminal_burn(
                 now / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
                 leg_min_n if np.isfinite(leg_min_n) else full)
@@ -344,6 +352,28 @@ class FlightSoftware:
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
 
+    def _choose_leg_set(self, nav) -> None:
+        """The engines a terminal burn's last leg flies on, chosen where it begins: the
+        thrust that takes the descent speed at the ground from here at a constant
+        deceleration, upright, and of the sets that can steer around the stuck engine
+        (:func:`gnc.feasibility.steering_sets`) the one whose range holds it best
+        (:func:`gnc.feasibility.leg_set_for`). A failure found near the gate leaves the
+        vehicle slower than the burn was planned for, and the set planned (the most
+        engines for its least thrust) then stops it above the ground; one found high up
+        needs the planned set's top."""
+        if not self._steering_front:
+            return
+        up = nav.r_m / math.sqrt(float(nav.r_m @ nav.r_m))
+        v_down = -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
+        h = max(self.planet.altitude(nav.r_m), 0.5)
+        v_td = self.guidance.cfg.descent_speed_mps
+        need = self.mass_kg * (self.planet.surface_gravity_mps2
+                               + (v_down * abs(v_down) - v_td ** 2) / (2.0 * h))
+        lit, _, _ = leg_set_for(self._steering_front, need)
+        stuck = np.flatnonzero(self.unshuttable)
+        self.terminal_set = np.zeros(self.geom.n, bool)
+        self.terminal_set[list(stuck) + [k - 1 for k in lit]] = True
+
     def _choose_vertical_set(self) -> None:
         self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
                                           self.locked_out, self.vd_off,
@@ -381,6 +411,8 @@ class FlightSoftware:
         leg = getattr(self.guidance, "in_terminal_leg", False)
         if cmd.phase != self._phase or leg != self._terminal_leg:
             self._phase = cmd.phase
+            if leg and not self._terminal_leg:
+                self._choose_leg_set(nav)
             self._terminal_leg = leg
             # A terminal burn's last leg is flown like the vertical descent: thrust is the
             # descent-rate control, on a smaller set of engines.

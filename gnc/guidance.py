@@ -32,8 +32,11 @@ STALL_DESCENT_MPS = 0.1
 TERMINAL_DECEL_MARGIN = 1.25
 GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's gate
 LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
-LEG_TILT_DEG = 20.0  # a terminal leg begun high may tilt this far
-LEG_GROUND_TILT_DEG = 3.0  # and levels out to this on the ground (the envelope: 5 deg)
+LEG_TILT_DEG = 20.0  # a terminal leg may tilt this far to take out horizontal speed
+LEG_UPRIGHT_S = 2.5  # until this long before touchdown,
+LEG_LEVEL_S = 0.5  # levelling out by this long before it
+LEG_GROUND_TILT_DEG = 3.0  # to this (the envelope: 5 deg)
+LEG_NULL_S = 0.8  # the leg asks for no horizontal speed this long before touchdown
 TRIM_MAX_G = 0.05  # the vertical descent's acceleration trim stays within this share of g0
 
 
@@ -343,44 +346,53 @@ class Guidance:
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
         return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
 
-    def _tan_tilt_max(self, h: float, leg: bool = False) -> float:
+    def _tan_tilt_max(self, h: float, leg_time_to_go_s: float | None = None) -> float:
         """Tangent of the tilt the vertical descent may ask for at height ``h``: its
         ``vd_tilt_max_deg``, shrinking in the last ``LEVEL_HEIGHT_M`` to ``LEVEL_TILT_DEG``
         on the ground. A little horizontal speed is inside the envelope; a vehicle still
-        tilted to null it when it touches down is not. ``leg``: a terminal burn's last leg,
-        which above the levelling may tilt up to ``LEG_TILT_DEG`` and levels out to
-        ``LEG_GROUND_TILT_DEG``: it has seconds, not a descent, to take out the horizontal
-        speed, and spends part of the tilt margin on it."""
+        tilted to null it when it touches down is not.
+
+        ``leg_time_to_go_s``: a terminal burn's last leg, ``t_go`` seconds from the
+        ground. It has seconds, not a descent, to take out the gravity turn's horizontal
+        speed: up to ``LEG_TILT_DEG`` until ``LEG_UPRIGHT_S`` before touchdown, then
+        levelling out to ``LEG_GROUND_TILT_DEG`` at ``LEG_LEVEL_S``. A schedule in height
+        took the tilt away while the speed was still high and the ground seconds off (a
+        failure 2 s before the gate met the ground at 2-3 m/s across)."""
         top = math.acos(self._cos_vd)
-        gate = self.cfg.gate_altitude_m
-        if leg and h > LEVEL_HEIGHT_M:
-            # A terminal leg still carries the gravity turn's horizontal speed and has no
-            # time to lose: up to LEG_TILT_DEG to take it out, back to the descent's tilt
-            # where the levelling begins.
-            f = min((h - LEVEL_HEIGHT_M) / (3.0 * gate - LEVEL_HEIGHT_M), 1.0)
-            return math.tan(top + (max(math.radians(LEG_TILT_DEG), top) - top) * f)
-        low = min(top, math.radians(LEG_GROUND_TILT_DEG if leg else LEVEL_TILT_DEG))
+        if leg_time_to_go_s is not None:
+            low = math.radians(LEG_GROUND_TILT_DEG)
+            f = min(max((leg_time_to_go_s - LEG_LEVEL_S) / (LEG_UPRIGHT_S - LEG_LEVEL_S),
+                        0.0), 1.0)
+            return math.tan(low + (max(math.radians(LEG_TILT_DEG), top) - low) * f)
+        low = min(top, math.radians(LEVEL_TILT_DEG))
         f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)
         return math.tan(low + (top - low) * f)
 
     def _terminal(self, nav, mass_kg, thrust_full_n, up, v_rel, h):
         """The last leg of a terminal burn: the constant deceleration that ends at the
-        descent speed on the ground, upright, nulling the horizontal velocity within
-        ``vd_tilt_max_deg`` (the vertical descent's direction law)."""
+        descent speed on the ground, the horizontal speed taken out by ``LEG_NULL_S``
+        before touchdown within the leg's tilt schedule (:meth:`_tan_tilt_max`), upright
+        at the end."""
         cfg = self.cfg
         g = norm(self.planet.gravity(nav.r_m))
         v_down = -float(v_rel @ up)
         a_dec = (v_down * abs(v_down) - cfg.descent_speed_mps ** 2) / (2.0 * max(h, 0.5))
         a_up = max(g + a_dec, 0.1)
-        a_h = -cfg.vd_velocity_gain * (v_rel + v_down * up)
+        # Seconds to the ground at that deceleration, and the horizontal deceleration that
+        # takes the horizontal speed out LEG_NULL_S before it: no more tilt than needed
+        # (turning costs a stuck engine's set thrust it may not have to spare), and all
+        # that is needed while there is time.
+        t_go = 2.0 * max(h, 0.0) / max(v_down + cfg.descent_speed_mps, 0.1)
+        a_h = -(v_rel + v_down * up) / max(t_go - LEG_NULL_S, 0.5)
         return self._upright(Phase.GRAVITY_TURN, a_up, a_h, up, h, mass_kg, thrust_full_n,
-                             leg=True)
+                             leg_time_to_go_s=t_go)
 
     def _upright(self, phase, a_up: float, a_h, up, h: float, mass_kg: float,
-                 thrust_full_n: float, leg: bool = False) -> GuidanceCommand:
+                 thrust_full_n: float, leg_time_to_go_s: float | None = None
+                 ) -> GuidanceCommand:
         """The command for acceleration ``a_up`` along ``up`` and ``a_h`` across it, the
         tilt limited by :meth:`_tan_tilt_max` at height ``h``."""
-        tan_max = self._tan_tilt_max(h, leg)
+        tan_max = self._tan_tilt_max(h, leg_time_to_go_s)
         ah = norm(a_h)
         if ah > a_up * tan_max:
             a_h = a_h * (a_up * tan_max / ah)

@@ -152,6 +152,7 @@ SUMMARY_ROWS = [
     ("control_compensated_lag_s", "engine lag compensated", "s"),
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
     ("infeasible_reason", "no landing exists", ""),
+    ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
 

@@ -217,6 +217,7 @@ class Simulation:
         exhausted_s = None
         end_reason = "max_time"
         failure_states = {}  # truth conditions and mass when each failure began
+        known_states = {}  # the same when the flight software found a stuck engine on
         # Failure times still to come, soonest last (the loop pops them as they pass).
         pending = sorted({f.time_s for f in scn.all_failures if f.engine}, reverse=True)
         for k in range(n_steps):
@@ -227,6 +228,11 @@ class Simulation:
             if k % ratio == 0:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
+                for i in np.flatnonzero(fsw.unshuttable):
+                    if int(i) + 1 not in known_states:
+                        known_states[int(i) + 1] = dict(
+                            time_s=t, mass_kg=float(s[13]),
+                            **conditions(s, omega_p, planet.site_radius_m))
                 if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
             eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
@@ -273,6 +279,8 @@ class Simulation:
         summary.update(_navigation(scn, fsw, imu, radar))
         summary["infeasible_reason"] = infeasible_reason(scn, geom, failure_states,
                                                          planet.surface_gravity_mps2)
+        summary["infeasible_when_known_reason"] = infeasible_when_known(
+            scn, geom, known_states, planet.surface_gravity_mps2)
         return RunResult(summary, history)
 
 
@@ -321,38 +329,57 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
 def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
     """Why no landing exists for this scenario's failures, or None.
 
-    A stuck engine that cannot shut down must be balanced by the others; every descent set
-    (:func:`gnc.feasibility.balanced_thrust`, controllable, the flight software's terminal
-    set) then gives more thrust than the weight, so the vehicle can only decelerate, at no
-    less than ``a_min`` upright. From the state when it stuck (height ``h``, speed ``v``) a
-    landing needs the speed still above the envelope's least vertical speed on reaching the
-    ground at that least deceleration: ``v^2 >= v_min^2 + 2 a_min h``. Below that it stops
-    above the ground and climbs whatever is done (tilting away thrust would build up
-    horizontal speed beyond the envelope). Where a hover is possible there is no limit.
+    A stuck engine that cannot shut down must be balanced by the others; every set that
+    can still steer around it (:func:`gnc.feasibility.steering_sets`: both ways about
+    both axes) then gives more thrust than the weight, so the vehicle can only decelerate,
+    at no less than ``a_min`` upright. From the state when it stuck (height ``h``, speed
+    ``v``) a landing needs the speed still above the envelope's least vertical speed on
+    reaching the ground at that least deceleration: ``v^2 >= v_min^2 + 2 a_min h``. Below
+    that it stops above the ground and climbs whatever is done (tilting away thrust would
+    build up horizontal speed beyond the envelope). Where a hover is possible there is no
+    limit. This is the bound for a flight software that knew at once.
     """
-    from gnc.feasibility import balanced_thrust
-
-    td = scn.touchdown
     for f in scn.all_failures:
         if f.mode != "stuck" or f.can_shut_down or f.time_s not in failure_states:
             continue
-        st = failure_states[f.time_s]
-        b = balanced_thrust(geom, f.engine, controllable=True, min_range_ratio=1.0)
-        if not math.isfinite(b.min_thrust_n):
-            return f"engine {f.engine} stuck and cannot shut: no balanced thrust exists"
-        a_min = b.min_thrust_n / st["mass_kg"] - gravity_mps2
-        if a_min <= 0.0:
-            continue  # it can hover: no limit from this failure
-        v, h = st["speed_mps"], max(st["altitude_m"], 0.0)
-        if v * v < td.vertical_speed_min_mps ** 2 + 2.0 * a_min * h:
-            stop_m = h - max(v * v - td.vertical_speed_min_mps ** 2, 0.0) / (2.0 * a_min)
-            return (f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: the least "
-                    f"balanced thrust that can still steer ({b.min_thrust_n / 1e3:.0f} kN, engines "
-                    f"{list(b.min_lit)} against it) decelerates {a_min:.2f} m/s^2 upright; "
-                    f"at {v:.1f} m/s and {h:.1f} m the vehicle is below "
-                    f"{td.vertical_speed_min_mps:g} m/s {stop_m:.1f} m above the ground: no "
-                    "landing exists")
+        why = _no_landing(scn, geom, f.engine, failure_states[f.time_s], gravity_mps2)
+        if why:
+            return f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: {why}"
     return None
+
+
+def infeasible_when_known(scn: Scenario, geom, known_states: dict, gravity_mps2: float):
+    """The bound of :func:`infeasible_reason` from the state when the flight software
+    found the stuck engine still pushing (``known_states``: engine -> truth conditions,
+    mass and time), or None. A detector needs time to see a failure and a shut-down
+    command time to show that the engine does not stop; near the gate the gravity turn
+    brakes hard meanwhile, and a landing that existed at the failure may be gone."""
+    for engine, st in sorted(known_states.items()):
+        why = _no_landing(scn, geom, engine, st, gravity_mps2)
+        if why:
+            return f"engine {engine} found unshuttable at {st['time_s']:.2f} s: {why}"
+    return None
+
+
+def _no_landing(scn: Scenario, geom, engine: int, st: dict, gravity_mps2: float):
+    from gnc.feasibility import steering_sets
+
+    td = scn.touchdown
+    front = steering_sets(geom, engine)
+    if not front:
+        return "no set of the others can steer around it"
+    lit, least_n, _ = front[0]
+    a_min = least_n / st["mass_kg"] - gravity_mps2
+    if a_min <= 0.0:
+        return None  # it can hover: no limit
+    v, h = st["speed_mps"], max(st["altitude_m"], 0.0)
+    if v * v >= td.vertical_speed_min_mps ** 2 + 2.0 * a_min * h:
+        return None
+    stop_m = h - max(v * v - td.vertical_speed_min_mps ** 2, 0.0) / (2.0 * a_min)
+    return (f"the least thrust that still steers both ways ({least_n / 1e3:.0f} kN, engines "
+            f"{list(lit)} against it) decelerates {a_min:.2f} m/s^2 upright; at {v:.1f} m/s "
+            f"and {h:.1f} m the vehicle is below {td.vertical_speed_min_mps:g} m/s "
+            f"{stop_m:.1f} m above the ground: no landing exists")
 
 
 def _navigation(scn: Scenario, fsw, imu, radar) -> dict:

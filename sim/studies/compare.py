@@ -40,7 +40,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
            "detected_mode", "false_alarm", "engine_lag_estimate_s", "fuel_used_kg",
            "throttle_clip_fraction",
-           "allocator_fallbacks", "infeasible_reason",
+           "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
            "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]
 
 

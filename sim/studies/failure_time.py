@@ -140,8 +140,12 @@ class FailureTimeStudy:
                 f"{self.before_touchdown_s:g} s before touchdown")
         lines = [f"Failure-time sweep: {len(df)} runs; {when}; partial efficiencies "
                  f"{', '.join(f'{e:g}' for e in self.efficiencies)}; gate {gate:g} m", ""]
-        feasible = df["infeasible_reason"].isna() if "infeasible_reason" in df else \
-            pd.Series(True, index=df.index)
+        def _none(col):
+            return df[col].isna() | (df[col].astype(object) == "") if col in df else \
+                pd.Series(True, index=df.index)
+
+        feasible = _none("infeasible_reason")
+        known = feasible & _none("infeasible_when_known_reason")
         for _, r in overall.iterrows():
             m = df.method == r["method"]
             n_inf = int((m & ~feasible).sum())
@@ -149,6 +153,12 @@ class FailureTimeStudy:
                 f"; {n_inf} with no landing (infeasible_reason): landed "
                 f"{int((m & feasible & df.landed).sum())}/{int((m & feasible).sum())} of the "
                 "rest")
+            n_late = int((m & feasible & ~known).sum())
+            if n_late:
+                extra += (f"; {n_late} of those with none left when the flight software "
+                          f"knew (infeasible_when_known_reason): landed "
+                          f"{int((m & known & df.landed).sum())}/{int((m & known).sum())} "
+                          "of the rest")
             lines.append(f"  {r['method']:<8s} landed {int(r['sum'])}/{int(r['count'])} "
                          f"({r['sum'] / r['count']:.1%}){extra}")
         missed = df[~df.landed]

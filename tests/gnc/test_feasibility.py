@@ -191,3 +191,96 @@ def test_guidance_is_told_what_the_lit_engines_give_balanced():
         _, hi = balanced_range(q, lit, fsw.geom.throttle_min, fsw.geom.throttle_max)
         assert fsw.guidance.balanced_share == pytest.approx(hi / q[0, lit].sum(), rel=1e-9)
         assert fsw.guidance.balanced_share == pytest.approx(share, abs=1e-3)
+
+
+def _bvls_miss(geom, stuck, lit, thrust_n, moment_nm):
+    """Smallest residual [N, N m, relative to 100 kN] of thrust and moment the engines
+    ``lit`` (0-based) can give with ``stuck`` at full: scipy's bounded least squares."""
+    from scipy.optimize import lsq_linear
+
+    q = geom.arms * geom.max_thrust_n
+    i = stuck - 1
+    target = np.array([thrust_n, *moment_nm]) - q[:, i] * geom.throttle_max[i]
+    res = lsq_linear(q[:, lit], target, bounds=(np.asarray(geom.throttle_min)[lit],
+                                                np.asarray(geom.throttle_max)[lit]),
+                     method="bvls", tol=1e-14)
+    return float(np.linalg.norm(res.fun)) / 1e5
+
+
+@pytest.mark.parametrize("stuck", [1, 6])
+def test_steering_range_against_bounded_least_squares(stuck):
+    """Inside a set's steering range every corner moment (the margin either way about
+    pitch and about yaw) is met exactly at that thrust by throttles in their bounds (BVLS,
+    an independent solver); just outside it one corner is not."""
+    from gnc.feasibility import steering_margin_nm, steering_sets
+
+    geom = engine_geometry(VehicleConfig())
+    dm = steering_margin_nm(geom)
+    corners = [(dm, 0.0), (-dm, 0.0), (0.0, dm), (0.0, -dm)]
+    front = steering_sets(geom, stuck)
+    assert len(front) >= 4
+    for lit, lo, hi in front[:4]:
+        idx = [k - 1 for k in lit]
+        for thrust in (lo * (1 + 1e-6), 0.5 * (lo + hi), hi * (1 - 1e-6)):
+            assert max(_bvls_miss(geom, stuck, idx, thrust, m) for m in corners) < 1e-6
+        for thrust in (lo * (1 - 2e-3), hi * (1 + 2e-3)):
+            assert max(_bvls_miss(geom, stuck, idx, thrust, m) for m in corners) > 1e-4
+
+
+@pytest.mark.parametrize("stuck", range(1, 9))
+def test_the_least_set_that_steers_both_ways(stuck):
+    """The opposite engine and its two neighbours balance the stuck one at 211.7 kN and
+    steer both ways a little above it (the margin costs 5 kN); the cross (opposite and
+    +-90 deg) never does, whatever the thrust: its opposite engine is held at full. The
+    leg picks, for the thrust it needs, the set whose range holds it best."""
+    from gnc.feasibility import leg_set_for, steering_margin_nm, steering_range, steering_sets
+
+    geom = engine_geometry(VehicleConfig())
+    i = stuck - 1
+    front = steering_sets(geom, stuck)
+    lit, lo, hi = front[0]
+    assert set(lit) == {(i + 4) % 8 + 1, (i + 3) % 8 + 1, (i + 5) % 8 + 1}
+    floor = 1e5 * (2 + 0.2 * (2 - 2 ** 0.5))
+    assert floor < lo < floor + 6e3 and hi < 240e3
+    assert [r[1] for r in front] == sorted(r[1] for r in front)
+    assert all(a[2] < b[2] for a, b in zip(front[:-1], front[1:], strict=True))
+    cross = [(i + 4) % 8, (i + 2) % 8, (i - 2) % 8]
+    assert np.isnan(steering_range(geom, stuck, cross, steering_margin_nm(geom))[0])
+    for need in (200e3, 240e3, 300e3, 450e3):
+        best = leg_set_for(front, need)
+        score = min(need / best[1], best[2] / need)
+        assert all(min(need / r[1], r[2] / need) <= score for r in front)
+    assert leg_set_for(front, 200e3) == front[0]  # below every range: the floor's set
+
+
+@pytest.mark.parametrize("engine,time_s", [(2, 49.5), (5, 49.3), (1, 50.2)])
+def test_stuck_1_to_2_s_before_the_gate_lands(engine, time_s):
+    """Found 1-2 s before the gate, the stuck engine leaves seconds, not a descent: the
+    leg's set is chosen for the thrust the state needs (the one planned stopped the
+    vehicle above the ground at 50.5 s), and the leg tilts by time to go, not height (a
+    schedule in height took the tilt away while the ground was still seconds off: these
+    touched down at 1.8-2.6 m/s across)."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            f"failure.engine={engine}", f"failure.time_s={time_s}"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["terminal_burn"] and s["infeasible_when_known_reason"] is None
+    assert s["landed"], s
+
+
+def test_no_landing_once_known_is_said():
+    """Stuck at 50.6 s, found unshuttable 0.28 s later: the gravity turn brakes hard by
+    then and the least steering thrust stops the vehicle above the ground. A landing
+    existed at the failure (infeasible_reason is None); the run says there was none left
+    when it was known."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            "failure.engine=3", "failure.time_s=50.6", "sim.max_time_s=60"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["infeasible_reason"] is None
+    assert "no landing exists" in s["infeasible_when_known_reason"]
+    assert "found unshuttable at 50.8" in s["infeasible_when_known_reason"]

@@ -38,12 +38,13 @@ def test_the_descent_levels_out_over_its_last_metres():
     g = Guidance(GuidanceConfig(vd_tilt_max_deg=4.0), mars, np.array([0, 0, 1.0]))
     for h, deg in ((100.0, 4.0), (5.0, 4.0), (2.5, 2.5), (0.0, 1.0), (-1.0, 1.0)):
         assert math.degrees(math.atan(g._tan_tilt_max(h))) == pytest.approx(deg, abs=1e-12)
-    # A terminal burn's leg may tilt more (up to 20 deg at three gate heights, linearly back
-    # to the descent's 4 deg at 5 m, where the levelling begins) and levels out to 3 deg.
-    for h, deg in ((100.0, 20.0), (37.5, 20.0), (21.25, 12.0), (12.5, 4.0 + 16.0 * 7.5 / 32.5),
-                   (5.0, 4.0), (2.5, 3.5), (0.0, 3.0)):
-        assert math.degrees(math.atan(g._tan_tilt_max(h, leg=True))) == pytest.approx(
-            deg, abs=1e-12)
+    # A terminal burn's leg may tilt up to 20 deg until 2.5 s before touchdown, and levels
+    # out linearly to 3 deg 0.5 s before it, whatever the height.
+    for t_go, deg in ((9.0, 20.0), (2.5, 20.0), (1.5, 3.0 + 17.0 * 0.5), (0.5, 3.0),
+                      (0.0, 3.0)):
+        for h in (30.0, 5.0):
+            tilt = math.degrees(math.atan(g._tan_tilt_max(h, leg_time_to_go_s=t_go)))
+            assert tilt == pytest.approx(deg, abs=1e-12)
     flat = Guidance(GuidanceConfig(vd_tilt_max_deg=0.5), mars, np.array([0, 0, 1.0]))
     assert math.degrees(math.atan(flat._tan_tilt_max(0.0))) == pytest.approx(0.5)
 

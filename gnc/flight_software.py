@@ -45,6 +45,9 @@ LATE_STUCK_S = 12.0
 # residual many sigma wide at once, and every tenth of a second of it costs the terminal
 # burn height (the usual hold-off lets a model the loop must settle to settle).
 CONFIRM_HOLDOFF_S = 0.15
+# How long after a late stuck engine is shut the flight software waits to learn whether the
+# shut-down took (the re-armed detector's hold-off and its own delay) before braking again.
+CONFIRM_WINDOW_S = 0.35
 
 
 @dataclass(frozen=True)
@@ -149,6 +152,7 @@ class FlightSoftware:
         self._started = False  # the engines start settled on their first command
         self._checkout_flown = False
         self._terminal_leg = False
+        self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self.mass_kg = vehicle.mass_kg
@@ -229,6 +233,7 @@ class FlightSoftware:
             # is flown on the isolation, as in the vertical descent.
             self._bias_before_failure = np.array(self.plant.bias, float)
             self._adopt_isolation(det, holdoff_s=CONFIRM_HOLDOFF_S)
+            self._hold_braking_until_s = clock_s + CONFIRM_WINDOW_S
             return
         if det.engine is not None and self._phase == Phase.GRAVITY_TURN and \
                 self._time_to_gate_s() < self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S:
@@ -408,6 +413,16 @@ class FlightSoftware:
         flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
         isp = thrust_full / max(float(flow[lit].sum()), 1e-9)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
+        if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
+                cmd.phase == Phase.GRAVITY_TURN:
+            # Until the shut-down is seen to take, brake no harder than the turn's least
+            # throttle: an engine that cannot shut leaves a terminal burn that needs the
+            # speed (near the gate the turn brakes at some 9 m/s^2, and 0.2 s of it was
+            # the landing at 50.4-50.5 s); one that shut costs the turn 0.35 s of braking,
+            # which it makes up.
+            least = self.guidance.cfg.gt_throttle_min
+            if cmd.throttle > least:
+                cmd = GuidanceCommand(cmd.phase, cmd.direction, least * thrust_full, least)
         leg = getattr(self.guidance, "in_terminal_leg", False)
         if cmd.phase != self._phase or leg != self._terminal_leg:
             self._phase = cmd.phase

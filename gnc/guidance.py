@@ -381,9 +381,11 @@ class Guidance:
         # Seconds to the ground at that deceleration, and the horizontal deceleration that
         # takes the horizontal speed out LEG_NULL_S before it: no more tilt than needed
         # (turning costs a stuck engine's set thrust it may not have to spare), and all
-        # that is needed while there is time.
+        # that is needed while there is time; at the end no more than the descent's own
+        # gain (the last few tenths of a m/s are inside the envelope, the turn to chase
+        # them is not).
         t_go = 2.0 * max(h, 0.0) / max(v_down + cfg.descent_speed_mps, 0.1)
-        a_h = -(v_rel + v_down * up) / max(t_go - LEG_NULL_S, 0.5)
+        a_h = -(v_rel + v_down * up) / max(t_go - LEG_NULL_S, 1.0 / cfg.vd_velocity_gain)
         return self._upright(Phase.GRAVITY_TURN, a_up, a_h, up, h, mass_kg, thrust_full_n,
                              leg_time_to_go_s=t_go)
 

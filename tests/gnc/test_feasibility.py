@@ -253,13 +253,15 @@ def test_the_least_set_that_steers_both_ways(stuck):
     assert leg_set_for(front, 200e3) == front[0]  # below every range: the floor's set
 
 
-@pytest.mark.parametrize("engine,time_s", [(2, 49.5), (5, 49.3), (1, 50.2)])
+@pytest.mark.parametrize("engine,time_s", [(2, 49.5), (5, 49.3), (1, 50.2), (4, 50.4)])
 def test_stuck_1_to_2_s_before_the_gate_lands(engine, time_s):
     """Found 1-2 s before the gate, the stuck engine leaves seconds, not a descent: the
     leg's set is chosen for the thrust the state needs (the one planned stopped the
     vehicle above the ground at 50.5 s), and the leg tilts by time to go, not height (a
     schedule in height took the tilt away while the ground was still seconds off: these
-    touched down at 1.8-2.6 m/s across)."""
+    touched down at 1.8-2.6 m/s across). Until the shut-down is seen to take, the gravity
+    turn brakes no harder than its least throttle: at 50.4 s, 0.2 s of its braking was the
+    landing."""
     from sim.config import load_scenario
     from sim.run import Simulation
 
@@ -271,7 +273,7 @@ def test_stuck_1_to_2_s_before_the_gate_lands(engine, time_s):
 
 
 def test_no_landing_once_known_is_said():
-    """Stuck at 50.6 s, found unshuttable 0.28 s later: the gravity turn brakes hard by
+    """Stuck at 50.8 s, found unshuttable 0.28 s later: the gravity turn brakes hard by
     then and the least steering thrust stops the vehicle above the ground. A landing
     existed at the failure (infeasible_reason is None); the run says there was none left
     when it was known."""
@@ -279,8 +281,21 @@ def test_no_landing_once_known_is_said():
     from sim.run import Simulation
 
     sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
-            "failure.engine=3", "failure.time_s=50.6", "sim.max_time_s=60"]
+            "failure.engine=3", "failure.time_s=50.8", "sim.max_time_s=60"]
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert s["infeasible_reason"] is None
     assert "no landing exists" in s["infeasible_when_known_reason"]
-    assert "found unshuttable at 50.8" in s["infeasible_when_known_reason"]
+    assert "found unshuttable at 51.0" in s["infeasible_when_known_reason"]
+
+
+def test_a_late_stuck_engine_that_shuts_still_lands_after_the_held_braking():
+    """The held braking costs a stuck engine that does shut 0.35 s of the turn's braking
+    1 s before the gate; the turn makes it up on the other seven."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "allocation.backend=osqp", "failure.engine=1",
+            "failure.time_s=50.4"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert not s["terminal_burn"] and s["unshuttable_engines"] == []
+    assert s["landed"], s

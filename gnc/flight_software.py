@@ -469,6 +469,7 @@ class FlightSoftware:
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         self.controller.saturated = np.array([False, "My" in res.unmet_axes,
                                               "Mz" in res.unmet_axes])
+        self.guidance.allocation_unmet = bool(res.unmet_axes)
         throttle = np.where(lit, res.throttle + excite, 0.0)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)

@@ -232,6 +232,9 @@ class Guidance:
         self.balanced_share = 1.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
         self.vd_trim_mps2 = 0.0  # vertical acceleration error the descent adds back [m/s^2]
+        # Set by the flight software when the last allocation left an axis unmet: the gap
+        # is then the allocation's, not the model's, and the trim does not learn from it.
+        self.allocation_unmet = False
         self._vd_last = None  # (time, relative velocity, acceleration expected) one step ago
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
@@ -412,7 +415,7 @@ class Guidance:
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
         # What the command should do to the velocity, to be compared with what it did.
-        free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
+        free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1 and not self.allocation_unmet
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec
         self._vd_last = (nav.time_s, v_rel, expected, free)
         return cmd
@@ -422,7 +425,9 @@ class Guidance:
         over ``vd_accel_trim_time_s``: a thrust model a few per cent off, or a mass
         estimate, would otherwise leave the proportional velocity loop a steady speed
         error of that error over its gain at touchdown. It learns only while the last
-        command was inside the throttle range (no wind-up at a limit) and is bounded by
+        command was inside the throttle range and its allocation met every axis (no
+        wind-up at a limit, and no learning from an allocation that traded thrust for
+        moment) and is bounded by
         ``TRIM_MAX_G`` of the gravity; the velocity loop's response to the speed it meets
         at the gate is unchanged."""
         tau = self.cfg.vd_accel_trim_time_s

@@ -244,9 +244,9 @@ class Guidance:
         thrust, the smallest balanced share) to the gate at the speed from which a constant
         deceleration a little above the least the last leg's engines give
         (``leg_min_thrust_n``, balanced) ends at the descent speed on the ground, and from
-        the gate that deceleration, upright (the vertical descent's direction law), instead
-        of the hover-capable vertical descent. A vehicle below the gate flies the leg at
-        once."""
+        the gate the last leg (:meth:`_terminal`) instead of the hover-capable vertical
+        descent. A vehicle below the gate flies the leg at once; the flight software
+        chooses the leg's engines where it begins."""
         self.terminal = True
         self._min_throttle = max(self.cfg.gt_throttle_min, float(min_throttle))
         self._leg_min_thrust_n = float(leg_min_thrust_n)

@@ -415,7 +415,7 @@ class Guidance:
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
         # What the command should do to the velocity, to be compared with what it did.
-        free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1 and not self.allocation_unmet
+        free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec
         self._vd_last = (nav.time_s, v_rel, expected, free)
         return cmd
@@ -436,7 +436,9 @@ class Guidance:
             return self.vd_trim_mps2
         t0, v0, expected, free = last
         dt = time_s - t0
-        if free and dt > 0.0:
+        # allocation_unmet is that of the last command's allocation: the one whose effect
+        # the velocity change since measures.
+        if free and not self.allocation_unmet and dt > 0.0:
             err = float(((v_rel - v0) / dt - expected) @ up)
             trim = self.vd_trim_mps2 + min(dt / tau, 1.0) * (err - self.vd_trim_mps2)
             lim = TRIM_MAX_G * self.g0

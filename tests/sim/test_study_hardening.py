@@ -153,7 +153,9 @@ def test_workers_of_a_killed_study_exit(tmp_path):
 
 def test_ctrl_c_exits_cleanly_and_says_where_the_rows_are(tmp_path):
     out = tmp_path / "imu"
-    cmd = [sys.executable, "-m", "sim", "study", "imu", "--cases", "6", "--workers", "2",
+    # Enough cases that the study is still running when the first row is seen, even on a
+    # machine busy enough that the rows file is read late (6 cases once finished first).
+    cmd = [sys.executable, "-m", "sim", "study", "imu", "--cases", "40", "--workers", "2",
            "--method", "schroeder", "--backend", "pinv", "--no-plots", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)

@@ -153,12 +153,13 @@ def test_workers_of_a_killed_study_exit(tmp_path):
 
 def test_ctrl_c_exits_cleanly_and_says_where_the_rows_are(tmp_path):
     out = tmp_path / "imu"
-    # Enough cases that the study is still running when the first row is seen, even on a
-    # machine busy enough that the rows file is read late (6 cases once finished first).
-    cmd = [sys.executable, "-m", "sim", "study", "imu", "--cases", "40", "--workers", "2",
+    cmd = [sys.executable, "-m", "sim", "study", "imu", "--cases", "6", "--workers", "2",
            "--method", "schroeder", "--backend", "pinv", "--no-plots", "--out", str(out)]
+    # A shell without job control starts background jobs with SIGINT ignored, and Python
+    # then keeps it ignored: give the study the terminal's default, as a user's Ctrl-C has.
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and len(read_rows(out)) < 1:
         time.sleep(0.05)

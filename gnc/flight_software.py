@@ -266,9 +266,12 @@ class FlightSoftware:
         """Time to the gate altitude [s] at the current descent rate (0 below it)."""
         nav = self.nav.state()
         h = self.planet.altitude(nav.r_m) - self.guidance.cfg.gate_altitude_m
+        return max(h, 0.0) / max(self._descent_rate_mps(nav), 1.0)
+
+    def _descent_rate_mps(self, nav) -> float:
+        """Planet-relative speed downwards [m/s] of the navigated state."""
         up = nav.r_m / math.sqrt(float(nav.r_m @ nav.r_m))
-        v_down = -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
-        return max(h, 0.0) / max(v_down, 1.0)
+        return -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
 
     def _adopt_isolation(self, det, holdoff_s: float | None = None) -> None:
         """The plant model of the detector's isolation: the named engine at its remaining
@@ -368,12 +371,9 @@ class FlightSoftware:
         needs the planned set's top."""
         if not self._steering_front:
             return
-        up = nav.r_m / math.sqrt(float(nav.r_m @ nav.r_m))
-        v_down = -float(self.planet.relative_velocity(nav.r_m, nav.v_mps) @ up)
-        h = max(self.planet.altitude(nav.r_m), 0.5)
-        v_td = self.guidance.cfg.descent_speed_mps
-        need = self.mass_kg * (self.planet.surface_gravity_mps2
-                               + (v_down * abs(v_down) - v_td ** 2) / (2.0 * h))
+        decel = self.guidance.leg_deceleration_mps2(self._descent_rate_mps(nav),
+                                                    self.planet.altitude(nav.r_m))
+        need = self.mass_kg * (self.planet.surface_gravity_mps2 + decel)
         lit, _, _ = leg_set_for(self._steering_front, need)
         stuck = np.flatnonzero(self.unshuttable)
         self.terminal_set = np.zeros(self.geom.n, bool)

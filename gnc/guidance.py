@@ -371,6 +371,13 @@ class Guidance:
         f = min(max(h / LEVEL_HEIGHT_M, 0.0), 1.0)
         return math.tan(low + (top - low) * f)
 
+    def leg_deceleration_mps2(self, v_down_mps: float, h_m: float) -> float:
+        """The constant deceleration [m/s^2] that takes the descent rate ``v_down_mps``
+        [m/s] at height ``h_m`` [m] to the descent speed on the ground (a terminal burn's
+        last leg; the flight software chooses the leg's engines for it)."""
+        v_td = self.cfg.descent_speed_mps
+        return (v_down_mps * abs(v_down_mps) - v_td ** 2) / (2.0 * max(h_m, 0.5))
+
     def _terminal(self, nav, mass_kg, thrust_full_n, up, v_rel, h):
         """The last leg of a terminal burn: the constant deceleration that ends at the
         descent speed on the ground, the horizontal speed taken out by ``LEG_NULL_S``
@@ -379,8 +386,7 @@ class Guidance:
         cfg = self.cfg
         g = norm(self.planet.gravity(nav.r_m))
         v_down = -float(v_rel @ up)
-        a_dec = (v_down * abs(v_down) - cfg.descent_speed_mps ** 2) / (2.0 * max(h, 0.5))
-        a_up = max(g + a_dec, 0.1)
+        a_up = max(g + self.leg_deceleration_mps2(v_down, h), 0.1)
         # Seconds to the ground at that deceleration, and the horizontal deceleration that
         # takes the horizontal speed out LEG_NULL_S before it: no more tilt than needed
         # (turning costs a stuck engine's set thrust it may not have to spare), and all
@@ -427,9 +433,8 @@ class Guidance:
         error of that error over its gain at touchdown. It learns only while the last
         command was inside the throttle range and its allocation met every axis (no
         wind-up at a limit, and no learning from an allocation that traded thrust for
-        moment) and is bounded by
-        ``TRIM_MAX_G`` of the gravity; the velocity loop's response to the speed it meets
-        at the gate is unchanged."""
+        moment) and is bounded by ``TRIM_MAX_G`` of the gravity; the velocity loop's
+        response to the speed it meets at the gate is unchanged."""
         tau = self.cfg.vd_accel_trim_time_s
         last = self._vd_last
         if tau <= 0.0 or last is None:

@@ -43,67 +43,90 @@ def main(argv=None) -> int:
     scales = reference_scales(VehicleConfig())
     rows = {}
     for backend in ["pinv", "daqp", "osqp", "cvxpy"]:
-        alloc = Allocator(backend=backend, scales=scales, weights=np.array([1.0, 10, 10]))
-        n = args.problems if backend != "cvxpy" else min(args.problems, 300)
-        times = np.empty(n)
-        interior = np.zeros(n, bool)
-        for k in range(n):
-            t0 = time.perf_counter()
-            r = alloc.solve(q, cmds[k], lo, hi)
-            times[k] = time.perf_counter() - t0
-            interior[k] = r.detail == "interior"
-        sat = times[~interior] if (~interior).any() else times
-        rows[backend] = (np.median(times) * 1e6, np.percentile(times, 99) * 1e6,
-                         np.median(sat) * 1e6, interior.mean())
+        for compiled in ([False, True] if backend != "cvxpy" else [False]):
+            alloc = Allocator(backend=backend, scales=scales, weights=np.array([1.0, 10, 10]),
+                              compiled=compiled)
+            alloc.solve(q, cmds[0], lo, hi)  # set-up and compilation are not timed
+            n = args.problems if backend != "cvxpy" else min(args.problems, 300)
+            times = np.empty(n)
+            interior = np.zeros(n, bool)
+            for k in range(n):
+                t0 = time.perf_counter()
+                r = alloc.solve(q, cmds[k], lo, hi)
+                times[k] = time.perf_counter() - t0
+                interior[k] = r.detail == "interior"
+            sat = times[~interior] if (~interior).any() else times
+            rows[backend + (" compiled" if compiled else "")] = (
+                np.median(times) * 1e6, np.percentile(times, 99) * 1e6, np.median(sat) * 1e6,
+                interior.mean())
     base = rows["pinv"][0]
-    print(f"{'backend':<8s} {'median [us]':>12s} {'p99 [us]':>10s} {'median / pinv':>14s} "
+    print(f"{'backend':<15s} {'median [us]':>12s} {'p99 [us]':>10s} {'median / pinv':>14s} "
           f"{'interior':>9s} {'median, bound active [us]':>26s}")
     for b, (med, p99, med_sat, frac) in rows.items():
-        print(f"{b:<8s} {med:12.1f} {p99:10.1f} {med / base:14.2f} {frac:9.0%} {med_sat:26.1f}")
-    print("(times include the common front end: input checks, lockout, fallback guard; "
-          "'interior' steps touch no bound and are answered in closed form)")
-    raw, front = _raw_daqp(q, cmds, lo, hi, scales)
-    print(f"bound active: raw DAQP (update + solve on the built QP) {raw:.1f} us, Allocator "
-          f"daqp {front:.1f} us: {front / raw:.2f}x (target <= 2x)")
+        print(f"{b:<15s} {med:12.1f} {p99:10.1f} {med / base:14.2f} {frac:9.0%} "
+              f"{med_sat:26.1f}")
+    print("(times include the common front end: input checks, lockout, KKT check and polish, "
+          "fallback guard; 'interior' steps touch no bound and are answered in closed form; "
+          "'compiled': Allocator(compiled=True), the flight software's default)")
+    raw, front, ref = _raw_daqp(q, cmds, lo, hi, scales)
+    print(f"bound active, passes in turn: raw DAQP (daqp.Model update + solve on "
+          f"the built QP) {raw:.1f} us; Allocator daqp compiled {front:.1f} us: "
+          f"{front / raw:.2f}x (target <= 2x); reference {ref:.1f} us: {ref / raw:.1f}x")
     return 0
 
 
-def _raw_daqp(q, cmds, lo, hi, scales) -> tuple[float, float]:
-    """Median time [us] of DAQP's own update + solve on the saturated steps' QPs, and of
-    the Allocator's daqp solve on the same steps (same run)."""
+def _raw_daqp(q, cmds, lo, hi, scales) -> tuple[float, float, float]:
+    """Median times [us] on the steps with a bound active of DAQP's own update + solve on
+    the QP built for that step, of the compiled Allocator's daqp solve (best of five passes
+    each, taken in turn) and of the reference Allocator's (one pass)."""
     import daqp
 
     from gnc.allocation import AllocationProblem, scaled_rows
 
     weights = np.array([1.0, 10, 10])
-    alloc = Allocator(backend="daqp", scales=scales, weights=weights)
+    fast = Allocator(backend="daqp", scales=scales, weights=weights, compiled=True)
+    ref = Allocator(backend="daqp", scales=scales, weights=weights)
     active = hi > 0.0
-    built, front = [], []
+    steps = []
     for c in cmds:
-        t0 = time.perf_counter()
-        r = alloc.solve(q, c, lo, hi)
-        dt = time.perf_counter() - t0
-        if r.detail == "interior":
+        if ref.solve(q, c, lo, hi).detail == "interior":
             continue
-        front.append(dt)
         prob = AllocationProblem(q[:, active], c, lo[active], hi[active], np.zeros(3),
-                                 weights, scales, alloc.regularization,
+                                 weights, scales, ref.regularization,
                                  0.5 * (lo[active] + hi[active]))
         a, y = scaled_rows(prob)
-        n = prob.n
         eps = max(prob.regularization, 1e-12)
-        built.append((2.0 * (a.T @ a + eps * np.eye(n)),
+        steps.append((c, 2.0 * (a.T @ a + eps * np.eye(prob.n)),
                       -2.0 * (a.T @ y + eps * prob.preferred), prob.lower, prob.upper))
     model = daqp.Model()
-    h0, f0, l0, u0 = built[0]
+    _, h0, f0, l0, u0 = steps[0]
     model.setup(h0, f0, np.zeros((0, len(f0))), u0, l0, np.zeros(len(f0), dtype=np.int32))
-    raw = []
-    for h, f, lw, up in built:
-        t0 = time.perf_counter()
-        model.update(H=h, f=f, bupper=up, blower=lw)
-        model.solve()
-        raw.append(time.perf_counter() - t0)
-    return float(np.median(raw) * 1e6), float(np.median(front) * 1e6)
+    fast.solve(q, steps[0][0], lo, hi)
+
+    def raw_pass():
+        out = np.empty(len(steps))
+        for k, (_, h, f, lw, up) in enumerate(steps):
+            t0 = time.perf_counter()
+            model.update(H=h, f=f, bupper=up, blower=lw)
+            model.solve()
+            out[k] = time.perf_counter() - t0
+        return np.median(out)
+
+    def alloc_pass(alloc):
+        out = np.empty(len(steps))
+        for k, step in enumerate(steps):
+            t0 = time.perf_counter()
+            alloc.solve(q, step[0], lo, hi)
+            out[k] = time.perf_counter() - t0
+        return np.median(out)
+
+    # Passes in turn, the best of five each: the machine's drift hits both alike.
+    raw, front = [], []
+    for _ in range(5):
+        raw.append(raw_pass())
+        front.append(alloc_pass(fast))
+    slow = alloc_pass(ref)
+    return float(min(raw) * 1e6), float(min(front) * 1e6), float(slow * 1e6)
 
 
 if __name__ == "__main__":

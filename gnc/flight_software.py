@@ -540,7 +540,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         strapdown navigator started from the given state.
     compiled : bool
         Fly the compiled (numba) twins of the flight software's hot paths (the guidance
-        predictor; the detector and navigator are passed in built).
+        predictor, the allocation front end; the detector and navigator are passed in
+        built).
     """
     geom = engine_geometry(vehicle)
     scales = reference_scales(vehicle)
@@ -552,7 +553,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
         allocator=Allocator(backend=allocation.backend, scales=scales,
                             weights=np.asarray(allocation.weights),
-                            regularization=allocation.regularization, dt_s=dt),
+                            regularization=allocation.regularization, dt_s=dt,
+                            compiled=compiled),
         adaptation=Adaptation(adaptation, PlantModel.nominal(geom.n).effectiveness(geom),
                               scales, vehicle.imu_position_m, vehicle.inertia_full_kgm2,
                               vehicle.mass_kg, imu_dt_s, allocation.lockout_efficiency,

@@ -38,6 +38,7 @@ import numpy as np
 __all__ = ["AllocationProblem", "AllocationResult", "AllocationStatus", "Allocator",
            "AllocationBackend", "BackendSolution", "BackendStatus", "BACKENDS", "allocate",
            "register", "available_backends", "UnknownBackendError", "kkt_residual", "polish",
+           "reduced_solve",
            "PINV_MIN_SINGULAR"]
 
 
@@ -137,7 +138,7 @@ class AllocationStatus(enum.StrEnum):
     INVALID_INPUT = "invalid_input"  # non-finite input or lower > upper: refused
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # slots: made every control step, 10 % of its cost
 class AllocationResult:
     """Throttles and what they achieve.
 
@@ -275,41 +276,73 @@ def kkt_residual(problem: AllocationProblem, t: np.ndarray, a=None, y=None) -> f
     return float(viol.max(initial=0.0)) / (1.0 + float(np.abs(a.T @ y).max(initial=0.0)))
 
 
-def polish(problem: AllocationProblem, t: np.ndarray, iterations: int = 8, a=None,
-           y=None) -> np.ndarray:
-    """Exact answer from an approximate one: an active-set refinement.
+def reduced_solve(a_free: np.ndarray, rest: np.ndarray, preferred: np.ndarray,
+                  reg: float) -> np.ndarray:
+    """``argmin |A_F t - rest|^2 + reg |t - t_pref|^2`` over the free engines.
 
-    Engines at a bound whose gradient holds them there stay fixed; the others are solved
-    exactly from the reduced normal equations; an engine that leaves its range is fixed at
-    the bound it crossed and the step repeated (the polishing OSQP does, here for any
-    backend). Returns the refined throttles; the caller checks them with
-    :func:`kkt_residual`.
+    The primal normal equations ``(A_F^T A_F + reg I) t = A_F^T rest + reg t_pref`` have a
+    condition number of about ``|A|^2 / reg`` (1e6-1e7 here) once more engines are free
+    than there are rows; the equal dual form ``t = t_pref + A_F^T (A_F A_F^T + reg I)^-1
+    (rest - A_F t_pref)`` is then as well conditioned as A_F itself, and is used. With as
+    many rows as free engines or more, the primal one is the well-conditioned one.
+    """
+    rows, nf = a_free.shape
+    if nf > rows:
+        mat = a_free @ a_free.T + reg * np.eye(rows)
+        return preferred + a_free.T @ np.linalg.solve(mat, rest - a_free @ preferred)
+    mat = a_free.T @ a_free + reg * np.eye(nf)
+    return np.linalg.solve(mat, a_free.T @ rest + reg * preferred)
+
+
+def polish(problem: AllocationProblem, t: np.ndarray, iterations: int | None = None,
+           a=None, y=None) -> np.ndarray:
+    """Exact answer from an approximate one: a primal active-set method started there.
+
+    The working set starts as the engines the (clipped) guess holds at a bound. Each
+    iteration solves the reduced normal equations on the free engines with the others at
+    their bounds; a step that would leave the box stops at the first bound met and adds
+    that engine to the working set; a feasible step that leaves a fixed engine's gradient
+    pointing into the box releases the one that points most (the standard method, finite
+    for the strictly convex problem ``eps > 0``). Re-deriving the set from gradient signs
+    at every step instead cycles: an engine just stopped at a bound is released by a
+    gradient that pushes through it, and the same step is taken again. Returns the refined
+    throttles after at most ``iterations`` (default ``4 n + 4``); the caller checks them
+    with :func:`kkt_residual`.
     """
     if a is None:
         a, y = scaled_rows(problem)
     lo, hi, eps = problem.lower, problem.upper, problem.regularization
+    n = lo.shape[0]
     t = np.clip(np.asarray(t, float), lo, hi)
-    for _ in range(iterations):
+    tol = 1e-9 * (1.0 + np.abs(hi - lo))
+    # side: -1 held at the lower bound, +1 at the upper, 0 free.
+    side = np.where(hi - lo <= 0, -1, np.where(t <= lo + tol, -1, np.where(t >= hi - tol, 1, 0)))
+    t = np.where(side < 0, lo, np.where(side > 0, hi, t))
+    reg = max(eps, 1e-12)
+    for _ in range(4 * n + 4 if iterations is None else iterations):
+        free = side == 0
+        if free.any():
+            rest = y - a[:, ~free] @ t[~free]
+            target = t.copy()
+            target[free] = reduced_solve(a[:, free], rest, problem.preferred[free], reg)
+            d = target - t
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(free & (d < 0), (lo - t) / d,
+                                 np.where(free & (d > 0), (hi - t) / d, np.inf))
+            k = int(np.argmin(ratio))
+            if ratio[k] < 1.0:
+                t = np.clip(t + max(ratio[k], 0.0) * d, lo, hi)
+                side[k] = -1 if d[k] < 0 else 1
+                t[k] = lo[k] if d[k] < 0 else hi[k]
+                continue
+            t = np.clip(target, lo, hi)
         g = a.T @ (a @ t - y) + eps * (t - problem.preferred)
-        tol = 1e-9 * (1.0 + np.abs(hi - lo))
-        fixed = ((t <= lo + tol) & (g >= 0.0)) | ((t >= hi - tol) & (g <= 0.0)) | (hi - lo <= 0)
-        free = ~fixed
-        if not free.any():
+        # A held engine whose gradient points into the box wants to move off its bound.
+        pull = np.where((side < 0) & (hi - lo > 0), -g, np.where(side > 0, g, 0.0))
+        k = int(np.argmax(pull))
+        if pull[k] <= 0.0:
             return t
-        af = a[:, free]
-        rhs = af.T @ (y - a[:, fixed] @ t[fixed]) + eps * problem.preferred[free]
-        m = af.T @ af + max(eps, 1e-12) * np.eye(int(free.sum()))
-        tf = np.linalg.solve(m, rhs)
-        new = t.copy()
-        new[free] = tf
-        if (new >= lo - 1e-12).all() and (new <= hi + 1e-12).all():
-            return np.clip(new, lo, hi)
-        # Step towards the reduced optimum up to the first bound met, then fix it.
-        d = new - t
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(d < 0, (lo - t) / d, np.where(d > 0, (hi - t) / d, np.inf))
-        step = float(np.clip(ratio[free].min(initial=1.0), 0.0, 1.0))
-        t = np.clip(t + step * d, lo, hi)
+        side[k] = 0
     return t
 
 
@@ -329,6 +362,9 @@ class Allocator:
         eps of the throttle regulariser.
     rate_limit_per_s, dt_s : float
         Optional throttle rate limit (0 = off) and the step that it applies over.
+    compiled : bool
+        Run the front end's numerics in the compiled kernels (:mod:`gnc.allocation.kernels`)
+        instead of the numpy reference; the same answers (held together by the tests).
     """
 
     backend: str = "osqp"
@@ -337,6 +373,7 @@ class Allocator:
     regularization: float = 1e-6
     rate_limit_per_s: float = 0.0
     dt_s: float = 0.02
+    compiled: bool = False
 
     def __post_init__(self):
         self.scales = _positive_vector("scales", self.scales)
@@ -355,6 +392,19 @@ class Allocator:
         self.previous: np.ndarray | None = None
         self.fallbacks = 0
         self._interior_key = None  # (A, eps, A^T (A A^T + eps I)^-1) of the last problem
+        self._locked_names: dict = {}  # locked-out engines by mask (bytes or int)
+        if self.compiled:
+            from gnc.allocation import kernels
+            self._kernels = kernels
+            self._workspace: dict[int, _Workspace] = {}
+            self._fast = getattr(self._solver, "solve_arrays", None)
+            # A backend whose solver compiled code can call does the whole allocation in
+            # one compiled call (daqp: gnc.allocation.daqp_c.allocate).
+            whole = getattr(self._solver, "compiled_allocate", None)
+            self._whole, self._whole_max_n = whole() if whole is not None else (None, 0)
+            self._solve_one = self._solve_compiled
+        else:
+            self._solve_one = self._solve
 
     def solve(self, effectiveness, command, lower, upper, bias=None, preferred=None,
               room: float = 0.0) -> AllocationResult:
@@ -380,11 +430,11 @@ class Allocator:
             lit = hi > 0.0
             lo_a = np.where(lit, lo + room, 0.0)
             hi_a = np.where(lit, np.maximum(hi - room, lo_a), 0.0)
-            res = self._solve(effectiveness, command, lo_a, hi_a, bias, preferred)
+            res = self._solve_one(effectiveness, command, lo_a, hi_a, bias, preferred)
             if self.bounded and {"My", "Mz"} & set(res.unmet_axes):
-                res = self._solve(effectiveness, command, lower, upper, bias, preferred)
+                res = self._solve_one(effectiveness, command, lower, upper, bias, preferred)
         else:
-            res = self._solve(effectiveness, command, lower, upper, bias, preferred)
+            res = self._solve_one(effectiveness, command, lower, upper, bias, preferred)
         if res.fallback:
             self.fallbacks += 1
         else:
@@ -441,6 +491,105 @@ class Allocator:
             return self._fallback(q, b, lo, hi, locked, None, n, "overflow", prob, active)
         return self._result(q, b, c, throttle, AllocationStatus.SOLVED, locked, detail, lo, hi)
 
+    def _solve_compiled(self, effectiveness, command, lower, upper, bias, preferred
+                        ) -> AllocationResult:
+        """:meth:`_solve` with its numerics compiled: one call for the whole allocation
+        when the backend has a compiled box-QP solver (DAQP's C library), otherwise two
+        around the backend's own. Anything out of the ordinary (a wrong shape, invalid
+        input, a backend without an answer, an answer that is not optimal, an overflow)
+        is answered by the reference path or by the same fallbacks, so the two say the
+        same thing."""
+        k = self._kernels
+        q = np.asarray(effectiveness, float)
+        c = np.asarray(command, float)
+        lower = np.asarray(lower, float)
+        upper = np.asarray(upper, float)
+        b = _ZERO3 if bias is None else np.asarray(bias, float)
+        pref = lower if preferred is None else np.asarray(preferred, float)
+        n = q.shape[1] if q.ndim == 2 else -1
+        if q.ndim != 2 or q.shape[0] != 3 or n < 1 or c.shape != (3,) or b.shape != (3,) \
+                or lower.shape != (n,) or upper.shape != (n,) or pref.shape != (n,):
+            return self._solve(effectiveness, command, lower, upper, bias, preferred)
+        ws = self._workspace.get(n)
+        if ws is None or ws.weights is not self.weights or ws.scales is not self.scales or \
+                ws.eps != self.regularization:
+            # New weights (the vertical descent's, assigned by the flight software), scales
+            # or regularisation: the workspace's constants are built from them.
+            ws = self._workspace[n] = _Workspace(n, self)
+        prev = self.previous if self.previous is not None else _EMPTY
+        eps = float(self.regularization)
+        step = self.rate_limit_per_s * self.dt_s
+        throttle, achieved = np.empty(n), np.empty(3)
+        if self._whole is not None and n <= self._whole_max_n:
+            ws.consts[2] = step
+            word = self._whole(q, c, lower, upper, b, _EMPTY if preferred is None else pref,
+                               prev, ws.work, throttle, achieved)
+            verdict, bits, code, m = word & 3, word >> 2 & 7, word >> 5 & 7, word >> 8 & 255
+            locked = self._locked_names.get(word >> 16)
+            if locked is None:
+                locked = self._locked_names[word >> 16] = tuple(
+                    j for j in range(n) if word >> (16 + j) & 1)
+            if code == 0 and verdict != k.INVALID:
+                return AllocationResult(throttle, achieved, AllocationStatus.SOLVED, locked,
+                                        self.backend, _UNMET[bits],
+                                        "interior" if verdict == k.INTERIOR else "solved")
+            if verdict == k.INVALID:
+                return self._solve(q, c, lower, upper, b, preferred)
+            ws.active[:] = [j not in locked for j in range(n)]
+            finite, r = code != 3, float(ws.consts[10])
+            detail = "solved"
+            if code == 4:
+                detail, code = f"{self.backend} exitflag {int(ws.consts[9])}", 3
+            elif code == 3:
+                code = 0
+        else:
+            verdict, m = k.prepare(q, c, lower, upper, b, pref, preferred is not None, prev,
+                                   step, ws.consts[3:6], eps, self.bounded, ws.buf, ws.active)
+            if verdict == k.INVALID:
+                return self._solve(q, c, lower, upper, b, preferred)
+            v = ws.views(m)
+            if verdict == k.INTERIOR:
+                x, detail = v.t, "interior"
+            else:
+                try:
+                    if self._fast is not None:
+                        sol = self._fast(v.a, v.y, v.lo_a, v.hi_a, v.pref_a, eps, v.h, v.f)
+                    else:
+                        sol = self._solver.solve(ws.problem(m, q, c, b, self, v))
+                    x = sol.x if sol.found else None
+                    detail = sol.detail or sol.status.value
+                except Exception as exc:  # a solver crash must not take the vehicle down
+                    x, detail = None, f"{type(exc).__name__}: {exc}"
+                if x is None or x.shape != (m,):
+                    return self._fallback_compiled(ws, m, q, c, b, detail)
+            code, bits, finite, r = k.conclude(
+                q, b, c, x, ws.buf, ws.active, m, eps, self.exact, KKT_TOL, self.bounded,
+                self.bounded and verdict == k.BACKEND, self.scales, throttle, achieved)
+        if code == 0 and finite:
+            return AllocationResult(throttle, achieved, AllocationStatus.SOLVED,
+                                    self._locked(ws.active), self.backend, _UNMET[bits],
+                                    detail)
+        if code == 1:
+            detail = f"{detail}; out of bounds"
+        elif code == 2:
+            detail = f"{detail}; not optimal (KKT residual {r:.2g})"
+        elif code == 0:
+            detail = "overflow"
+        return self._fallback_compiled(ws, m, q, c, b, detail)
+
+    def _fallback_compiled(self, ws, m, q, c, b, detail):
+        prob = ws.problem(m, q, c, b, self, ws.views(m))
+        active = ws.active.copy()
+        return self._fallback(q, b, ws.lo.copy(), ws.hi.copy(), self._locked(active), None,
+                              q.shape[1], detail, prob, active)
+
+    def _locked(self, active: np.ndarray) -> tuple:
+        key = active.tobytes()
+        names = self._locked_names.get(key)
+        if names is None:
+            names = self._locked_names[key] = tuple(int(i) for i in np.nonzero(~active)[0])
+        return names
+
     def _certify(self, prob: AllocationProblem, t: np.ndarray, detail: str):
         """Hold a backend's answer to the bounds and the KKT conditions.
 
@@ -450,12 +599,17 @@ class Allocator:
         ``(throttles, ok, detail)``; ``ok`` is False when neither the polished nor the raw
         answer is optimal, so that no wrong answer is marked solved.
         """
-        if not ((t >= prob.lower - 1e-6).all() and (t <= prob.upper + 1e-6).all()):
+        # An exact backend's answer outside the box is wrong; an iterative one's is only
+        # unconverged, and the polish below makes any feasible start the exact optimum.
+        if self.exact and not ((t >= prob.lower - 1e-6).all() and
+                               (t <= prob.upper + 1e-6).all()):
             return t, False, f"{detail}; out of bounds"
         t = np.clip(t, prob.lower, prob.upper)
-        a, y = scaled_rows(prob)  # once for the check, the polish and the re-check
-        if self.exact and kkt_residual(prob, t, a, y) <= KKT_TOL:
-            return t, True, detail  # an active-set solver's answer is exact: no polish
+        a, y = scaled_rows(prob)  # once for the polish and the check
+        # Polished always, even an active-set solver's KKT-optimal answer: along the
+        # near-flat direction only eps curves, optimal to 1e-14 still leaves 1e-7 in
+        # throttle that differs from solver to solver; the polish's well-conditioned
+        # reduced solve on the same active set gives one answer to rounding.
         tp = polish(prob, t, a=a, y=y)
         r = kkt_residual(prob, tp, a, y)
         if r <= KKT_TOL:
@@ -523,6 +677,69 @@ class Allocator:
 KKT_TOL = 1e-10  # relative, see kkt_residual
 
 
+class _Workspace:
+    """The compiled front end's buffers for n engines and their views per active count m."""
+
+    def __init__(self, n: int, alloc: Allocator):
+        from gnc.allocation.kernels import layout
+        self.n = n
+        # What the constants were built from; a new weights or scales array (or an eps)
+        # on the allocator means a new workspace. The arrays are read-only (_positive_vector)
+        # so that they cannot change in place behind this.
+        alloc.weights = _positive_vector("weights", alloc.weights)
+        alloc.scales = _positive_vector("scales", alloc.scales)
+        self.weights, self.scales = alloc.weights, alloc.scales
+        self.eps = alloc.regularization
+        self.off = layout(n)
+        # One float64 array for a compiled whole allocation (gnc.allocation.daqp_c.allocate):
+        # constants, then the buffer, then int64 scratch; the buffer alone for the others.
+        from gnc.allocation.daqp_c import N_CONSTS as n_consts
+        from gnc.allocation.daqp_c import scratch_words
+        self.work = np.zeros(n_consts + self.off["size"] + scratch_words(n))
+        self.consts = self.work[:n_consts]
+        self.consts[:9] = np.concatenate(([float(alloc.regularization), KKT_TOL, 0.0],
+                                          alloc.weights / alloc.scales, alloc.scales))
+        self.buf = self.work[n_consts:n_consts + self.off["size"]]
+        self.active = np.zeros(n, bool)
+        self.lo = self.buf[:n]
+        self.hi = self.buf[n:2 * n]
+        self._views: dict[int, _Views] = {}
+
+    def views(self, m: int) -> _Views:
+        v = self._views.get(m)
+        if v is None:
+            o, buf = self.off, self.buf
+            v = self._views[m] = _Views(
+                a=buf[o["a"]:o["a"] + 3 * m].reshape(3, m), y=buf[o["y"]:o["y"] + 3],
+                lo_a=buf[o["lo_a"]:o["lo_a"] + m], hi_a=buf[o["hi_a"]:o["hi_a"] + m],
+                pref_a=buf[o["pref_a"]:o["pref_a"] + m], t=buf[o["t"]:o["t"] + m],
+                h=buf[o["h"]:o["h"] + m * m].reshape(m, m), f=buf[o["f"]:o["f"] + m])
+        return v
+
+    def problem(self, m, q, c, b, alloc, v) -> AllocationProblem:
+        """The :class:`AllocationProblem` the reference path would have built (copies)."""
+        return AllocationProblem(q[:, self.active], c, v.lo_a.copy(), v.hi_a.copy(), b,
+                                 alloc.weights, alloc.scales, float(alloc.regularization),
+                                 v.pref_a.copy())
+
+
+@dataclass(frozen=True)
+class _Views:
+    a: np.ndarray
+    y: np.ndarray
+    lo_a: np.ndarray
+    hi_a: np.ndarray
+    pref_a: np.ndarray
+    t: np.ndarray
+    h: np.ndarray
+    f: np.ndarray
+
+_ZERO3 = np.zeros(3)
+_EMPTY = np.zeros(0)
+# Unmet axes by bit mask (bit i: AXES[i]), as the compiled finish() reports them.
+_UNMET = tuple(tuple(AXES[i] for i in range(3) if bits >> i & 1) for bits in range(8))
+
+
 def _vector(name: str, value, size: int) -> np.ndarray:
     v = np.asarray(value, float)
     if v.shape != (size,):
@@ -531,9 +748,12 @@ def _vector(name: str, value, size: int) -> np.ndarray:
 
 
 def _positive_vector(name: str, value) -> np.ndarray:
-    v = np.asarray(value, float)
+    """3 finite values > 0 as a read-only array (a read-only one is not copied)."""
+    v = value if isinstance(value, np.ndarray) and not value.flags.writeable and \
+        value.dtype == float else np.array(value, float)
     if v.shape != (3,) or not np.isfinite(v).all() or (v <= 0).any():
         raise ValueError(f"{name} = {v.tolist()}: expected 3 finite values > 0")
+    v.flags.writeable = False
     return v
 
 

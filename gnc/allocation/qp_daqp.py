@@ -33,12 +33,28 @@ class DaqpBackend:
         eps = max(problem.regularization, 1e-12)
         h = 2.0 * (a.T @ a + eps * np.eye(n))
         f = -2.0 * (a.T @ y + eps * problem.preferred)
-        lo, hi = problem.lower.astype(float), problem.upper.astype(float)
-        empty = np.zeros((0, n))
+        return self._solve_qp(h, f, problem.lower.astype(float), problem.upper.astype(float))
+
+    def compiled_allocate(self):
+        """``(kernel, max_engines)``: the whole allocation compiled around DAQP's C solver
+        (:func:`gnc.allocation.daqp_c.allocate`), or ``(None, 0)`` where the binding does
+        not hold (another daqp release)."""
+        from gnc.allocation import daqp_c
+        if not daqp_c.AVAILABLE:
+            return None, 0
+        return daqp_c.allocate, daqp_c.MAX_ENGINES
+
+    def solve_arrays(self, a, y, lower, upper, preferred, eps, h, f):
+        """:meth:`solve` on arrays the compiled front end has built (``h``, ``f`` are the
+        QP's, from :func:`gnc.allocation.kernels.prepare`)."""
+        return self._solve_qp(h, f, lower, upper)
+
+    def _solve_qp(self, h, f, lo, hi):
+        n = f.shape[0]
         model = self._work.get(n)
         if model is None:
             model = daqp.Model()
-            ret = model.setup(h, f, empty, hi, lo, np.zeros(n, dtype=np.int32))
+            ret = model.setup(h, f, np.zeros((0, n)), hi, lo, np.zeros(n, dtype=np.int32))
             code = ret[0] if isinstance(ret, tuple) else ret
             if code is not None and int(code) < 0:
                 return BackendSolution(BackendStatus.REFUSED, None,

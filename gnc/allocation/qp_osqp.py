@@ -23,12 +23,15 @@ from gnc.allocation import (
     scaled_rows,
 )
 
-# delta (polishing) and sigma (ADMM) regularise the KKT system by 1e-6 by default, the same
-# size as eps here: with those defaults OSQP lands up to 0.1 off in throttle along the flat
-# null-space direction (measured on the 1 000-problem test). They are set far below eps.
-SETTINGS = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polishing=True, delta=1e-12,
-                sigma=1e-12, polish_refine_iter=5, verbose=False, warm_starting=True,
-                adaptive_rho=True)
+# sigma (ADMM) regularises the KKT system by 1e-6 by default, the same size as eps here:
+# with it OSQP lands up to 0.1 off in throttle along the flat null-space direction
+# (measured on the 1 000-problem test), so it is set far below eps. OSQP's answer is only
+# the start of the front end's exact active-set polish (gnc.allocation.polish), which the
+# KKT check then certifies: OSQP's own polish is off and its tolerance 1e-6, which gives the
+# same certified answers, to the bit on the benchmark stream, at half the cost of 1e-9 with
+# polishing (27 against 50 us a saturated step, benchmarks/bench_allocation.py).
+SETTINGS = dict(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000, polishing=False, sigma=1e-12,
+                verbose=False, warm_starting=True, adaptive_rho=True)
 
 
 @register("osqp")
@@ -65,15 +68,19 @@ class OsqpBackend:
         return work
 
     def solve(self, problem: AllocationProblem):
-        n = problem.n
         a, y = scaled_rows(problem)
-        eps = problem.regularization
+        return self.solve_arrays(a, y, problem.lower, problem.upper, problem.preferred,
+                                 problem.regularization)
+
+    def solve_arrays(self, a, y, lower, upper, preferred, eps, h=None, f=None):
+        """:meth:`solve` on the scaled rows ``(A, y)`` (the compiled front end's call;
+        ``h, f``, the condensed QP, are not this form's)."""
+        n = a.shape[1]
         work = self._work.get(n) or self._setup(n, a)
         solver, data, index, last = work
         # np.concatenate, not np.r_: r_ costs ~10 us a call, a tenth of the whole solve.
-        q = np.concatenate((-2.0 * eps * problem.preferred, np.zeros(3)))
-        bounds = dict(q=q, l=np.concatenate((y, problem.lower)),
-                      u=np.concatenate((y, problem.upper)))
+        q = np.concatenate((-2.0 * eps * preferred, np.zeros(3)))
+        bounds = dict(q=q, l=np.concatenate((y, lower)), u=np.concatenate((y, upper)))
         if last is None or last[1] != eps or not np.array_equal(last[0], a):
             # New matrices mean a new KKT factorisation; in flight they change only with
             # the plant model or the lit set, so most steps update vectors alone.
@@ -91,12 +98,23 @@ class OsqpBackend:
             # return the previous throttles marked solved.
             return BackendSolution(BackendStatus.REFUSED, None,
                                    f"osqp update refused (code {code})")
-        res = solver.solve(raise_error=False)
-        status = res.info.status
-        if res.info.status_val not in (1, 2):  # solved, solved inaccurate
-            return BackendSolution(BackendStatus.FAILED, None, status)
+        info, x = _solve(solver)
+        if info.status_val not in (1, 2):  # solved, solved inaccurate
+            return BackendSolution(BackendStatus.FAILED, None, info.status)
         # "solved inaccurate" too: the front end's KKT check and polish decide.
-        return BackendSolution(BackendStatus.SOLVED, np.asarray(res.x[:n]), status)
+        return BackendSolution(BackendStatus.SOLVED, np.array(x[:n]), info.status)
+
+
+def _solve(solver):
+    """``(info, x)`` of one solve. The public ``OSQP.solve`` (osqp 1.x) also copies every
+    info field into a new namespace, which costs as much as the solve on these small
+    problems; the compiled extension's own solve is called where it is there."""
+    raw = getattr(solver, "_solver", None)
+    if raw is None or not hasattr(raw, "solution"):
+        res = solver.solve(raise_error=False)
+        return res.info, res.x
+    raw.solve()
+    return raw.info, raw.solution.x
 
 
 def _update(solver, q=None, l=None, u=None, Px=None, Ax=None) -> int:  # noqa: E741

@@ -165,8 +165,9 @@ def test_pinv_solution_helper_handles_singular_q():
 
 def test_interior_shortcut_is_the_backends_own_solution():
     """Most flight steps touch no bound; there the front end answers in closed form. It
-    must be what the QP solver itself returns (checked on the raw backends)."""
-    from gnc.allocation import AllocationProblem, _backend_class
+    must be what the QP solver itself returns (checked on the raw exact backends, and on
+    OSQP's answer as the front end takes it: a 1e-6 start for the exact polish)."""
+    from gnc.allocation import AllocationProblem, _backend_class, polish
 
     backends = {b: _backend_class(b)() for b in BOUNDED}
     alloc = Allocator(backend="osqp", scales=SCALES, weights=W)
@@ -181,5 +182,7 @@ def test_interior_shortcut_is_the_backends_own_solution():
         checked += 1
         for b, be in backends.items():
             tb = be.solve(prob).x
+            if b == "osqp":
+                tb = polish(prob, tb)
             np.testing.assert_allclose(t, tb, atol=1e-6 if b != "cvxpy" else 1e-5)
     assert checked > 50

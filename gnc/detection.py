@@ -214,8 +214,12 @@ class ResidualDetector:
         if compiled:
             from gnc import detection_kernels as k
             self._widen, self._cusum = k.widen_sigmas, k.cusum_update
+            self._residual = k.residual
         else:
             self._widen, self._cusum = widen_sigmas, cusum_update
+            self._residual = None
+        self._hist = np.zeros((4, 2))  # the compiled path's last predicted moments
+        self._out = np.zeros(8)
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
         self.n = self.cols.shape[1]
@@ -278,21 +282,17 @@ class ResidualDetector:
             self._slow = thr.copy()
         if self.suspended or self._pending is not None:
             return
-        inertia = self.inertia_per_kg * mass_kg
-        z = measurement(sample, mass_kg, inertia, self.rho, self.scales)
         eff = np.asarray(plant.efficiency, float)
-        zhat = (self.cols * thr) @ eff + np.asarray(plant.bias, float)
-        r = z - zhat
-        # The five-point stencil spreads a jump of the moment over +-2 samples: right
-        # after a step of the commanded moment (an attitude step, the rate feed-forward)
-        # the measured moment lags the predicted one by up to that jump. Allowed for.
-        self._zhat.append(zhat[1:].copy())
-        if len(self._zhat) > 3:
-            self._zhat.pop(0)
-        window = list(self._zhat) + [((self.cols * np.asarray(t, float)) @ eff)[1:]
-                                     for t in ahead]
-        jump = np.abs(np.diff(np.array(window), axis=0)).sum(axis=0) \
-            if len(window) > 1 else np.zeros(2)
+        if self._residual is not None:
+            out = self._out
+            self._residual(self.cols, thr, sample, mass_kg, self.inertia_per_kg, self.rho,
+                           self.scales, eff, np.asarray(plant.bias, float), self._hist, ahead,
+                           self.accel_sigma, self.wdot_sigma, self.cfg, out)
+            r, jump = out[0:3].copy(), out[3:5]
+            sig_f, sig_m = float(out[5]), out[6:8]
+        else:
+            r, jump = self._residual_reference(sample, mass_kg, thr, eff, plant, ahead)
+            sig_f, sig_m = self._sigmas(mass_kg)
         self.count += 1
         self.buffer.append((self.count, r, thr))
         if len(self.buffer) > 200:
@@ -302,7 +302,6 @@ class ResidualDetector:
             self.start[:] = self.count
             self.statistic = 0.0
             return
-        sig_f, sig_m = self._sigmas(mass_kg)
         cov = _NO_COV if self.model_cov is None else self.model_cov
         sig_f, sig_m = self._widen(self.cols, thr, cov, sig_f, sig_m, jump)
         if self._alarm is not None:  # collecting samples to isolate
@@ -324,6 +323,29 @@ class ResidualDetector:
             # Isolate from the samples after the change point (the first two carry the
             # five-point stencil's view of the time before it).
             self._alarm = (int(side), int(engine), int(self.start[side, engine]))
+
+    def _residual_reference(self, sample, mass_kg, thr, eff, plant, ahead):
+        """The residual ``z - z_hat`` and the commanded-moment jump of one sample (the
+        reference for :func:`gnc.detection_kernels.residual`)."""
+        inertia = self.inertia_per_kg * mass_kg
+        z = measurement(sample, mass_kg, inertia, self.rho, self.scales)
+        zhat = (self.cols * thr) @ eff + np.asarray(plant.bias, float)
+        r = z - zhat
+        # The five-point stencil spreads a jump of the moment over +-2 samples: right
+        # after a step of the commanded moment (an attitude step, the rate feed-forward)
+        # the measured moment lags the predicted one by up to that jump. Allowed for.
+        self._zhat.append(zhat[1:].copy())
+        if len(self._zhat) > 3:
+            self._zhat.pop(0)
+        # The throttles ahead are predicted as the past ones are, bias included: without
+        # it an estimated model's moment biases read as a jump (sigma doubled after an
+        # adaptation, a second failure half seen).
+        bias = np.asarray(plant.bias, float)[1:]
+        window = list(self._zhat) + [((self.cols * np.asarray(t, float)) @ eff)[1:] + bias
+                                     for t in ahead]
+        jump = np.abs(np.diff(np.array(window), axis=0)).sum(axis=0) \
+            if len(window) > 1 else np.zeros(2)
+        return r, jump
 
     def poll(self, clock_s: float) -> Detection | None:
         det, self._pending = self._pending, None

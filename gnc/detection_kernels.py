@@ -97,3 +97,69 @@ def cusum_update(cols, thr, eff, slow, r, sig_m, frac: float, tmax, g, start,
     return float(_cusum(cols, np.asarray(thr, dtype=np.float64),
                         np.asarray(eff, dtype=np.float64), slow, r, sig_m, float(frac),
                         tmax, g, start, int(count)))
+
+
+@njit(cache=True)
+def _residual(cols, thr, accel, omega, omega_dot, mass, inertia_per_kg, rho, scales, eff,
+              bias, hist, ahead0, ahead1, n_ahead, accel_sigma, wdot_sigma, model_sigma_force,
+              model_sigma_moment, out):
+    n = cols.shape[1]
+    # Force and moment about the CoM from the IMU (sysid.regressors.force_moment).
+    wd1, wd2 = omega_dot[1], omega_dot[2]  # only F_x, M_y, M_z are used
+    w0, w1, w2 = omega[0], omega[1], omega[2]
+    r0, r1, r2 = rho[0], rho[1], rho[2]
+    c1, c2 = w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # w x rho (y, z)
+    ax = accel[0] - (wd1 * r2 - wd2 * r1) - (w1 * c2 - w2 * c1)
+    i0, i1, i2 = inertia_per_kg[0] * mass, inertia_per_kg[1] * mass, inertia_per_kg[2] * mass
+    h0, h1, h2 = i0 * w0, i1 * w1, i2 * w2
+    my = i1 * wd1 + (w2 * h0 - w0 * h2)
+    mz = i2 * wd2 + (w0 * h1 - w1 * h0)
+    z = (mass * ax / scales[0], my / scales[1], mz / scales[2])
+    k = int(hist[3, 0])  # the last three predicted moments, oldest first; their count
+    if k == 3:
+        for a in range(2):
+            hist[0, a], hist[1, a] = hist[1, a], hist[2, a]
+        k = 2
+    hist[3, 0] = k + 1
+    for i in range(3):
+        zh = bias[i]
+        for j in range(n):
+            zh += cols[i, j] * thr[j] * eff[j]
+        out[i] = z[i] - zh
+        if i > 0:
+            hist[k, i - 1] = zh
+    count = int(hist[3, 0])
+    for a in range(2):
+        prev = hist[0, a]
+        total = 0.0
+        for k in range(1, count):
+            total += abs(hist[k, a] - prev)
+            prev = hist[k, a]
+        for m in range(n_ahead):
+            t = ahead0 if m == 0 else ahead1
+            p = bias[a + 1]
+            for j in range(n):
+                p += cols[a + 1, j] * t[j] * eff[j]
+            total += abs(p - prev)
+            prev = p
+        out[3 + a] = total
+    out[5] = math.hypot(mass * accel_sigma / scales[0], model_sigma_force)
+    for a in range(2):
+        s = math.hypot(inertia_per_kg[a + 1] * mass * wdot_sigma / scales[a + 1],
+                       model_sigma_moment)
+        out[6 + a] = max(s, 1e-9)
+
+
+def residual(cols, thr, sample, mass_kg, inertia_per_kg, rho, scales, eff, bias, hist,
+             ahead, accel_sigma, wdot_sigma, cfg, out):
+    """One sample's residual ``z - z_hat`` (``out[0:3]``), the commanded-moment jump the
+    stencil sees over the last three predictions and ``ahead`` (``out[3:5]``) and the
+    IMU's spread ``sig_f, sig_m`` (``out[5:8]``), compiled: the reference is the arithmetic
+    of :meth:`gnc.detection.ResidualDetector.on_sample`. ``hist`` (4, 2) holds the last
+    three predicted moments and their count (``hist[3, 0]``), updated in place."""
+    a0 = ahead[0] if len(ahead) > 0 else thr
+    a1 = ahead[1] if len(ahead) > 1 else thr
+    _residual(cols, thr, sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
+              float(mass_kg), inertia_per_kg, rho, scales, eff, bias, hist, a0, a1,
+              len(ahead), accel_sigma, wdot_sigma, cfg.model_sigma_force,
+              cfg.model_sigma_moment, out)

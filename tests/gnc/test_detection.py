@@ -136,3 +136,30 @@ def test_the_oracle_announces_once_at_the_onset():
     d = o.poll(20.0)
     assert d is not None and d.time_s == 20.0 and d.engine is None
     assert o.poll(20.02) is None
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_model_with_biases_sees_no_jump_at_steady_throttle(compiled):
+    """The stencil's jump allowance compares predicted moments; the throttles ahead are
+    predicted with the model's biases as the past ones are. Without them an estimated
+    model's biases (0.02-0.03 here after an adaptation) read as a jump every sample and
+    doubled the residual's sigma after a re-arm."""
+    cfg = DetectionConfig(holdoff_s=0.0, lag_allowance_s=0.0)
+    det = ResidualDetector(cfg, Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01, np.ones(8),
+                           compiled=compiled)
+    plant = PlantModel(np.ones(8), np.array([0.01, 0.03, -0.02]))
+    thr = np.full(8, 0.6)
+    wrench = plant.effectiveness(GEOM) @ thr + plant.bias * SCALES
+    sample = AlignedSample(np.array([wrench[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                           np.r_[0.0, wrench[1:] / INERTIA[1:]], thr)
+    seen = []
+    orig = det._widen
+
+    def spy(cols, t, cov, sig_f, sig_m, jump):
+        seen.append(np.array(jump, float))
+        return orig(cols, t, cov, sig_f, sig_m, jump)
+
+    det._widen = spy
+    for k in range(10):
+        det.on_sample(sample, k, plant, MASS, ahead=(thr, thr))
+    assert len(seen) == 10 and np.abs(np.array(seen)).max() < 1e-12

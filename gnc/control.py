@@ -80,7 +80,8 @@ class AttitudeController:
     integral_limit_rad_s = 0.2
     feedforward_limit_radps = 0.2
 
-    def __init__(self, cfg: ControlConfig, inertia_full_kgm2, mass_full_kg: float):
+    def __init__(self, cfg: ControlConfig, inertia_full_kgm2, mass_full_kg: float,
+                 compiled: bool = False):
         self.cfg = cfg
         self.gains = Gains.from_config(cfg)
         self.dt = 1.0 / cfg.fsw_hz
@@ -93,6 +94,15 @@ class AttitudeController:
         self._lead_in: np.ndarray | None = None
         self._lead_out: np.ndarray | None = None
         self.saturated = None  # (3,) bool: axes the last allocation could not meet
+        self._kernel = None
+        if compiled:
+            from gnc import control_kernels as k
+            self._kernel = k.moment_command
+            self._state = np.zeros(k.STATE)  # the state, in one array (control_kernels)
+            self.integral = self._state[k.INTEGRAL:k.INTEGRAL + 3]
+            self.last_error = self._state[k.LAST_ERROR:k.LAST_ERROR + 3]
+            self._has_prev = k.HAS_PREV
+            self._no_saturation = np.zeros(3, bool)
 
     def set_engine_lag(self, lag_s: float) -> None:
         """Compensate an engine lag of ``lag_s`` seconds from the next step (0: none)."""
@@ -123,6 +133,8 @@ class AttitudeController:
         """Zero the integral and forget the last direction (a new phase starts)."""
         self.integral[:] = 0.0
         self._prev_dir = None
+        if self._kernel is not None:
+            self._state[self._has_prev] = 0.0
 
     def moment_command(self, direction_inertial: np.ndarray, dcm_body_to_inertial: np.ndarray,
                        omega_radps: np.ndarray, mass_kg: float) -> np.ndarray:
@@ -136,6 +148,16 @@ class AttitudeController:
         mass_kg : float, estimated mass (for the inertia)
         """
         g = self.gains
+        if self._kernel is not None:
+            moment = np.empty(3)
+            sat = self.saturated
+            self._kernel(np.asarray(direction_inertial, float), dcm_body_to_inertial,
+                         np.asarray(omega_radps, float), float(mass_kg), g.kp, g.ki, g.kd,
+                         self.dt, self.feedforward_limit_radps, self.integral_limit_rad_s,
+                         self.inertia_per_kg, self._no_saturation if sat is None else sat,
+                         sat is not None, self.engine_lag_s, self.lead_ratio, self._state,
+                         moment)
+            return moment
         if not (np.isfinite(direction_inertial).all() and np.isfinite(omega_radps).all()):
             # A corrupt input must not poison the integrator or the feed-forward memory:
             # say so with a non-finite command, which the allocator refuses and answers

@@ -540,8 +540,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         strapdown navigator started from the given state.
     compiled : bool
         Fly the compiled (numba) twins of the flight software's hot paths (the guidance
-        predictor, the allocation front end; the detector and navigator are passed in
-        built).
+        predictor, the attitude controller, the allocation front end; the detector and
+        navigator are passed in built).
     """
     geom = engine_geometry(vehicle)
     scales = reference_scales(vehicle)
@@ -550,7 +550,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         navigator=navigator if navigator is not None else StrapdownNavigator(
             planet, vehicle.imu_position_m, r_m, v_mps, q, omega_radps),
         guidance=Guidance(guidance, planet, plane_normal_planet, compiled=compiled),
-        controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg),
+        controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg,
+                                      compiled=compiled),
         allocator=Allocator(backend=allocation.backend, scales=scales,
                             weights=np.asarray(allocation.weights),
                             regularization=allocation.regularization, dt_s=dt,

@@ -81,3 +81,40 @@ def test_integral_does_not_wind_up_on_an_axis_the_allocation_missed():
     c.saturated = np.zeros(3, bool)
     c.moment_command(d, np.eye(3), np.zeros(3), 1e4)
     assert abs(c.integral[1]) > abs(held[1])
+
+
+def test_compiled_controller_is_the_reference_step_by_step():
+    """Random directions, attitudes and rates; the integral's anti-windup, the rate
+    feed-forward limit, the lead on and off, a reset and a non-finite input on the way."""
+    from scipy.spatial.transform import Rotation
+
+    from gnc.config import ControlConfig
+
+    rng = np.random.default_rng(4)
+    inertia, mass = np.array([2.9e5, 3.6e5, 3.6e5]), 46400.0
+    ref, fast = (AttitudeController(ControlConfig(), inertia, mass, compiled=c)
+                 for c in (False, True))
+    direction = np.array([1.0, 0.0, 0.0])
+    for k in range(400):
+        direction = direction + rng.normal(0, 0.02 if k % 50 else 0.5, 3)
+        direction /= np.linalg.norm(direction)
+        dcm = Rotation.from_rotvec(rng.normal(0, 0.2, 3)).as_matrix()
+        omega = rng.normal(0, 0.05, 3)
+        if k == 100:
+            for c in (ref, fast):
+                c.set_engine_lag(0.05)
+        if k == 250:
+            for c in (ref, fast):
+                c.reset_integrator()
+                c.set_engine_lag(0.0)
+        sat = None if k % 7 == 0 else rng.random(3) < 0.3
+        ref.saturated = fast.saturated = sat
+        if k == 300:
+            omega = np.array([0.0, np.nan, 0.0])
+        m_ref = ref.moment_command(direction, dcm, omega, mass - 10.0 * k)
+        m_fast = fast.moment_command(direction, dcm, omega, mass - 10.0 * k)
+        np.testing.assert_allclose(m_fast, m_ref, rtol=1e-12, atol=1e-6)
+        np.testing.assert_allclose(fast.integral, ref.integral, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(fast.last_error, ref.last_error, rtol=1e-12,
+                                   atol=1e-15)
+    assert np.abs(ref.integral).max() > 1e-3  # the integral was exercised

@@ -693,9 +693,11 @@ class _Workspace:
         self.off = layout(n)
         # One float64 array for a compiled whole allocation (gnc.allocation.daqp_c.allocate):
         # constants, then the buffer, then int64 scratch; the buffer alone for the others.
-        from gnc.allocation.daqp_c import N_CONSTS as n_consts
         from gnc.allocation.daqp_c import scratch_words
-        self.work = np.zeros(n_consts + self.off["size"] + scratch_words(n))
+        from gnc.allocation.kernels import N_CONSTS as n_consts
+        from gnc.allocation.kernels import pinv_cache_words
+        self.work = np.zeros(n_consts + self.off["size"] +
+                             max(scratch_words(n), pinv_cache_words(n)))
         self.consts = self.work[:n_consts]
         self.consts[:9] = np.concatenate(([float(alloc.regularization), KKT_TOL, 0.0],
                                           alloc.weights / alloc.scales, alloc.scales))

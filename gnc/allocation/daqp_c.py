@@ -23,7 +23,15 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
-from gnc.allocation.kernels import BACKEND, INTERIOR, INVALID, conclude, offsets, prepare
+from gnc.allocation.kernels import (
+    BACKEND,
+    INTERIOR,
+    INVALID,
+    N_CONSTS,
+    conclude,
+    offsets,
+    prepare,
+)
 
 LAYOUT_VERSION = "0.11."  # the daqp release whose structs the layout below matches
 
@@ -105,7 +113,6 @@ def solve_box_qp(h, f, lower, upper, x, lam, sense, problem, result):
     return flag
 
 
-N_CONSTS = 11  # the head of allocate()'s workspace, see there
 MAX_ENGINES = 47  # the locked-out mask rides in allocate()'s answer above bit 16
 
 

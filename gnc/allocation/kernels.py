@@ -14,6 +14,10 @@ from numba import njit
 
 # prepare()'s verdicts.
 INVALID, INTERIOR, BACKEND = 0, 1, 2
+# Words of constants at the head of a whole-allocation workspace (daqp_c.allocate,
+# allocate_pinv): eps, KKT tolerance, rate step, row gain W / S (3), scales S (3), a
+# solver's exit flag and the KKT residual.
+N_CONSTS = 11
 
 
 @njit(cache=True)
@@ -457,4 +461,72 @@ def conclude(q, bias, c, x, buf, active, m, eps, exact, kkt_tol, bounded, check,
     bits, finite = finish(q, bias, c, t, active, buf[:n], buf[n:2 * n], not bounded, scales,
                           throttle, achieved)
     return 0, bits, finite, r
+
+
+
+PINV_CACHE = 2  # words before the cached pseudo-inverse: (m of the cache, valid)
+PINV_MIN_SINGULAR = 0.02  # gnc.allocation.PINV_MIN_SINGULAR (a test holds them equal)
+
+
+def pinv_cache_words(n: int) -> int:
+    """Scratch words :func:`allocate_pinv` needs for n engines."""
+    return PINV_CACHE + 6 * n
+
+
+@njit(cache=True)
+def allocate_pinv(q, c, lower, upper, bias, preferred, previous, work, throttle, achieved):
+    """The paper's allocation (Eq. 11, guarded: :func:`gnc.allocation.guarded_pinv`) in one
+    compiled call, on the workspace of :func:`gnc.allocation.daqp_c.allocate` (its scratch
+    holds the pseudo-inverse, kept until the scaled effectiveness changes). Returns the
+    same packed answer."""
+    n = q.shape[1]
+    size = offsets(n)[10]
+    buf = work[N_CONSTS:N_CONSTS + size]
+    cache = work[N_CONSTS + size:]
+    active = np.empty(n, np.bool_)
+    verdict, m = prepare(q, c, lower, upper, bias, lower, False, previous, work[2],
+                         work[3:6], work[0], False, buf, active)
+    locked = 0
+    for j in range(n):
+        if not active[j]:
+            locked |= 1 << j
+    if verdict == INVALID:
+        return verdict | locked << 16
+    scales = work[6:9]
+    # Q / S of the active engines against the cached one (pinv's own scaling: the rows
+    # without the weights, as gnc.allocation.pinv computes it).
+    o_q = PINV_CACHE
+    o_p = o_q + 3 * m
+    same = cache[0] == m and cache[1] > 0.0
+    for i in range(3):
+        k = 0
+        for j in range(n):
+            if active[j]:
+                v = q[i, j] / scales[i]
+                if cache[o_q + i * m + k] != v:
+                    same = False
+                    cache[o_q + i * m + k] = v
+                k += 1
+    if not same:
+        qs = cache[o_q:o_q + 3 * m].reshape((3, m)).copy()
+        u, sv, vt = np.linalg.svd(qs, full_matrices=False)
+        cut = max(1e-6 * (sv[0] if sv.shape[0] > 0 else 0.0), PINV_MIN_SINGULAR)
+        for r in range(m):
+            for i in range(3):
+                v = 0.0
+                for k in range(sv.shape[0]):
+                    if sv[k] > cut:
+                        v += vt[k, r] / sv[k] * u[i, k]
+                cache[o_p + r * 3 + i] = v
+        cache[0] = m
+        cache[1] = 1.0
+    x = np.empty(m)
+    for r in range(m):
+        v = 0.0
+        for i in range(3):
+            v += cache[o_p + r * 3 + i] * ((c[i] - bias[i]) / scales[i])
+        x[r] = v
+    bits, finite = finish(q, bias, c, x, active, buf[:n], buf[n:2 * n], True, work[6:9],
+                          throttle, achieved)
+    return verdict | bits << 2 | (0 if finite else 3) << 5 | m << 8 | locked << 16
 

@@ -28,6 +28,12 @@ class PinvBackend:
         self._q = None
         self._pinv = None
 
+    def compiled_allocate(self):
+        """``(kernel, max_engines)``: the whole allocation in one compiled call
+        (:func:`gnc.allocation.kernels.allocate_pinv`)."""
+        from gnc.allocation import daqp_c, kernels
+        return kernels.allocate_pinv, daqp_c.MAX_ENGINES
+
     def solve(self, problem: AllocationProblem):
         q = problem.effectiveness / problem.scales[:, None]
         if self._q is None or q.shape != self._q.shape or not np.array_equal(q, self._q):

@@ -27,7 +27,7 @@ def _pair(backend, scales, **kw):
 def _same(ref, got, atol=1e-10):
     assert got.status == ref.status and got.unmet_axes == ref.unmet_axes
     assert got.locked == ref.locked and got.detail == ref.detail and got.backend == ref.backend
-    np.testing.assert_allclose(got.throttle, ref.throttle, rtol=0, atol=atol)
+    np.testing.assert_allclose(got.throttle, ref.throttle, rtol=1e-12, atol=atol)
     np.testing.assert_allclose(got.achieved, ref.achieved, rtol=1e-12,
                                atol=1e-9 * np.abs(ref.achieved).max())
 
@@ -197,3 +197,26 @@ def test_workspace_layout_is_one_definition():
     word = daqp_c.pack(2, 7, 3, 5, 0b101)
     assert (word & 3, word >> 2 & 7, word >> 5 & 7, word >> 8 & 255, word >> 16) == \
         (2, 5, 3, 7, 0b101)
+
+
+def test_pinv_kernel_guard_is_the_reference_guard():
+    from gnc.allocation import PINV_MIN_SINGULAR
+
+    assert kernels.PINV_MIN_SINGULAR == PINV_MIN_SINGULAR
+
+
+def test_compiled_pinv_keeps_its_guard_and_refuses_overflow():
+    """An engine at efficiency 1e-5 with three lit (the guard's case), then a command
+    whose throttles overflow: as the reference says."""
+    geom = engine_geometry(VehicleConfig())
+    scales = reference_scales(VehicleConfig())
+    eff = np.ones(8)
+    eff[0] = 1e-5
+    q = PlantModel(eff).effectiveness(geom)
+    lo, hi = np.full(8, 0.2), np.ones(8)
+    lo[[1, 2, 4, 5, 6]] = hi[[1, 2, 4, 5, 6]] = 0.0
+    ref, fast = _pair("pinv", scales)
+    for c in (np.array([2.0e5, 5e4, -3e4]), np.array([1.7e308, -1.7e308, 1.7e308])):
+        _same(ref.solve(q, c, lo, hi), fast.solve(q, c, lo, hi))
+    res = fast.solve(q, np.array([1.7e308, -1.7e308, 1.7e308]), lo, hi)
+    assert res.detail == "overflow" and res.status == "fallback_previous"

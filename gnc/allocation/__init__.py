@@ -31,7 +31,7 @@ import enum
 import importlib
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -138,9 +138,10 @@ class AllocationStatus(enum.StrEnum):
     INVALID_INPUT = "invalid_input"  # non-finite input or lower > upper: refused
 
 
-@dataclass(frozen=True, slots=True)  # slots: made every control step, 10 % of its cost
-class AllocationResult:
-    """Throttles and what they achieve.
+class AllocationResult(NamedTuple):
+    """Throttles and what they achieve (immutable; a named tuple, not a frozen dataclass,
+    because one is made every control step and a dataclass's field-by-field frozen set-up
+    cost a ninth of the compiled allocation, 0.8 of 7 us).
 
     Attributes
     ----------

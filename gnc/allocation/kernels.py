@@ -135,27 +135,12 @@ def prepare(q, c, lower, upper, bias, preferred, has_preferred, previous, rate_s
 def _interior(buf, m, o_a, o_y, o_lo_a, o_hi_a, o_pref, o_t, eps):
     """The unconstrained optimum ``t = t_pref + A^T (A A^T + eps I)^-1 (y - A t_pref)``
     into ``t``; True when it lies inside the bounds (then it is the QP's answer)."""
-    # A A^T + eps I is symmetric positive definite.
-    r0, r1, r2 = buf[o_y], buf[o_y + 1], buf[o_y + 2]
-    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    t = buf[o_t:o_t + m]
+    _dual(buf[o_a:o_a + 3 * m].reshape((3, m)), buf[o_y:o_y + 3], buf[o_pref:o_pref + m],
+          np.zeros(m, np.int64), eps, t)
+    inside = True
     for k in range(m):
-        a0, a1, a2, p = buf[o_a + k], buf[o_a + m + k], buf[o_a + 2 * m + k], buf[o_pref + k]
-        r0 -= a0 * p
-        r1 -= a1 * p
-        r2 -= a2 * p
-        m00 += a0 * a0
-        m01 += a0 * a1
-        m02 += a0 * a2
-        m11 += a1 * a1
-        m12 += a1 * a2
-        m22 += a2 * a2
-    x0, x1, x2 = _solve3(m00 + eps, m01, m02, m11 + eps, m12, m22 + eps, r0, r1, r2)
-    inside = np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)
-    for k in range(m):
-        t = buf[o_pref + k] + buf[o_a + k] * x0 + buf[o_a + m + k] * x1 + \
-            buf[o_a + 2 * m + k] * x2
-        buf[o_t + k] = t
-        if not (buf[o_lo_a + k] <= t <= buf[o_hi_a + k]):
+        if not (buf[o_lo_a + k] <= t[k] <= buf[o_hi_a + k]):  # False for a NaN too
             inside = False
     return inside
 
@@ -302,25 +287,7 @@ def _reduced(a, rest, preferred, side, nf, reg, sol):
     most a 3 x 3 system (a smaller one padded with identity rows)."""
     n = a.shape[1]
     if nf > 3:
-        # Dual: (A_F A_F^T + reg I) z = rest - A_F t_pref, t = t_pref + A_F^T z.
-        r0, r1, r2 = rest[0], rest[1], rest[2]
-        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
-        for k in range(n):
-            if side[k] == 0:
-                a0, a1, a2, p = a[0, k], a[1, k], a[2, k], preferred[k]
-                r0 -= a0 * p
-                r1 -= a1 * p
-                r2 -= a2 * p
-                m00 += a0 * a0
-                m01 += a0 * a1
-                m02 += a0 * a2
-                m11 += a1 * a1
-                m12 += a1 * a2
-                m22 += a2 * a2
-        z0, z1, z2 = _solve3(m00 + reg, m01, m02, m11 + reg, m12, m22 + reg, r0, r1, r2)
-        for k in range(n):
-            if side[k] == 0:
-                sol[k] = preferred[k] + a[0, k] * z0 + a[1, k] * z1 + a[2, k] * z2
+        _dual(a, rest, preferred, side, reg, sol)
         return
     # Primal: (A_F^T A_F + reg I) t = A_F^T rest + reg t_pref, on up to three engines.
     f0 = f1 = f2 = -1
@@ -352,6 +319,32 @@ def _reduced(a, rest, preferred, side, nf, reg, sol):
     for p in range(3):
         if idx[p] >= 0:
             sol[idx[p]] = z[p]
+
+
+@njit(cache=True)
+def _dual(a, rest, preferred, side, reg, sol):
+    """``sol_F = t_pref + A_F^T (A_F A_F^T + reg I)^-1 (rest - A_F t_pref)`` on the engines
+    with ``side == 0`` (the others' ``sol`` untouched): a 3 x 3 symmetric positive
+    definite system whatever the number of engines."""
+    n = a.shape[1]
+    r0, r1, r2 = rest[0], rest[1], rest[2]
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for k in range(n):
+        if side[k] == 0:
+            a0, a1, a2, p = a[0, k], a[1, k], a[2, k], preferred[k]
+            r0 -= a0 * p
+            r1 -= a1 * p
+            r2 -= a2 * p
+            m00 += a0 * a0
+            m01 += a0 * a1
+            m02 += a0 * a2
+            m11 += a1 * a1
+            m12 += a1 * a2
+            m22 += a2 * a2
+    z0, z1, z2 = _solve3(m00 + reg, m01, m02, m11 + reg, m12, m22 + reg, r0, r1, r2)
+    for k in range(n):
+        if side[k] == 0:
+            sol[k] = preferred[k] + a[0, k] * z0 + a[1, k] * z1 + a[2, k] * z2
 
 
 @njit(cache=True)

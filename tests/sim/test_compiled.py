@@ -1,6 +1,7 @@
 """The compiled twins (sim.compiled) against the plain reference code."""
 
 import numpy as np
+import pytest
 
 from sim.compiled import pack_params, rk4_step
 from sim.config import load_scenario
@@ -30,11 +31,14 @@ def test_one_step_equals_the_reference_on_random_states():
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
 
 
-def test_a_whole_flight_equals_the_reference_to_1e9():
+@pytest.mark.parametrize("backend", ["pinv", "daqp"])
+def test_a_whole_flight_equals_the_reference_to_1e9(backend):
     """Same trajectory to 1e-9 relative over a full closed-loop flight with a failure,
-    engine lag and an IMU with errors (the loop feeds any difference back)."""
+    engine lag and an IMU with errors (the loop feeds any difference back); with the
+    paper's allocation and with a bounded QP, whose vertical descent flies new weights
+    (a compiled front end that kept the old ones flew 0.02 off in throttle there)."""
     sets = ["failure.engine=3", "failure.mode=loss", "engine_dynamics.lag_s=0.05",
-            "imu.preset=ln200"]
+            "imu.preset=ln200", f"allocation.backend={backend}"]
     runs = [Simulation(load_scenario(None, sets + [f"sim.compiled={c}"]), history=True).run()
             for c in ("true", "false")]
     a, b = (r.history for r in runs)

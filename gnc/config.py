@@ -462,6 +462,12 @@ class AllocationConfig:
         doc="the same in vertical descent, where the thrust is the descent-rate control: "
             "attitude-first weights there turn a saturated pitch transient into surplus "
             "thrust and the vehicle climbs")
+    leg_weights: tuple[float, ...] = param(
+        (20.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
+        doc="the same in a terminal burn's last leg (an engine stuck that cannot shut): "
+            "thrust first, since its engines steer at their thrust floor and the speed "
+            "they lose to steering cannot be made up (below the floor-thrust braking "
+            "curve the vehicle stops above the ground)")
     regularization: float = param(1e-6, lo=0.0, hi=1.0, doc="eps on ||t - t_pref||^2")
     rate_limit_per_s: float = param(0.0, lo=0.0, unit="1/s",
                                     doc="throttle rate limit; 0 switches it off")

@@ -116,6 +116,9 @@ class FlightSoftware:
         Zero the attitude integrator when the phase changes.
     vd_weights : (3,), optional
         Allocation row weights from the vertical descent on (``allocation.vd_weights``).
+    leg_weights : (3,), optional
+        The same in a terminal burn's last leg (``allocation.leg_weights``; None: the
+        vertical descent's).
     rate_limit_per_s : float
         The engines' throttle slew limit as the flight software knows it
         (``allocation.rate_limit_per_s``; 0 = none). With it the flight software models what
@@ -126,7 +129,7 @@ class FlightSoftware:
 
     def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
                  fsw_dt_s: float, reset_integrator_at_gate: bool = True,
-                 vd_weights=None, rate_limit_per_s: float = 0.0):
+                 vd_weights=None, rate_limit_per_s: float = 0.0, leg_weights=None):
         self.vehicle = vehicle
         self.parts = parts
         self.nav = parts.navigator
@@ -143,6 +146,8 @@ class FlightSoftware:
         self.reset_integrator_at_gate = reset_integrator_at_gate
         # Allocation row weights in vertical descent (None: the allocator's own throughout).
         self.vd_weights = None if vd_weights is None else np.asarray(vd_weights, float)
+        self.leg_weights = self.vd_weights if leg_weights is None else \
+            np.asarray(leg_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
         if not (math.isfinite(rate_limit_per_s) and rate_limit_per_s >= 0.0):
@@ -433,8 +438,9 @@ class FlightSoftware:
             # descent-rate control, on a smaller set of engines.
             if cmd.phase == Phase.VERTICAL_DESCENT or leg:
                 self.controller.use_vertical_descent_gains()
-                if self.vd_weights is not None:
-                    self.allocator.weights = self.vd_weights.copy()
+                weights = self.leg_weights if leg else self.vd_weights
+                if weights is not None:
+                    self.allocator.weights = weights.copy()
             if self.reset_integrator_at_gate:
                 self.controller.reset_integrator()
             self.detector.hold_off()  # engines shut, the others step up: a transient
@@ -567,7 +573,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         # A known lag (the datasheet's) is compensated from the start.
         parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
     return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate,
-                          allocation.vd_weights, allocation.rate_limit_per_s)
+                          allocation.vd_weights, allocation.rate_limit_per_s,
+                          allocation.leg_weights)
 
 
 # Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing

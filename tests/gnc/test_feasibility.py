@@ -272,6 +272,38 @@ def test_stuck_1_to_2_s_before_the_gate_lands(engine, time_s):
     assert s["landed"], s
 
 
+@pytest.mark.parametrize("engine,time_s", [(1, 50.6), (4, 50.45), (8, 50.5), (6, 50.65)])
+def test_the_last_leg_flies_thrust_first(engine, time_s):
+    """A second before the gate the leg's engines steer at their thrust floor: righting the
+    turn's 16 deg tilt attitude-first took 250-280 kN where the leg asked 235, the vehicle
+    fell below the floor-thrust braking curve and stopped above the ground (engine 1 at
+    50.5 s climbed away) or touched at 0.6-1.3 m/s, under the envelope. Thrust first in the
+    leg (``allocation.leg_weights``) lands these; with the vertical descent's weights they
+    do not (checked here), and no flight without a leg sees the leg's weights."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            f"failure.engine={engine}", f"failure.time_s={time_s}"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["terminal_burn"] and s["landed"], s
+    old = Simulation(load_scenario(None, sets + ["allocation.leg_weights=[10, 10, 10]"]),
+                     history=False).run().summary
+    assert not old["landed"]
+
+
+def test_leg_weights_touch_only_a_terminal_leg():
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.engine=6", "allocation.backend=osqp"]
+    a, b = (Simulation(load_scenario(None, sets + extra), history=False).run().summary
+            for extra in ([], ["allocation.leg_weights=[1, 5, 5]"]))
+    assert not a["terminal_burn"]
+    assert a["touchdown_speed_mps"] == b["touchdown_speed_mps"]
+    assert a["touchdown_pitch_deg"] == b["touchdown_pitch_deg"]
+
+
 def test_no_landing_once_known_is_said():
     """Stuck at 50.8 s, found unshuttable 0.28 s later: the gravity turn brakes hard by
     then and the least steering thrust stops the vehicle above the ground. A landing

@@ -35,7 +35,8 @@ def main() -> int:
     alln = rate(a.cases, cores)
     print(f"IMU study, {a.cases} cases: 1 worker {one:.2f} cases/s, {cores} workers "
           f"{alln:.2f} cases/s, speed-up {alln / one:.2f}x")
-    print(f"  2000 cases at {cores} workers: {2000 / alln / 60:.1f} min (target < 3 min, goal 60 s)")
+    print(f"  2000 cases at {cores} workers: {2000 / alln / 60:.1f} min "
+          "(target < 3 min, goal 60 s)")
     return 0
 
 

@@ -12,10 +12,12 @@ updates it. The front end here does what is common to all backends: it fixes loc
 the answer, and falls back safely (previous solution, else the clipped pseudo-inverse) when
 a backend fails, saying which.
 
-No backend's word is taken for "solved": every bounded answer is checked against the QP's
-optimality (KKT) conditions in the front end and, where it misses them, polished by an exact
-active-set step on the free engines; an answer that still misses them is a fallback, never
-"solved".
+No backend's word is taken for "solved": every bounded answer is polished in the front end
+by an exact active-set method started from it and checked against the QP's optimality (KKT)
+conditions; an answer that still misses them is a fallback, never "solved". With
+``Allocator(compiled=True)`` (the flight software's) the same front end runs compiled
+(:mod:`gnc.allocation.kernels`; with DAQP the whole allocation is one call into its C
+library, :mod:`gnc.allocation.daqp_c`).
 
 What is a safe fallback? In the control loop the stateful :class:`Allocator` holds its
 previous solution (clipped to today's bounds) when the input is not finite or a backend
@@ -300,15 +302,15 @@ def polish(problem: AllocationProblem, t: np.ndarray, iterations: int | None = N
     """Exact answer from an approximate one: a primal active-set method started there.
 
     The working set starts as the engines the (clipped) guess holds at a bound. Each
-    iteration solves the reduced normal equations on the free engines with the others at
-    their bounds; a step that would leave the box stops at the first bound met and adds
-    that engine to the working set; a feasible step that leaves a fixed engine's gradient
-    pointing into the box releases the one that points most (the standard method, finite
-    for the strictly convex problem ``eps > 0``). Re-deriving the set from gradient signs
-    at every step instead cycles: an engine just stopped at a bound is released by a
-    gradient that pushes through it, and the same step is taken again. Returns the refined
-    throttles after at most ``iterations`` (default ``4 n + 4``); the caller checks them
-    with :func:`kkt_residual`.
+    iteration solves the reduced problem (:func:`reduced_solve`) on the free engines with
+    the others at their bounds; a step that would leave the box stops at the first bound
+    met and adds that engine to the working set; a feasible step that leaves a fixed
+    engine's gradient pointing into the box releases the one that points most (the
+    standard method, finite for the strictly convex problem ``eps > 0``). Re-deriving the
+    set from gradient signs at every step instead cycles: an engine just stopped at a bound
+    is released by a gradient that pushes through it, and the same step is taken again.
+    Returns the refined throttles after at most ``iterations`` (default ``4 n + 4``); the
+    caller checks them with :func:`kkt_residual`.
     """
     if a is None:
         a, y = scaled_rows(problem)
@@ -594,11 +596,12 @@ class Allocator:
     def _certify(self, prob: AllocationProblem, t: np.ndarray, detail: str):
         """Hold a backend's answer to the bounds and the KKT conditions.
 
-        An answer that misses the optimality conditions is polished by an exact active-set
-        step (:func:`polish`): an iterative solver's 1e-9 tolerance still leaves up to 1e-5
-        in throttle along the nearly flat direction that only ``eps`` curves. Returns
-        ``(throttles, ok, detail)``; ``ok`` is False when neither the polished nor the raw
-        answer is optimal, so that no wrong answer is marked solved.
+        Every answer is polished by the exact active-set method (:func:`polish`) started
+        from it and the result checked (:func:`kkt_residual`): OSQP's answer is only a
+        start (1e-6), and even DAQP's leaves up to 4e-7 in throttle along the nearly flat
+        direction that only ``eps`` curves. Returns ``(throttles, ok, detail)``; ``ok`` is
+        False when the polished answer is not optimal, so that no wrong answer is marked
+        solved. :func:`gnc.allocation.kernels.certify` is the compiled twin.
         """
         # An exact backend's answer outside the box is wrong; an iterative one's is only
         # unconverged, and the polish below makes any feasible start the exact optimum.

@@ -2,9 +2,12 @@
 
 :class:`gnc.allocation.Allocator` with ``compiled=False`` is the reference, written for
 reading (:func:`gnc.allocation.kkt_residual`, :func:`gnc.allocation.polish`, the interior
-step); these kernels do the same arithmetic on float64 arrays in three calls per step
-(prepare, certify, finish) instead of some sixty small numpy calls, which cost more than
-the QP solve itself. tests/gnc/test_allocation_kernels.py holds the two paths together.
+step); these kernels do the same arithmetic on float64 arrays, in one call per step where
+the solver can be called from compiled code (:func:`allocate_pinv`,
+:func:`gnc.allocation.daqp_c.allocate`) and in two around a Python solver's (OSQP:
+:func:`prepare`, :func:`conclude`), instead of some sixty small numpy calls, which cost
+more than the QP solve itself. tests/gnc/test_allocation_kernels.py holds the two paths
+together.
 """
 
 from __future__ import annotations

@@ -525,26 +525,18 @@ class Allocator:
         throttle, achieved = np.empty(n), np.empty(3)
         if self._whole is not None and n <= self._whole_max_n:
             ws.consts[2] = step
-            word = self._whole(q, c, lower, upper, b, _EMPTY if preferred is None else pref,
-                               prev, ws.work, throttle, achieved)
-            verdict, bits, code, m = word & 3, word >> 2 & 7, word >> 5 & 7, word >> 8 & 255
-            locked = self._locked_names.get(word >> 16)
-            if locked is None:
-                locked = self._locked_names[word >> 16] = tuple(
-                    j for j in range(n) if word >> (16 + j) & 1)
-            if code == 0 and verdict != k.INVALID:
-                return AllocationResult(throttle, achieved, AllocationStatus.SOLVED, locked,
-                                        self.backend, _UNMET[bits],
-                                        "interior" if verdict == k.INTERIOR else "solved")
+            verdict, m, code, bits, mask = k.unpack(self._whole(
+                q, c, lower, upper, b, _EMPTY if preferred is None else pref, prev, ws.work,
+                throttle, achieved))
             if verdict == k.INVALID:
                 return self._solve(q, c, lower, upper, b, preferred)
-            ws.active[:] = [j not in locked for j in range(n)]
-            finite, r = code != 3, float(ws.consts[10])
-            detail = "solved"
-            if code == 4:
-                detail, code = f"{self.backend} exitflag {int(ws.consts[9])}", 3
-            elif code == 3:
-                code = 0
+            locked = self._locked_names.get(mask)
+            if locked is None:
+                locked = self._locked_names[mask] = tuple(
+                    j for j in range(n) if mask >> j & 1)
+            detail = "interior" if verdict == k.INTERIOR else "solved"
+            if code != k.OK:
+                ws.active[:] = [j not in locked for j in range(n)]
         else:
             verdict, m = k.prepare(q, c, lower, upper, b, pref, preferred is not None, prev,
                                    step, ws.consts[3:6], eps, self.bounded, ws.buf, ws.active)
@@ -565,20 +557,29 @@ class Allocator:
                     x, detail = None, f"{type(exc).__name__}: {exc}"
                 if x is None or x.shape != (m,):
                     return self._fallback_compiled(ws, m, q, c, b, detail)
-            code, bits, finite, r = k.conclude(
+            code, bits, ws.consts[10] = k.conclude(
                 q, b, c, x, ws.buf, ws.active, m, eps, self.exact, KKT_TOL, self.bounded,
                 self.bounded and verdict == k.BACKEND, self.scales, throttle, achieved)
-        if code == 0 and finite:
+            locked = None
+        if code == k.OK:
             return AllocationResult(throttle, achieved, AllocationStatus.SOLVED,
-                                    self._locked(ws.active), self.backend, _UNMET[bits],
-                                    detail)
-        if code == 1:
-            detail = f"{detail}; out of bounds"
-        elif code == 2:
-            detail = f"{detail}; not optimal (KKT residual {r:.2g})"
-        elif code == 0:
-            detail = "overflow"
-        return self._fallback_compiled(ws, m, q, c, b, detail)
+                                    self._locked(ws.active) if locked is None else locked,
+                                    self.backend, _UNMET[bits], detail)
+        return self._fallback_compiled(ws, m, q, c, b, self._why(code, detail, ws))
+
+    def _why(self, code: int, detail: str, ws) -> str:
+        """The fallback's detail for a compiled front end's failure code (as the reference
+        words it)."""
+        k = self._kernels
+        if code == k.OUT_OF_BOUNDS:
+            return f"{detail}; out of bounds"
+        if code == k.NOT_OPTIMAL:
+            return f"{detail}; not optimal (KKT residual {float(ws.consts[10]):.2g})"
+        if code == k.OVERFLOW:
+            return "overflow"
+        if code == k.NO_ANSWER:
+            return f"{self.backend} exitflag {int(ws.consts[9])}"
+        return detail  # NOT_FINITE: the solver's own words, as the reference keeps them
 
     def _fallback_compiled(self, ws, m, q, c, b, detail):
         prob = ws.problem(m, q, c, b, self, ws.views(m))

@@ -28,8 +28,12 @@ from gnc.allocation.kernels import (
     INTERIOR,
     INVALID,
     N_CONSTS,
+    NO_ANSWER,
+    OK,
     conclude,
+    locked_mask,
     offsets,
+    pack,
     prepare,
 )
 
@@ -113,7 +117,6 @@ def solve_box_qp(h, f, lower, upper, x, lam, sense, problem, result):
     return flag
 
 
-MAX_ENGINES = 47  # the locked-out mask rides in allocate()'s answer above bit 16
 
 
 @njit(cache=True)
@@ -130,9 +133,9 @@ def allocate(q, c, lower, upper, bias, preferred, previous, work, throttle, achi
     active count of the last solve and its working set, which the next solve with as many
     engines starts from.
 
-    Returns one integer (a tuple costs a third of a microsecond to box), :func:`pack` of
-    ``(verdict, m, code, unmet_bits, locked_mask)``: ``code`` 3 when ``Q t + b``
-    overflows, 4 when DAQP had no answer, otherwise as ``conclude``'s.
+    Returns :func:`gnc.allocation.kernels.pack` of ``(verdict, m, code, unmet_bits,
+    locked_mask)``: ``code`` ``NO_ANSWER`` when DAQP had none (its exit flag in
+    ``work[9]``), otherwise ``conclude``'s (the KKT residual in ``work[10]``).
     """
     n = q.shape[1]
     _, _, _, _, o_lo_a, o_hi_a, _, o_t, o_h, o_f, size = offsets(n)
@@ -144,12 +147,9 @@ def allocate(q, c, lower, upper, bias, preferred, previous, work, throttle, achi
     verdict, m = prepare(q, c, lower, upper, bias, preferred if has_preferred else lower,
                          has_preferred, previous, rate_step, work[3:6], eps, True, buf,
                          active)
-    locked = 0
-    for j in range(n):
-        if not active[j]:
-            locked |= 1 << j
+    locked = locked_mask(active)
     if verdict == INVALID:
-        return pack(verdict, m, 0, 0, locked)
+        return pack(verdict, m, OK, 0, locked)
     if verdict == INTERIOR:
         x = buf[o_t:o_t + m]
     else:
@@ -164,20 +164,11 @@ def allocate(q, c, lower, upper, bias, preferred, previous, work, throttle, achi
                             scratch[PROBLEM_WORDS:PROBLEM_WORDS + RESULT_WORDS])
         work[9] = flag
         if flag < 1:
-            return pack(verdict, m, 4, 0, locked)
-    code, bits, finite, r = conclude(q, bias, c, x, buf, active, m, eps, True, kkt_tol, True,
-                                     verdict == BACKEND, work[6:9], throttle, achieved)
+            return pack(verdict, m, NO_ANSWER, 0, locked)
+    code, bits, r = conclude(q, bias, c, x, buf, active, m, eps, True, kkt_tol, True,
+                             verdict == BACKEND, work[6:9], throttle, achieved)
     work[10] = r
-    if code == 0 and not finite:
-        code = 3
     return pack(verdict, m, code, bits, locked)
-
-
-@njit(cache=True)
-def pack(verdict, m, code, bits, locked):
-    """``verdict | bits << 2 | code << 5 | m << 8 | locked << 16``: :func:`allocate`'s
-    answer (``locked``: bit j set for engine j locked out)."""
-    return verdict | bits << 2 | code << 5 | m << 8 | locked << 16
 
 
 def scratch_words(n: int) -> int:

@@ -17,6 +17,9 @@ from numba import njit
 
 # prepare()'s verdicts.
 INVALID, INTERIOR, BACKEND = 0, 1, 2
+# What became of an answer (conclude(), the whole-allocation kernels): flown, or why not.
+OK, OUT_OF_BOUNDS, NOT_OPTIMAL, NOT_FINITE, OVERFLOW, NO_ANSWER = 0, 1, 2, 3, 4, 5
+MAX_ENGINES = 47  # the locked-out mask rides in pack()'s answer above bit 16
 # Words of constants at the head of a whole-allocation workspace (daqp_c.allocate,
 # allocate_pinv): eps, KKT tolerance, rate step, row gain W / S (3), scales S (3), a
 # solver's exit flag and the KKT residual.
@@ -119,7 +122,7 @@ def prepare(q, c, lower, upper, bias, preferred, has_preferred, previous, rate_s
                                            eps):
         return INTERIOR, m
     # H = 2 (A^T A + eps I), f = -2 (A^T y + eps t_pref), eps floored at 1e-12 so that H is
-    # positive definite (normal_equations).
+    # positive definite (as gnc.allocation.qp_daqp builds them).
     e = max(eps, 1e-12)
     for i in range(m):
         fi = 0.0
@@ -146,17 +149,6 @@ def _interior(buf, m, o_a, o_y, o_lo_a, o_hi_a, o_pref, o_t, eps):
         if not (buf[o_lo_a + k] <= t[k] <= buf[o_hi_a + k]):  # False for a NaN too
             inside = False
     return inside
-
-
-@njit(cache=True)
-def normal_equations(a, y, preferred, eps):
-    """``H = 2 (A^T A + eps I)`` and ``f = -2 (A^T y + eps t_pref)`` of the QP (eps floored
-    at 1e-12 so that H is positive definite)."""
-    e = max(eps, 1e-12)
-    h = 2.0 * (a.T @ a)
-    for i in range(h.shape[0]):
-        h[i, i] += 2.0 * e
-    return h, -2.0 * (a.T @ y + e * preferred)
 
 
 @njit(cache=True)
@@ -435,8 +427,9 @@ def conclude(q, bias, c, x, buf, active, m, eps, exact, kkt_tol, bounded, check,
     """:func:`certify` (when ``check``: a bounded backend's answer) then :func:`finish` on
     the workspace of :func:`prepare`, writing ``throttle`` (n) and ``achieved`` (3).
 
-    Returns ``(code, unmet_bits, finite, residual)``: code as :func:`certify`'s (0 when not
-    checked), 3 when ``x`` is not finite; ``finite`` False when ``Q t + b`` overflows.
+    Returns ``(code, unmet_bits, residual)``: ``OK``, ``NOT_FINITE`` (``x``),
+    ``OUT_OF_BOUNDS`` or ``NOT_OPTIMAL`` (:func:`certify`, ``residual`` the KKT residual),
+    or ``OVERFLOW`` (``Q t + b`` not finite).
     """
     n = q.shape[1]
     _, _, o_y, o_a, o_lo_a, o_hi_a, o_pref, _, _, _, _ = offsets(n)
@@ -446,18 +439,40 @@ def conclude(q, bias, c, x, buf, active, m, eps, exact, kkt_tol, bounded, check,
     hi_a = buf[o_hi_a:o_hi_a + m]
     for k in range(m):
         if not np.isfinite(x[k]):
-            return 3, 0, True, 0.0
+            return NOT_FINITE, 0, 0.0
     t = x
     r = 0.0
     if check:
         code, t, r = certify(a, y, x, lo_a, hi_a, buf[o_pref:o_pref + m], eps, exact,
                              kkt_tol, -1)
         if code != 0:
-            return code, 0, True, r
+            return OUT_OF_BOUNDS if code == 1 else NOT_OPTIMAL, 0, r
     bits, finite = finish(q, bias, c, t, active, buf[:n], buf[n:2 * n], not bounded, scales,
                           throttle, achieved)
-    return 0, bits, finite, r
+    return (OK if finite else OVERFLOW), bits, r
 
+
+@njit(cache=True)
+def locked_mask(active):
+    """Bit j set for engine j locked out (``active[j]`` False)."""
+    mask = 0
+    for j in range(active.shape[0]):
+        if not active[j]:
+            mask |= 1 << j
+    return mask
+
+
+@njit(cache=True)
+def pack(verdict, m, code, bits, locked):
+    """``verdict | bits << 2 | code << 5 | m << 8 | locked << 16``: a whole-allocation
+    kernel's answer in one integer (a tuple costs a third of a microsecond to box);
+    ``locked`` from :func:`locked_mask`, for at most :data:`MAX_ENGINES` engines."""
+    return verdict | bits << 2 | code << 5 | m << 8 | locked << 16
+
+
+def unpack(word: int) -> tuple:
+    """:func:`pack`'s ``(verdict, m, code, unmet_bits, locked_mask)``."""
+    return word & 3, word >> 8 & 255, word >> 5 & 7, word >> 2 & 7, word >> 16
 
 
 PINV_CACHE = 2  # words before the cached pseudo-inverse: (m of the cache, valid)
@@ -474,7 +489,7 @@ def allocate_pinv(q, c, lower, upper, bias, preferred, previous, work, throttle,
     """The paper's allocation (Eq. 11, guarded: :func:`gnc.allocation.guarded_pinv`) in one
     compiled call, on the workspace of :func:`gnc.allocation.daqp_c.allocate` (its scratch
     holds the pseudo-inverse, kept until the scaled effectiveness changes). Returns the
-    same packed answer."""
+    same packed answer (:func:`pack`)."""
     n = q.shape[1]
     size = offsets(n)[10]
     buf = work[N_CONSTS:N_CONSTS + size]
@@ -482,12 +497,9 @@ def allocate_pinv(q, c, lower, upper, bias, preferred, previous, work, throttle,
     active = np.empty(n, np.bool_)
     verdict, m = prepare(q, c, lower, upper, bias, lower, False, previous, work[2],
                          work[3:6], work[0], False, buf, active)
-    locked = 0
-    for j in range(n):
-        if not active[j]:
-            locked |= 1 << j
+    locked = locked_mask(active)
     if verdict == INVALID:
-        return verdict | locked << 16
+        return pack(verdict, m, OK, 0, locked)
     scales = work[6:9]
     # Q / S of the active engines against the cached one (pinv's own scaling: the rows
     # without the weights, as gnc.allocation.pinv computes it).
@@ -524,5 +536,5 @@ def allocate_pinv(q, c, lower, upper, bias, preferred, previous, work, throttle,
         x[r] = v
     bits, finite = finish(q, bias, c, x, active, buf[:n], buf[n:2 * n], True, work[6:9],
                           throttle, achieved)
-    return verdict | bits << 2 | (0 if finite else 3) << 5 | m << 8 | locked << 16
+    return pack(verdict, m, OK if finite else OVERFLOW, bits, locked)
 

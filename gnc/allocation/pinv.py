@@ -31,8 +31,8 @@ class PinvBackend:
     def compiled_allocate(self):
         """``(kernel, max_engines)``: the whole allocation in one compiled call
         (:func:`gnc.allocation.kernels.allocate_pinv`)."""
-        from gnc.allocation import daqp_c, kernels
-        return kernels.allocate_pinv, daqp_c.MAX_ENGINES
+        from gnc.allocation import kernels
+        return kernels.allocate_pinv, kernels.MAX_ENGINES
 
     def solve(self, problem: AllocationProblem):
         q = problem.effectiveness / problem.scales[:, None]

@@ -39,10 +39,10 @@ class DaqpBackend:
         """``(kernel, max_engines)``: the whole allocation compiled around DAQP's C solver
         (:func:`gnc.allocation.daqp_c.allocate`), or ``(None, 0)`` where the binding does
         not hold (another daqp release)."""
-        from gnc.allocation import daqp_c
+        from gnc.allocation import daqp_c, kernels
         if not daqp_c.AVAILABLE:
             return None, 0
-        return daqp_c.allocate, daqp_c.MAX_ENGINES
+        return daqp_c.allocate, kernels.MAX_ENGINES
 
     def solve_arrays(self, a, y, lower, upper, preferred, eps, h, f):
         """:meth:`solve` on arrays the compiled front end has built (``h``, ``f`` are the

@@ -138,7 +138,7 @@ def test_a_solver_without_an_answer_is_a_fallback_not_solved(monkeypatch):
 
     def refuses(q, c, lower, upper, bias, preferred, previous, work, throttle, achieved):
         work[9] = -3.0  # DAQP's exit flag
-        return daqp_c.pack(kernels.BACKEND, 8, 4, 0, 0)
+        return kernels.pack(kernels.BACKEND, 8, kernels.NO_ANSWER, 0, 0)
 
     monkeypatch.setattr(fast, "_whole", refuses)
     res = fast.solve(q, np.array([9.0e5, 4e5, 0.0]), lo, hi)
@@ -194,9 +194,10 @@ def test_workspace_layout_is_one_definition():
         assert lay["size"] == 10 * n + 3 + n * n
         starts = [v for k, v in lay.items() if k != "size"]
         assert starts == sorted(starts) and len(set(starts)) == len(starts)
-    word = daqp_c.pack(2, 7, 3, 5, 0b101)
+    word = kernels.pack(2, 7, 3, 5, 0b101)
     assert (word & 3, word >> 2 & 7, word >> 5 & 7, word >> 8 & 255, word >> 16) == \
         (2, 5, 3, 7, 0b101)
+    assert kernels.unpack(word) == (2, 7, 3, 5, 0b101)
 
 
 def test_pinv_kernel_guard_is_the_reference_guard():

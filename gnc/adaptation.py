@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 
 from gnc.config import param
-from sysid import SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies
+from sysid import (SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies,
+                   per_engine_lags)
 from sysid.regressors import measurement, regressor
 
 
@@ -41,6 +42,15 @@ class AdaptationConfig:
             "the paper's model) or \"estimate\" (identified with the efficiencies)")
     engine_lag_max_s: float = param(0.3, lo=0.01, hi=1.0, unit="s",
                                     doc="upper end of the lag search range")
+    engine_delay_max_s: float = param(
+        0.06, lo=0.0, hi=0.5, unit="s",
+        doc="upper end of the engine dead-time search, identified with the lag when "
+            "engine_model_lag_s = \"estimate\" (0: no dead time modelled; with a known "
+            "lag none is)")
+    engine_lag_per_engine: bool = param(
+        True, doc="with the lag estimated, also each engine's own (Gauss-Newton from the "
+                  "common fit; kept when the data tell them apart, a likelihood ratio at "
+                  "95 %)")
     covariance: str = param(
         "sandwich", choices=("sandwich", "paper"),
         doc="form of the estimate's reported covariance: per-harmonic residual power in a "
@@ -224,10 +234,21 @@ class Adaptation:
                                (0.0, self.cfg.engine_lag_max_s),
                                pre_throttles=np.array(self._history) if self._history else None,
                                fixed=self._fixed(), transient=True,
-                               covariance=self.cfg.covariance)
+                               covariance=self.cfg.covariance,
+                               delay_range_s=(0.0, self.cfg.engine_delay_max_s))
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None
+        if self.cfg.engine_lag_per_engine and fit.status != "not identifiable":
+            taus, delay, res, accepted = per_engine_lags(
+                freqs, self.dt, u, z, lambda th: regressor(th, self.q0, self.scales), fit,
+                pre_throttles=np.array(self._history) if self._history else None,
+                fixed=self._fixed(), transient=True, covariance=self.cfg.covariance,
+                lag_range_s=(0.0, self.cfg.engine_lag_max_s),
+                delay_max_s=self.cfg.engine_delay_max_s)
+            if accepted:
+                fit = replace(fit, result=res, delay_s=delay,
+                              lags_s=tuple(float(t) for t in taus))
         self.lag_fit = fit
         self.result = fit.result
         self.status = "identified"

@@ -229,6 +229,8 @@ class ResidualDetector:
         self.dt = float(imu_dt_s)
         self.tmax = np.asarray(throttle_max, float)
         self.lag = float(engine_model_lag_s)
+        self.delay_s = 0.0  # the engines' dead time as identified (the commands before it)
+        self._commands: list = []  # recent commands, for the dead time
         na = cfg.accel_noise_mps2_rthz if cfg.accel_noise_mps2_rthz is not None else \
             accel_noise_mps2_rthz
         ng = cfg.gyro_noise_radps_rthz if cfg.gyro_noise_radps_rthz is not None else \
@@ -265,13 +267,17 @@ class ResidualDetector:
         intervals after this sample's (the five-point stencil already sees them)."""
         self._time_s = (interval + 1) * self.dt
         thr = np.asarray(sample.throttle, float)
-        if self.lag > 0.0:
+        if self.delay_s > 0.0:
+            thr = self._delayed(thr)
+        lag = self.lag  # one for every engine, or each engine's own (n,)
+        if (lag > 0.0) if isinstance(lag, float) else bool(np.any(lag > 0.0)):
             if self._lagged is None:
                 self._lagged = thr.copy()
-            decay = math.exp(-self.dt / self.lag)
+            lag = np.asarray(lag, float)
+            decay = np.where(lag > 0.0, np.exp(-self.dt / np.maximum(lag, 1e-300)), 0.0)
             x0 = self._lagged
             self._lagged = thr + (x0 - thr) * decay
-            thr = thr + (x0 - thr) * self.lag / self.dt * (1.0 - decay)
+            thr = thr + (x0 - thr) * lag / self.dt * (1.0 - decay)
         # What an engine lag up to lag_allowance_s could make of these commands.
         if self._slow is None:
             self._slow = thr.copy()
@@ -323,6 +329,22 @@ class ResidualDetector:
             # Isolate from the samples after the change point (the first two carry the
             # five-point stencil's view of the time before it).
             self._alarm = (int(side), int(engine), int(self.start[side, engine]))
+
+    def _delayed(self, thr: np.ndarray) -> np.ndarray:
+        """The interval mean of the commands ``delay_s`` ago (as
+        :func:`sysid.lag.dead_time`, the first command held before it)."""
+        shift = self.delay_s / self.dt
+        m = int(math.floor(shift + 1e-9))
+        f = max(shift - m, 0.0)
+        self._commands.append(thr.copy())
+        if len(self._commands) > m + 2:
+            self._commands.pop(0)
+        past = self._commands
+
+        def back(j):  # the command j intervals ago
+            return past[max(len(past) - 1 - j, 0)]
+
+        return back(m) if f < 1e-9 else (1.0 - f) * back(m) + f * back(m + 1)
 
     def _residual_reference(self, sample, mass_kg, thr, eff, plant, ahead):
         """The residual ``z - z_hat`` and the commanded-moment jump of one sample (the

@@ -359,7 +359,8 @@ class FlightSoftware:
             # it, and the detector's engine model learns it.
             self.controller.set_engine_lag(fit.lag_s)
             if hasattr(self.detector, "lag"):
-                self.detector.lag = fit.lag_s
+                self.detector.lag = fit.lag_s if fit.lags_s is None else np.array(fit.lags_s)
+                self.detector.delay_s = fit.delay_s
         cov = np.zeros((self.geom.n + 3, self.geom.n + 3))
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)

@@ -139,6 +139,7 @@ SUMMARY_ROWS = [
     ("fit_error", "plant-model fit error (Eq. 23)", ""),
     ("engine_lag_estimate_s", "engine lag identified", "s"),
     ("engine_lag_std_err_s", "  its standard error", "s"),
+    ("engine_delay_estimate_s", "engine dead time identified", "s"),
     ("detection_time_s", "failure detected at", "s"),
     ("detected_engine", "  engine named", ""),
     ("detected_mode", "  mode named", ""),

@@ -314,6 +314,11 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                engine_lag_estimate_s=None if fit is None else fit.lag_s,
                engine_lag_std_err_s=None if fit is None else fit.lag_std_err_s,
                engine_lag_status=None if fit is None else fit.status,
+               engine_delay_estimate_s=None if fit is None else fit.delay_s,
+               engine_delay_std_err_s=None if fit is None else fit.delay_std_err_s,
+               engine_delay_status=None if fit is None else fit.delay_status,
+               engine_lags_estimate_s=None if fit is None or fit.lags_s is None
+               else list(fit.lags_s),
                control_compensated_lag_s=float(fsw.controller.engine_lag_s))
     if ad.result is not None:
         truth = theta_true(scn, geom)

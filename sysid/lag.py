@@ -1,11 +1,18 @@
-"""Engine lag identified with the plant: variable projection over SLSFD.
+"""Engine lag and dead time identified with the plant: variable projection over SLSFD.
 
-The plant model is linear in the efficiencies and biases for a fixed engine lag, and the lag
-enters only through the regressors (the throttles passed through a first-order lag). So the
-lag is found by a 1-D search that solves the linear SLSFD problem inside (variable
+The plant model is linear in the efficiencies and biases for a fixed engine response, and
+the response (a dead time, then a first-order lag) enters only through the regressors. So
+the lag is found by a 1-D search that solves the linear SLSFD problem inside (variable
 projection): the lag minimising the frequency-domain residual, with the efficiencies and
 biases of that solve. Its standard error comes from the curvature of the residual sum of
 squares there (``var = 2 sigma^2 / SSE''``, the profile of a Gaussian least squares).
+
+A dead time is searched with it when ``delay_range_s`` is open: a lag alone cannot stand
+for it at the maneuver's frequencies (up to 12 Hz a 20 ms dead time is 86 deg of phase and
+no loss of gain, where the lag that matches the phase halves the gain, and the fit then
+reads every efficiency 25-45 % high). The search is a grid over (lag, dead time), then
+Nelder-Mead; the dead time is kept only if the data tell it from none (a likelihood
+ratio against chi-square(1) at 95 %), so an engine without one keeps the lag-only model.
 """
 
 from __future__ import annotations
@@ -14,10 +21,13 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import minimize
+from scipy.signal import lfilter
 
 from sysid.slsfd import SLSFD, SlsfdResult
 
-__all__ = ["LagFit", "fit_with_lag", "lag_filter"]
+__all__ = ["LagFit", "dead_time", "engine_response", "fit_with_lag", "lag_filter",
+           "lag_filter_each", "per_engine_lags"]
 
 LR_95 = 3.841  # chi-square(1) 95 % point
 
@@ -26,26 +36,64 @@ def lag_filter(u, tau_s: float, dt_s: float) -> np.ndarray:
     """Interval means of a first-order lag's response to the held inputs ``u`` (N, n),
     starting settled on ``u[0]`` (exact for a zero-order hold)."""
     u = np.asarray(u, float)
-    if tau_s <= 0.0:
+    if tau_s <= 0.0 or len(u) == 0:
         return u.copy()
     decay = math.exp(-dt_s / tau_s)
     gain = tau_s / dt_s * (1.0 - decay)
+    # x_{k+1} = decay x_k + (1 - decay) u_k from x_0 = u_0; the interval mean is
+    # u_k + (x_k - u_k) gain.
+    x_next, _ = lfilter([1.0 - decay], [1.0, -decay], u, axis=0,
+                        zi=(decay * u[0])[None, ...])
+    x = np.concatenate([u[:1], x_next[:-1]])
+    return u + (x - u) * gain
+
+
+def lag_filter_each(u, taus_s, dt_s: float) -> np.ndarray:
+    """:func:`lag_filter` with each column of ``u`` (N, n) through its own lag
+    ``taus_s`` (n,)."""
+    u = np.asarray(u, float)
+    taus = np.broadcast_to(np.asarray(taus_s, float), u.shape[1:])
     out = np.empty_like(u)
-    x = u[0].copy()
-    for k in range(len(u)):
-        out[k] = u[k] + (x - u[k]) * gain
-        x = u[k] + (x - u[k]) * decay
+    for i, tau in enumerate(taus):
+        out[:, i] = lag_filter(u[:, i], float(tau), dt_s)
     return out
+
+
+def dead_time(u, delay_s: float, dt_s: float) -> np.ndarray:
+    """Interval means of the held inputs ``u`` (N, n) delayed by ``delay_s`` (the inputs
+    before the first held at ``u[0]``); exact for a zero-order hold, a fraction of an
+    interval included."""
+    u = np.asarray(u, float)
+    if delay_s <= 0.0:
+        return u.copy()
+    shift = delay_s / dt_s
+    m = int(math.floor(shift + 1e-9))
+    f = max(shift - m, 0.0)
+    idx = np.arange(len(u)) - m
+    a = u[np.maximum(idx, 0)]
+    if f < 1e-9:
+        return a
+    return (1.0 - f) * a + f * u[np.maximum(idx - 1, 0)]
+
+
+def engine_response(u, tau_s, dt_s: float, delay_s: float = 0.0) -> np.ndarray:
+    """Interval means of the engines' response to the held commands ``u`` (N, n): the
+    dead time ``delay_s``, then the first-order lag ``tau_s`` (a number, or one per
+    engine), in the order of ``sim.engines``, starting settled on ``u[0]``."""
+    delayed = dead_time(u, delay_s, dt_s)
+    if np.ndim(tau_s):
+        return lag_filter_each(delayed, tau_s, dt_s)
+    return lag_filter(delayed, float(tau_s), dt_s)
 
 
 @dataclass(frozen=True)
 class LagFit:
-    """An SLSFD estimate with the engine lag identified alongside.
+    """An SLSFD estimate with the engine lag (and dead time) identified alongside.
 
     Attributes
     ----------
     result : SlsfdResult
-        Efficiencies, biases and their covariance at the identified lag.
+        Efficiencies, biases and their covariance at the identified lag and dead time.
     lag_s : float
         Identified lag [s].
     lag_std_err_s : float
@@ -54,12 +102,27 @@ class LagFit:
         ``"estimated"``, ``"at bound"`` (the best lag is an end of the range: the data say
         the lag is there or beyond), or ``"not identifiable"`` (the residual is flat in the
         lag: the lag is reported as the range's lower end and not used).
+    delay_s : float
+        Identified dead time [s] (the range's lower end when it is not searched or the
+        data do not tell it from that).
+    delay_std_err_s : float
+        Its standard error [s] (NaN when not estimated).
+    delay_status : str
+        ``"not searched"`` (a closed range), ``"estimated"``, ``"at bound"`` or ``"not
+        identifiable"`` (no better than the lower end: the lag-only fit is kept).
+    lags_s : tuple of float, optional
+        Each engine's own lag [s] when :func:`per_engine_lags` found the data tell them
+        apart (``None``: every engine has ``lag_s``).
     """
 
     result: SlsfdResult
     lag_s: float
     lag_std_err_s: float
     status: str
+    delay_s: float = 0.0
+    delay_std_err_s: float = math.nan
+    delay_status: str = "not searched"
+    lags_s: tuple | None = None
 
 
 # Shortest time constant of the transient regressors (two IMU samples at 100 Hz): below
@@ -68,10 +131,25 @@ class LagFit:
 TRANSIENT_MIN_S = 0.02
 
 
+def _regressors(regressor, u) -> np.ndarray:
+    """``regressor`` over every row of ``u`` (N, n) -> (N, n_out, n_par): one broadcast
+    call when the callable broadcasts (checked on two rows against per-row calls), else
+    row by row."""
+    first = [np.asarray(regressor(uk), float) for uk in u[:2]]
+    try:
+        batch = np.asarray(regressor(u[:, None, :]), float)
+    except (ValueError, TypeError, IndexError):
+        batch = None
+    if batch is not None and batch.shape == (len(u),) + first[0].shape and \
+            all(np.array_equal(batch[k], first[k]) for k in range(len(first))):
+        return batch
+    return np.array(first + [regressor(uk) for uk in u[2:]])
+
+
 def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
-           covariance="sandwich"):
+           covariance="sandwich", delay=0.0):
     est = SLSFD(freqs, dt, covariance=covariance)
-    xs = np.array([regressor(uk) for uk in lag_filter(u, tau, dt)[pre:]])
+    xs = _regressors(regressor, engine_response(u, tau, dt, delay)[pre:])
     n_par = xs.shape[2]
     if transient:
         # A failure just before the window leaves the failed engine's thrust decaying
@@ -93,11 +171,21 @@ def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
     return res, res.residual_variance * dof, dof
 
 
+def _range(name, rng, closed_ok):
+    lo, hi = (float(x) for x in rng)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo and
+            (lo <= hi if closed_ok else lo < hi)):
+        raise ValueError(f"{name} = {tuple(rng)}: need 0 <= lo {'<=' if closed_ok else '<'} "
+                         "hi, finite [s]")
+    return lo, hi
+
+
 def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
                  lag_range_s=(0.0, 0.3), grid: int = 16, iterations: int = 30,
                  pre_throttles=None, fixed=None, transient: bool = False,
-                 covariance: str = "sandwich") -> LagFit:
-    """Efficiencies, biases and the engine lag from one maneuver's samples.
+                 covariance: str = "sandwich", delay_range_s=(0.0, 0.0)) -> LagFit:
+    """Efficiencies, biases, the engine lag and (optionally) a dead time from one
+    maneuver's samples.
 
     Parameters
     ----------
@@ -108,12 +196,13 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     regressor : callable
         ``regressor(throttle (n,)) -> (n_out, n_params)``.
     lag_range_s : (lo, hi)
-        Bounded search range [s].
+        Bounded search range of the lag [s].
     grid, iterations : int
-        Coarse scan points, then golden-section iterations.
+        Coarse scan points, then golden-section iterations (of the lag search).
     pre_throttles : (M, n), optional
-        Throttles flown just before the window: the lag filter runs through them first,
-        so that the window does not start on engines assumed settled.
+        Throttles flown just before the window: the engine model runs through them first,
+        so that the window does not start on engines assumed settled (and a dead time
+        reaches back into them).
     fixed : dict, optional
         Parameters not estimated (index -> value), see :meth:`SLSFD.solve`.
     transient : bool
@@ -122,31 +211,51 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         failure that started the maneuver); its coefficients are not reported.
     covariance : {"sandwich", "paper"}
         Form of the reported covariance (see :class:`sysid.SLSFD`).
+    delay_range_s : (lo, hi)
+        Search range of the dead time [s]; ``lo == hi`` (the default (0, 0)) fixes it.
 
     Raises
     ------
     sysid.NoEstimate
         If SLSFD cannot estimate (no excitation).
+    ValueError
+        If a range is not ``0 <= lo < hi`` (the lag) or ``0 <= lo <= hi`` (the dead
+        time), finite.
     """
-    lo, hi = (float(x) for x in lag_range_s)
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-        raise ValueError(f"lag_range_s = {lag_range_s}: need 0 <= lo < hi, finite [s]")
+    lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
+    dlo, dhi = _range("delay_range_s", delay_range_s, closed_ok=True)
     z = np.asarray(measurements, float)
     u = np.asarray(throttles, float)
     pre = 0
     if pre_throttles is not None and len(pre_throttles):
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
+
+    def sse(tau, delay):
+        return _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
+                      delay=delay)[1]
+
+    def final(tau, delay):
+        return _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
+                      covariance, delay=delay)
+
+    base = _lag_search(sse, final, lo, hi, grid, iterations, dlo)
+    if dhi <= dlo:
+        return base
+    return _with_delay(sse, final, base, lo, hi, dlo, dhi, grid, dt_s)
+
+
+def _lag_search(sse, final, lo, hi, grid, iterations, delay) -> LagFit:
+    """The lag by a grid and golden section at a fixed dead time ``delay``."""
     taus = np.linspace(lo, hi, grid)
-    sse = np.array([_solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1]
-                    for t in taus])
-    k = int(np.argmin(sse))
+    scan = np.array([sse(t, delay) for t in taus])
+    k = int(np.argmin(scan))
     a, b = taus[max(k - 1, 0)], taus[min(k + 1, grid - 1)]
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
 
     def f(t):
-        return _solve(freqs_hz, dt_s, u, z, regressor, t, pre, fixed, transient)[1]
+        return sse(t, delay)
 
     fc, fd = f(c), f(d)
     for _ in range(iterations):
@@ -159,12 +268,10 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
             d = a + g * (b - a)
             fd = f(d)
     tau = c if fc < fd else d
-    res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
-                             covariance)
-    if sse.min() < s_min:  # the grid point was better (flat or multimodal)
+    res, s_min, dof = final(tau, delay)
+    if scan.min() < s_min:  # the grid point was better (flat or multimodal)
         tau = float(taus[k])
-        res, s_min, dof = _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
-                                 covariance)
+        res, s_min, dof = final(tau, delay)
     h = max(1e-3 * (hi - lo), 0.02 * tau)
     t_lo, t_hi = max(lo, tau - h), min(hi, tau + h)
     if t_hi - t_lo < 1.5 * h:  # at an end: one-sided second difference
@@ -177,10 +284,178 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     at_bound = tau <= lo + 1e-3 * (hi - lo) or tau >= hi - 1e-3 * (hi - lo)
     # Can the data tell? The likelihood-ratio statistic of "the lag matters" over the
     # range against chi-square(1) at 95 % (a flat residual cannot name a lag).
-    telling = (float(sse.max()) - s_min) / sigma2 > LR_95
+    telling = (float(scan.max()) - s_min) / sigma2 > LR_95
     if not telling or not math.isfinite(se) or se > 0.5 * (hi - lo):
-        res0, _, _ = _solve(freqs_hz, dt_s, u, z, regressor, lo, pre, fixed, transient,
-                           covariance)
-        return LagFit(res0, lo, math.nan, "not identifiable")
-    return LagFit(res, float(tau), float(se), "at bound" if at_bound else "estimated")
+        res0, _, _ = final(lo, delay)
+        return LagFit(res0, lo, math.nan, "not identifiable", delay)
+    return LagFit(res, float(tau), float(se), "at bound" if at_bound else "estimated",
+                  delay)
 
+
+def _with_delay(sse, final, base, lo, hi, dlo, dhi, grid, dt_s) -> LagFit:
+    """Lag and dead time together: a coarse grid over both (the dead time in steps of a
+    sample), Nelder-Mead from its best point, standard errors from the 2 x 2 curvature;
+    ``base`` (the lag alone, at ``dlo``) is kept unless the dead time tells."""
+    taus = np.linspace(lo, hi, max(grid // 2, 4))
+    delays = np.unique(np.r_[np.arange(dlo, dhi, dt_s), dhi])
+    scan = np.array([[sse(t, d) for t in taus] for d in delays])
+    i, j = np.unravel_index(int(np.argmin(scan)), scan.shape)
+    span = np.array([hi - lo, dhi - dlo])
+    origin = np.array([lo, dlo])
+
+    def f(x):
+        p = origin + np.clip(x, 0.0, 1.0) * span
+        return sse(p[0], p[1])
+
+    x0 = (np.array([taus[j], delays[i]]) - origin) / span
+    opt = minimize(f, x0, method="Nelder-Mead", bounds=[(0.0, 1.0), (0.0, 1.0)],
+                   options=dict(xatol=1e-8, fatol=0.0, maxfev=200,
+                                initial_simplex=[x0, x0 + [0.02, 0.0], x0 + [0.0, 0.02]]
+                                if (x0 < 0.98).all() else None))
+    x = np.clip(opt.x, 0.0, 1.0) if opt.fun <= scan[i, j] else x0
+    tau, delay = (float(v) for v in origin + x * span)
+    res, s_min, dof = final(tau, delay)
+    sigma2 = s_min / max(dof - 2, 1)
+    s_base = float(final(base.lag_s, dlo)[1])
+    if (s_base - s_min) / sigma2 <= LR_95:
+        return replace(base, delay_status="not identifiable")
+    hess = _hessian(f, x, 0.01)
+    with np.errstate(all="ignore"):
+        cov = 2.0 * sigma2 * np.linalg.inv(hess) if np.all(np.isfinite(hess)) and \
+            np.linalg.det(hess) > 0 and hess[0, 0] > 0 else np.full((2, 2), np.nan)
+    se = np.sqrt(np.diag(cov)) * span
+    edge = 1e-3
+
+    def status(v, ok):
+        if not ok:
+            return "not identifiable"
+        return "at bound" if v <= edge or v >= 1.0 - edge else "estimated"
+
+    telling_lag = (float(scan[i].max()) - s_min) / sigma2 > LR_95
+    lag_ok = telling_lag and math.isfinite(se[0]) and se[0] <= 0.5 * (hi - lo)
+    return LagFit(res, tau, float(se[0]) if lag_ok else math.nan, status(x[0], lag_ok),
+                  delay, float(se[1]) if math.isfinite(se[1]) else math.nan,
+                  status(x[1], True))
+
+
+def _hessian(f, x, h) -> np.ndarray:
+    """Second differences of ``f`` at ``x`` in [0, 1]^2, the stencil moved inside."""
+    c = np.clip(x, h, 1.0 - h)
+    e = np.eye(2) * h
+    f0 = f(c)
+    out = np.empty((2, 2))
+    for a in range(2):
+        out[a, a] = (f(c + e[a]) - 2.0 * f0 + f(c - e[a])) / h ** 2
+    out[0, 1] = out[1, 0] = (f(c + e[0] + e[1]) - f(c + e[0] - e[1]) - f(c - e[0] + e[1])
+                             + f(c - e[0] - e[1])) / (4.0 * h ** 2)
+    return out
+
+
+# Chi-square 95 % points for 1..16 degrees of freedom (the per-engine lag test).
+_CHI2_95 = (3.841, 5.991, 7.815, 9.488, 11.070, 12.592, 14.067, 15.507, 16.919, 18.307,
+            19.675, 21.026, 22.362, 23.685, 24.996, 26.296)
+
+
+def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
+                    fit: LagFit, pre_throttles=None, fixed=None, transient: bool = False,
+                    covariance: str = "sandwich", lag_range_s=(0.0, 0.3),
+                    iterations: int = 10, min_efficiency: float = 0.2,
+                    delay_max_s: float | None = None):
+    """Each engine's own lag, from a common-lag ``fit`` (:func:`fit_with_lag`) of the same
+    data, by Gauss-Newton: one extra column per engine, the derivative of its regressor
+    column with respect to its lag (``theta_i x_i(tau + d_i) ~ theta_i x_i(tau) + theta_i
+    d_i x_i'(tau)``, linear in ``c_i = theta_i d_i``), the step ``d_i = c_i / theta_i``,
+    repeated at the updated lags until the steps are below 1e-7 s (at most
+    ``iterations``); a dead time the fit estimated moves with them (one more column). Why: engines dispersed by 20 % in
+    lag differ by 30-50 % in gain at the maneuver's top frequencies, which a common lag
+    turns into efficiencies 10-15 % wrong.
+
+    Engines fixed, not lit or below ``min_efficiency`` keep the common lag (a lost
+    engine's lag has no thrust to show it). ``regressor``'s column i must depend on
+    engine i's throttle only (true of Eq. 10d's).
+
+    Returns
+    -------
+    (taus_s (n,), delay_s, SlsfdResult, accepted : bool)
+        The lags, the dead time (refined with them when ``fit`` estimated one, within 0
+        and ``delay_max_s``) and the estimate at them. ``accepted`` is the likelihood-ratio test of
+        the per-engine lags against the common one (chi-square with one degree per engine
+        moved, 95 %); when False the caller keeps ``fit``.
+    """
+    lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
+    z = np.asarray(measurements, float)
+    u = np.asarray(throttles, float)
+    pre = 0
+    if pre_throttles is not None and len(pre_throttles):
+        pre = len(pre_throttles)
+        u = np.concatenate([np.asarray(pre_throttles, float), u])
+    fixed = dict(fixed or {})
+    n = u.shape[1]
+    free = np.array([i not in fixed and fit.result.theta[i] > min_efficiency
+                     for i in range(n)])
+    if not free.any():
+        return np.full(n, fit.lag_s), fit.delay_s, fit.result, False
+    taus = np.full(n, float(fit.lag_s))
+    delay = float(fit.delay_s)
+    move_delay = fit.delay_status in ("estimated", "at bound")
+    dmax = delay_max_s if delay_max_s is not None else max(2.0 * delay, 0.0)
+    theta_now = np.asarray(fit.result.theta, float)[:n]
+    h = 1e-4
+
+    def solve(taus, delay, derivatives):
+        delayed = dead_time(u, delay, dt_s)
+        x = _regressors(regressor, lag_filter_each(delayed, taus, dt_s)[pre:])
+        cols = [x]
+        extra_fixed = dict(fixed)
+        n_par = x.shape[2]
+        if derivatives:
+            t_lo = np.maximum(taus - h, 0.0)
+            dx = (lag_filter_each(delayed, taus + h, dt_s) -
+                  lag_filter_each(delayed, t_lo, dt_s)) / (taus + h - t_lo)
+            cols.append(_regressors(regressor, dx[pre:])[:, :, :n])
+            extra_fixed.update({n_par + i: 0.0 for i in range(n) if not free[i]})
+            # The common dead time's column: the model's change with it at the current
+            # efficiencies (Gauss-Newton in the one parameter shared by every engine).
+            d_lo = max(delay - h, 0.0)
+            dd = (lag_filter_each(dead_time(u, delay + h, dt_s), taus, dt_s) -
+                  lag_filter_each(dead_time(u, d_lo, dt_s), taus, dt_s)) / (delay + h - d_lo)
+            xd = _regressors(regressor, dd[pre:])[:, :, :n] @ theta_now
+            cols.append(xd[:, :, None])
+            if not move_delay:
+                extra_fixed[n_par + n] = 0.0
+        if transient:
+            n_out = x.shape[1]
+            shape = np.exp(-np.arange(len(x)) * dt_s / max(float(np.mean(taus)),
+                                                            TRANSIENT_MIN_S))
+            cols.append(shape[:, None, None] * np.eye(n_out)[None])
+        xs = np.concatenate(cols, axis=2)
+        est = SLSFD(freqs_hz, dt_s, covariance=covariance)
+        est.update(xs[0], z[0])
+        est.update_batch(xs[1:], z[1:])
+        res = est.solve(fixed=extra_fixed)
+        a, _ = est.stacked()
+        dof = a.shape[0] - (a.shape[1] - len(extra_fixed))
+        return res, n_par, res.residual_variance * dof, dof
+
+    for _ in range(iterations):
+        before = (taus.copy(), delay)
+        res, n_par, _, _ = solve(taus, delay, True)
+        theta = res.theta[:n]
+        c = res.theta[n_par:n_par + n]
+        ok = free & (theta > min_efficiency)
+        step = np.where(ok, c / np.where(ok, theta, 1.0), 0.0)
+        taus = np.clip(taus + step, lo, hi)
+        if move_delay:
+            delay = float(np.clip(delay + res.theta[n_par + n], 0.0, dmax))
+        theta_now = np.where(ok, theta, theta_now)
+        if np.abs(taus - before[0]).max() < 1e-7 and abs(delay - before[1]) < 1e-7:
+            break
+    res, n_par, s_per, dof = solve(taus, delay, False)
+    if transient:
+        res = replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
+                      std_err=res.std_err[:n_par])
+    _, _, s_common, _ = solve(np.full(n, float(fit.lag_s)), float(fit.delay_s), False)
+    sigma2 = s_per / max(dof - int(free.sum()), 1)
+    k = int(free.sum())
+    accepted = (s_common - s_per) / sigma2 > _CHI2_95[min(k, len(_CHI2_95)) - 1]
+    return taus, delay, res, bool(accepted)

@@ -140,12 +140,21 @@ def cusum_update(cols, thr, eff, slow, r, sig_m, frac: float, tmax, g, start,
     # The lag nuisance: the moments an engine lag up to the allowance would leave
     # unexplained. Along that direction, the part of the residual it can explain is
     # not evidence of a failure (a dead zone of its size).
-    nuis = (cols[1:] @ ((slow - thr) * eff)) / sig_m
+    # Each engine may have its own lag in the allowance, so the nuisance is the zonotope
+    # of the engines' parts n_i: along a direction d it reaches sum |n_i . d|, more than
+    # the common part |sum n_i . d| when engines step apart (a differential step through
+    # lags dispersed by 20 % left moments of 5 sigma). The dead zone is its box in the
+    # frame of the common direction v and its normal w (for one common lag, the former
+    # clip along v alone).
+    each = cols[1:] * ((slow - thr) * eff) / sig_m[:, None]  # (2, n)
+    nuis = each.sum(axis=1)
     size = float(np.hypot(*nuis))
-    if size > 1e-12:
-        v = nuis / size
-        along = float(v @ xm)
-        xm = xm - np.clip(along, -size, size) * v
+    if float(np.abs(each).sum()) > 1e-12:
+        v = nuis / size if size > 1e-12 else np.array([1.0, 0.0])
+        w = np.array([-v[1], v[0]])
+        for d in (v, w):
+            reach = float(np.abs(d @ each).sum())
+            xm = xm - np.clip(float(d @ xm), -reach, reach) * d
     cm = cols[1:] / sig_m[:, None]  # (2, n)
     norm = np.sqrt((cm * cm).sum(axis=0))
     u = cm / norm

@@ -65,12 +65,21 @@ def _cusum(cols, thr, eff, slow, r, sig_m, frac, tmax, g, start, count):
     d0 /= sig_m[0]
     d1 /= sig_m[1]
     size = math.hypot(d0, d1)
-    if size > 1e-12:
-        v0 = d0 / size
-        v1 = d1 / size
-        along = min(max(v0 * x0 + v1 * x1, -size), size)
-        x0 = x0 - along * v0
-        x1 = x1 - along * v1
+    total = 0.0
+    for j in range(n):
+        w = (slow[j] - thr[j]) * eff[j]
+        total += abs(cols[1, j] * w / sig_m[0]) + abs(cols[2, j] * w / sig_m[1])
+    if total > 1e-12:  # the zonotope's box in the (v, w) frame (see the reference)
+        v0, v1 = (d0 / size, d1 / size) if size > 1e-12 else (1.0, 0.0)
+        for axis in range(2):
+            e0, e1 = (v0, v1) if axis == 0 else (-v1, v0)
+            reach = 0.0
+            for j in range(n):
+                w = (slow[j] - thr[j]) * eff[j]
+                reach += abs(e0 * cols[1, j] * w / sig_m[0] + e1 * cols[2, j] * w / sig_m[1])
+            along = min(max(e0 * x0 + e1 * x1, -reach), reach)
+            x0 = x0 - along * e0
+            x1 = x1 - along * e1
     best = 0.0
     for j in range(n):
         c0 = cols[1, j] / sig_m[0]

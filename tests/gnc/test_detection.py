@@ -163,3 +163,66 @@ def test_a_model_with_biases_sees_no_jump_at_steady_throttle(compiled):
     for k in range(10):
         det.on_sample(sample, k, plant, MASS, ahead=(thr, thr))
     assert len(seen) == 10 and np.abs(np.array(seen)).max() < 1e-12
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_engine_model_carries_a_dead_time_and_each_engines_lag(compiled):
+    """Commands varying every sample through a 30 ms dead time and lags of 0.03-0.07 s:
+    with the identified model (``delay_s``, ``lag`` per engine) the residual is zero;
+    without the dead time it is not."""
+    from sysid.lag import engine_response
+
+    rng = np.random.default_rng(3)
+    cmds = rng.uniform(0.4, 0.9, (80, 8))
+    lags = np.linspace(0.03, 0.07, 8)
+    thrust = engine_response(cmds, lags, 0.01, 0.03)
+
+    def residuals(delay_s):
+        cfg = DetectionConfig(holdoff_s=0.0, lag_allowance_s=0.0)
+        det = ResidualDetector(cfg, Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01,
+                               np.ones(8), compiled=compiled)
+        det.lag, det.delay_s = lags.copy(), delay_s
+        plant = PlantModel.nominal(8)
+        for k in range(len(cmds)):
+            w = Q0 @ thrust[k]
+            s = AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                              np.r_[0.0, w[1:] / INERTIA[1:]], cmds[k])
+            det.on_sample(s, k, plant, MASS)
+        return np.array([r for _, r, _ in det.buffer])
+
+    assert np.abs(residuals(0.03)).max() < 1e-12
+    assert np.abs(residuals(0.0)).max() > 1e-2
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_engines_each_with_its_own_lag_in_the_allowance_raise_no_alarm(compiled):
+    """A differential throttle step (half the engines up, half down) through lags spread
+    over 0.03-0.12 s, the flight software knowing none: every lag is inside the 0.15 s
+    allowance, so no alarm. The common-lag dead zone alone (the engines' parts nearly
+    cancel in their sum) alarmed on this; a real loss after it is still found."""
+    from sysid.lag import engine_response
+
+    n = 400
+    cmds = np.full((n, 8), 0.6)
+    cmds[100:, :4] = 0.95
+    cmds[100:, 4:] = 0.25
+    lags = np.array([0.03, 0.12, 0.05, 0.10, 0.11, 0.04, 0.09, 0.06])
+    thrust = engine_response(cmds, lags, 0.01)
+    thrust[300:, 1] = 0.0  # engine 2 lost at sample 300, long after the step settled
+    rng = np.random.default_rng(2)
+    cfg = DetectionConfig(holdoff_s=0.0, model_sigma_moment=0.02)
+    det = ResidualDetector(cfg, Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01, np.ones(8),
+                           compiled=compiled)
+    plant = PlantModel.nominal(8)
+    first = None
+    for k in range(n):
+        w = Q0 @ thrust[k]
+        noise = rng.normal(0.0, 0.002, 2) * SCALES[1:]
+        s = AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                          np.r_[0.0, (w[1:] + noise) / INERTIA[1:]], cmds[k])
+        det.on_sample(s, k, plant, MASS)
+        d = det.poll((k + 1) * 0.01)
+        if d is not None and first is None:
+            first = (k, d)
+    assert first is not None and first[0] >= 300, first
+    assert first[1].engine == 2 and first[1].mode == "loss"

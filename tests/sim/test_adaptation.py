@@ -135,3 +135,29 @@ def test_the_covariance_form_is_chosen_in_config_and_reported(form):
                    history=False).run().summary
     assert s["theta_hat"] == pytest.approx(t["theta_hat"], rel=1e-12)
     assert s["theta_std_err"] != pytest.approx(t["theta_std_err"], rel=1e-3)
+
+
+@pytest.mark.parametrize("sets", [
+    ("engine_dynamics.delay_s=0.02",),
+    ("engine_dynamics.lag_s=0.05", "engine_dynamics.delay_s=0.03"),
+    ("engine_dynamics.lag_s=0.05", "engine_dynamics.lag_spread=0.2", "engine_dynamics.seed=5"),
+])
+def test_a_dead_time_and_dispersed_lags_are_identified_and_flown(sets):
+    """Engine 4 lost at 19.1 s on engines with a dead time or lags dispersed by 20 %
+    (0.026-0.067 s at seed 5). A lag alone read the 20 ms dead time as 0.024 s with every
+    efficiency 17-45 % high (fit error 0.56) and one common lag the dispersed engines'
+    efficiencies 0.79-1.15: neither landed. Identified, they land."""
+    from sim.config import load_scenario
+    from sim.run import Simulation, engine_lags
+
+    scn = load_scenario(None, ["failure.engine=4", "failure.time_s=19.1", *sets])
+    s = Simulation(scn, history=False).run().summary
+    assert s["landed"] and s["locked_out_engines"] == [4]
+    assert s["fit_error"] < 0.05
+    ed = scn.engine_dynamics
+    assert abs(s["engine_delay_estimate_s"] - ed.delay_s) < 0.1 * ed.delay_s + 1e-3
+    if ed.lag_spread:
+        truth = engine_lags(ed, 8)
+        lit = np.arange(8) != 3
+        np.testing.assert_allclose(np.array(s["engine_lags_estimate_s"])[lit], truth[lit],
+                                   rtol=0.1)

@@ -189,3 +189,129 @@ def test_the_lag_search_is_guarded():
     fit = fit_with_lag(freqs, DT, thr, noisy, lambda u: regressor(u, Q0, SCALES), (0.0, 0.3))
     assert fit.status == "not identifiable" and fit.lag_s == 0.0
     assert np.isnan(fit.lag_std_err_s)
+
+
+def test_dead_time_is_the_held_inputs_shifted():
+    """Whole samples shift the sequence (held at the first before it); a fraction of a
+    sample mixes neighbours in proportion (the exact interval mean of a zero-order hold)."""
+    from sysid.lag import dead_time
+
+    u = np.arange(10.0)[:, None] * np.ones((1, 2))
+    np.testing.assert_array_equal(dead_time(u, 0.02, DT)[:, 0], np.r_[0, 0, 0:8])
+    # u[k - 1.3] as a held sequence: 0.7 u[k-1] + 0.3 u[k-2]
+    k = np.arange(10)
+    expect = 0.7 * np.maximum(k - 1, 0) + 0.3 * np.maximum(k - 2, 0)
+    np.testing.assert_allclose(dead_time(u, 0.013, DT)[:, 0], expect, atol=1e-12)
+    np.testing.assert_array_equal(dead_time(u, 0.0, DT), u)
+
+
+def test_lag_filter_is_the_recursion():
+    from sysid import lag_filter
+
+    rng = np.random.default_rng(4)
+    u = rng.uniform(0.2, 1.0, (60, 3))
+    tau = 0.05
+    decay = np.exp(-DT / tau)
+    gain = tau / DT * (1 - decay)
+    x = u[0].copy()
+    expect = []
+    for uk in u:
+        expect.append(uk + (x - uk) * gain)
+        x = uk + (x - uk) * decay
+    np.testing.assert_allclose(lag_filter(u, tau, DT), expect, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("tau, delay", [(0.05, 0.02), (0.0, 0.02), (0.08, 0.013),
+                                        (0.12, 0.04), (0.05, 0.0)])
+def test_noise_free_identification_of_lag_and_dead_time(tau, delay):
+    """A lag alone cannot stand for a dead time at the maneuver's 12 Hz; searched together,
+    both and every efficiency and bias to 1e-6; a dead time absent stays out."""
+    from sysid import fit_with_lag
+    from sysid.lag import engine_response
+
+    t, thr, freqs = excitation(1.5)
+    pre = np.repeat(thr[:1], 50, axis=0)
+    z = outputs(engine_response(np.vstack([pre, thr]), tau, DT, delay)[50:], THETA, BIAS)
+
+    def fit(delay_range):
+        return fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES),
+                            pre_throttles=pre, transient=True, delay_range_s=delay_range)
+
+    both = fit((0.0, 0.06))
+    assert abs(both.lag_s - tau) < 1e-6 and abs(both.delay_s - delay) < 1e-6
+    np.testing.assert_allclose(both.result.theta_all, np.r_[THETA, BIAS], atol=1e-6)
+    if delay == 0.0:  # noise-free, "none" and "at the lower end" are the same fit
+        assert both.delay_status in ("not identifiable", "at bound")
+    else:
+        assert both.delay_status == "estimated" and both.delay_std_err_s > 0
+        lag_only = fit((0.0, 0.0))
+        assert lag_only.delay_status == "not searched"
+        assert np.abs(lag_only.result.theta_all - np.r_[THETA, BIAS]).max() > 0.05
+
+
+def test_a_dead_time_is_not_read_into_noise_without_one():
+    """No dead time in the data: over 30 noisy repeats the likelihood-ratio test keeps
+    the lag-only model in most (95 % nominal; at most 6 of 30 allowed for the scatter)."""
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    clean = outputs(lag_filter(thr, 0.05, DT), THETA, BIAS)
+    rng = np.random.default_rng(21)
+    kept = 0
+    for _ in range(30):
+        z = clean + rng.normal(0.0, 0.03, clean.shape)
+        fit = fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES),
+                           delay_range_s=(0.0, 0.06))
+        kept += fit.delay_status == "not identifiable" and fit.delay_s == 0.0
+    assert kept >= 24, kept
+
+
+def test_the_delay_range_is_checked():
+    from sysid import fit_with_lag, lag_filter
+
+    t, thr, freqs = excitation(1.5)
+    z = outputs(lag_filter(thr, 0.05, DT), THETA, BIAS)
+    with pytest.raises(ValueError, match="delay_range_s"):
+        fit_with_lag(freqs, DT, thr, z, lambda u: regressor(u, Q0, SCALES),
+                     delay_range_s=(0.05, 0.01))
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.02])
+def test_each_engines_lag_noise_free(delay):
+    """Lags dispersed by 20 %: the common fit reads efficiencies far off; the Gauss-Newton
+    per-engine step recovers every lag, the dead time and every parameter to 1e-6."""
+    from sysid import fit_with_lag, per_engine_lags
+    from sysid.lag import engine_response
+
+    t, thr, freqs = excitation(1.5)
+    pre = np.repeat(thr[:1], 50, axis=0)
+    lags = 0.05 * (1.0 + 0.2 * np.random.default_rng(5).normal(size=8))
+    z = outputs(engine_response(np.vstack([pre, thr]), lags, DT, delay)[50:], THETA, BIAS)
+    reg = lambda u: regressor(u, Q0, SCALES)  # noqa: E731
+    common = fit_with_lag(freqs, DT, thr, z, reg, pre_throttles=pre, transient=True,
+                          delay_range_s=(0.0, 0.06))
+    assert np.abs(common.result.theta_all - np.r_[THETA, BIAS]).max() > 0.1
+    taus, d, res, accepted = per_engine_lags(freqs, DT, thr, z, reg, common,
+                                             pre_throttles=pre, transient=True,
+                                             delay_max_s=0.06)
+    assert accepted and abs(d - delay) < 1e-6
+    lit = THETA > 0.2  # engine 3 is out: no thrust to show its lag
+    np.testing.assert_allclose(taus[lit], lags[lit], atol=1e-6)
+    np.testing.assert_allclose(res.theta_all, np.r_[THETA, BIAS], atol=1e-6)
+
+
+def test_each_engines_lag_is_not_taken_from_noise():
+    """One lag for all in the data: the per-engine lags are refused by the likelihood
+    ratio in most noisy repeats (at most 6 of 30 taken)."""
+    from sysid import fit_with_lag, lag_filter, per_engine_lags
+
+    t, thr, freqs = excitation(1.5)
+    clean = outputs(lag_filter(thr, 0.05, DT), THETA, BIAS)
+    rng = np.random.default_rng(8)
+    taken = 0
+    for _ in range(30):
+        z = clean + rng.normal(0.0, 0.03, clean.shape)
+        reg = lambda u: regressor(u, Q0, SCALES)  # noqa: E731
+        fit = fit_with_lag(freqs, DT, thr, z, reg)
+        taken += per_engine_lags(freqs, DT, thr, z, reg, fit)[3]
+    assert taken <= 6, taken

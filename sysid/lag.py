@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.signal import lfilter
 
-from sysid.slsfd import SLSFD, SlsfdResult
+from sysid.slsfd import SLSFD, NoEstimate, SlsfdResult
 
 __all__ = ["LagFit", "dead_time", "engine_response", "fit_with_lag", "lag_filter",
            "lag_filter_each", "per_engine_lags"]
@@ -171,6 +171,59 @@ def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
     return res, res.residual_variance * dof, dof
 
 
+class _SearchResidual:
+    """The search's objective: the frequency-domain residual sum of squares of the SLSFD
+    solve at a (lag, dead time), the same number as ``_solve(...)[1]``, computed without
+    the estimator's covariance and time-domain bookkeeping (the search calls it some 150
+    times; the winner is solved in full). The measurements' transform and the phasors
+    are computed once."""
+
+    def __init__(self, freqs_hz, dt_s, u, z, regressor, pre, fixed, transient):
+        self.args = (freqs_hz, dt_s, u, z, regressor, pre, fixed, transient)
+        self.dt, self.u, self.regressor, self.pre = dt_s, u, regressor, pre
+        self.fixed, self.transient = dict(fixed or {}), transient
+        n = len(z)
+        omega = 2.0 * np.pi * np.atleast_1d(np.asarray(freqs_hz, float))
+        # exp(-j w t) as two real matrices: real products are several times faster than
+        # a complex one with a real operand.
+        phase = np.outer(omega, np.arange(n) * dt_s)  # (n_f, N)
+        self.cos, self.sin = np.cos(phase), np.sin(phase)
+        dz = z - z[0]
+        self.y = np.concatenate([(self.cos @ dz).reshape(-1), (-self.sin @ dz).reshape(-1)])
+
+    def __call__(self, tau, delay) -> float:
+        xs = _regressors(self.regressor, engine_response(self.u, tau, self.dt, delay)
+                         [self.pre:])
+        if self.transient:
+            n_out = xs.shape[1]
+            shape = np.exp(-np.arange(len(xs)) * self.dt / max(tau, TRANSIENT_MIN_S))
+            xs = np.concatenate([xs, shape[:, None, None] * np.eye(n_out)[None]], axis=2)
+        if not np.isfinite(xs).all():  # the estimator refuses such samples: solve in full
+            return _solve(*self.args[:5], tau, self.pre, self.fixed, self.transient,
+                          delay=delay)[1]
+        n_par = xs.shape[-1]
+        dx = (xs - xs[0]).reshape(len(xs), -1)
+        a = np.vstack([(self.cos @ dx).reshape(-1, n_par),
+                       (-self.sin @ dx).reshape(-1, n_par)])
+        y = self.y
+        free = [i for i in range(n_par) if i not in self.fixed]
+        if self.fixed:
+            theta_fixed = np.zeros(n_par)
+            for i, v in self.fixed.items():
+                theta_fixed[int(i)] = float(v)
+            y = y - a @ theta_fixed
+        a = a[:, free]
+        if a.shape[0] <= a.shape[1]:
+            raise NoEstimate(f"too little data: {a.shape[0]} equations for {a.shape[1]} "
+                             "parameters")
+        theta, _, _, sv = np.linalg.lstsq(a, y, rcond=None)
+        if not (sv[-1] > 0 and sv[0] / sv[-1] <= 1e6):
+            return _solve(*self.args[:5], tau, self.pre, self.fixed, self.transient,
+                          delay=delay)[1]  # the estimator's own verdict (NoEstimate)
+        r = y - a @ theta
+        return float(r @ r)
+
+
 def _range(name, rng, closed_ok):
     lo, hi = (float(x) for x in rng)
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo and
@@ -231,9 +284,7 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
 
-    def sse(tau, delay):
-        return _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
-                      delay=delay)[1]
+    sse = _SearchResidual(freqs_hz, dt_s, u, z, regressor, pre, fixed, transient)
 
     def final(tau, delay):
         return _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,

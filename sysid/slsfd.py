@@ -235,7 +235,11 @@ class SLSFD:
             phasors = phasors * w
             self._x.value *= self.forgetting ** n
             self._z.value *= self.forgetting ** n
-        self._x.value += np.tensordot(phasors, xs - self._x0, axes=(1, 0))
+        # Real products (the regressors are real): several times faster than one complex
+        # product with a real operand.
+        dx = xs - self._x0
+        self._x.value += np.tensordot(phasors.real, dx, axes=(1, 0)) + \
+            1j * np.tensordot(phasors.imag, dx, axes=(1, 0))
         self._z.value += phasors @ (zs - self._z0)
         for rf in (self._x, self._z):
             rf.count += n

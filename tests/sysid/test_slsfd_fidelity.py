@@ -315,3 +315,20 @@ def test_each_engines_lag_is_not_taken_from_noise():
         fit = fit_with_lag(freqs, DT, thr, z, reg)
         taken += per_engine_lags(freqs, DT, thr, z, reg, fit)[3]
     assert taken <= 6, taken
+
+
+@pytest.mark.parametrize("transient, fixed", [(False, None), (True, {2: 0.0, 5: 0.8})])
+def test_the_search_objective_is_the_estimators_residual(transient, fixed):
+    """The search's fast residual (real products, no covariance) is the full SLSFD
+    solve's frequency-domain residual sum of squares, at any lag and dead time."""
+    from sysid.lag import _SearchResidual, _solve
+
+    t, thr, freqs = excitation(1.5)
+    pre = np.repeat(thr[:1], 20, axis=0)
+    u = np.vstack([pre, thr])
+    z = outputs(thr, THETA, BIAS) + np.random.default_rng(1).normal(0.0, 0.02, (len(thr), 3))
+    reg = lambda x: regressor(x, Q0, SCALES)  # noqa: E731
+    fast = _SearchResidual(freqs, DT, u, z, reg, 20, fixed, transient)
+    for tau, delay in [(0.0, 0.0), (0.05, 0.013), (0.2, 0.04)]:
+        full = _solve(freqs, DT, u, z, reg, tau, 20, fixed, transient, delay=delay)[1]
+        assert fast(tau, delay) == pytest.approx(full, rel=1e-9)

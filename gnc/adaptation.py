@@ -14,8 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from gnc.config import param
-from sysid import (SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies,
-                   per_engine_lags)
+from sysid import SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies, per_engine_lags
 from sysid.regressors import measurement, regressor
 
 

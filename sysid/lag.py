@@ -417,9 +417,9 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     column with respect to its lag (``theta_i x_i(tau + d_i) ~ theta_i x_i(tau) + theta_i
     d_i x_i'(tau)``, linear in ``c_i = theta_i d_i``), the step ``d_i = c_i / theta_i``,
     repeated at the updated lags until the steps are below 1e-7 s (at most
-    ``iterations``); a dead time the fit estimated moves with them (one more column). Why: engines dispersed by 20 % in
-    lag differ by 30-50 % in gain at the maneuver's top frequencies, which a common lag
-    turns into efficiencies 10-15 % wrong.
+    ``iterations``); a dead time the fit estimated moves with them (one more column).
+    Why: engines dispersed by 20 % in lag differ by 30-50 % in gain at the maneuver's top
+    frequencies, which a common lag turns into efficiencies 10-15 % wrong.
 
     Engines fixed, not lit or below ``min_efficiency`` keep the common lag (a lost
     engine's lag has no thrust to show it). ``regressor``'s column i must depend on

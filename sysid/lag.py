@@ -402,6 +402,11 @@ def _hessian(f, x, h) -> np.ndarray:
     return out
 
 
+# An engine's own lag is kept when it is this many standard errors from the common one:
+# 5, not 3, because with an LN-200 the sandwich errors of the top harmonics' engines come
+# out about half the scatter (lags 45-55 % off at 3.7-4.5 of them flew a crash).
+SIGNIFICANT = 5.0
+
 # Chi-square 95 % points for 1..16 degrees of freedom (the per-engine lag test).
 _CHI2_95 = (3.841, 5.991, 7.815, 9.488, 11.070, 12.592, 14.067, 15.507, 16.919, 18.307,
             19.675, 21.026, 22.362, 23.685, 24.996, 26.296)
@@ -422,16 +427,18 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     frequencies, which a common lag turns into efficiencies 10-15 % wrong.
 
     Engines fixed, not lit or below ``min_efficiency`` keep the common lag (a lost
-    engine's lag has no thrust to show it). ``regressor``'s column i must depend on
-    engine i's throttle only (true of Eq. 10d's).
+    engine's lag has no thrust to show it), and so does an engine whose own lag is within
+    ``SIGNIFICANT`` (5) standard errors of the common one. ``regressor``'s column i must
+    depend on engine i's throttle only (true of Eq. 10d's).
 
     Returns
     -------
     (taus_s (n,), delay_s, SlsfdResult, accepted : bool)
         The lags, the dead time (refined with them when ``fit`` estimated one, within 0
-        and ``delay_max_s``) and the estimate at them. ``accepted`` is the likelihood-ratio test of
-        the per-engine lags against the common one (chi-square with one degree per engine
-        moved, 95 %); when False the caller keeps ``fit``.
+        and ``delay_max_s``) and the estimate at them. ``accepted``: some engine kept its
+        own lag and the likelihood ratio of the per-engine lags against the common one
+        passes (chi-square with one degree per engine kept, 95 %); when False the caller
+        keeps ``fit``.
     """
     lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
     z = np.asarray(measurements, float)
@@ -453,7 +460,7 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     theta_now = np.asarray(fit.result.theta, float)[:n]
     h = 1e-4
 
-    def solve(taus, delay, derivatives):
+    def solve(taus, delay, derivatives, free=free):
         delayed = dead_time(u, delay, dt_s)
         x = _regressors(regressor, lag_filter_each(delayed, taus, dt_s)[pre:])
         cols = [x]
@@ -488,25 +495,42 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
         dof = a.shape[0] - (a.shape[1] - len(extra_fixed))
         return res, n_par, res.residual_variance * dof, dof
 
-    for _ in range(iterations):
-        before = (taus.copy(), delay)
-        res, n_par, _, _ = solve(taus, delay, True)
-        theta = res.theta[:n]
-        c = res.theta[n_par:n_par + n]
-        ok = free & (theta > min_efficiency)
-        step = np.where(ok, c / np.where(ok, theta, 1.0), 0.0)
-        taus = np.clip(taus + step, lo, hi)
-        if move_delay:
-            delay = float(np.clip(delay + res.theta[n_par + n], 0.0, dmax))
-        theta_now = np.where(ok, theta, theta_now)
-        if np.abs(taus - before[0]).max() < 1e-7 and abs(delay - before[1]) < 1e-7:
-            break
+    def gauss_newton(taus, delay, theta_now, free):
+        for _ in range(iterations):
+            before = (taus.copy(), delay)
+            res, n_par, _, _ = solve(taus, delay, True, free)
+            theta = res.theta[:n]
+            c = res.theta[n_par:n_par + n]
+            ok = free & (theta > min_efficiency)
+            step = np.where(ok, c / np.where(ok, theta, 1.0), 0.0)
+            taus = np.where(free, np.clip(taus + step, lo, hi), taus)
+            if move_delay:
+                delay = float(np.clip(delay + res.theta[n_par + n], 0.0, dmax))
+            theta_now = np.where(ok, theta, theta_now)
+            if np.abs(taus - before[0]).max() < 1e-7 and abs(delay - before[1]) < 1e-7:
+                break
+        return taus, delay, theta_now
+
+    common = float(fit.lag_s)
+    taus, delay, theta_now = gauss_newton(taus, delay, theta_now, free)
+    # Which engines' own lags the data tell from the common one: each lag's standard error
+    # from its derivative column (the sandwich covariance, which holds under a real IMU's
+    # coloured residuals; the likelihood ratio alone took lags 55 % off with an LN-200),
+    # an engine kept on its own lag only when that is more than SIGNIFICANT of them away;
+    # the rest share the common lag and the step is solved again for those kept.
+    res, n_par, _, _ = solve(taus, delay, True)
+    theta = np.maximum(res.theta[:n], min_efficiency)
+    se = np.abs(res.std_err[n_par:n_par + n] / theta)
+    own = free & (np.abs(taus - common) > SIGNIFICANT * se)
+    if not own.all():
+        taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
+                                              float(fit.delay_s), theta_now, own)
     res, n_par, s_per, dof = solve(taus, delay, False)
     if transient:
         res = replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
                       std_err=res.std_err[:n_par])
-    _, _, s_common, _ = solve(np.full(n, float(fit.lag_s)), float(fit.delay_s), False)
-    sigma2 = s_per / max(dof - int(free.sum()), 1)
-    k = int(free.sum())
-    accepted = (s_common - s_per) / sigma2 > _CHI2_95[min(k, len(_CHI2_95)) - 1]
+    _, _, s_common, _ = solve(np.full(n, common), float(fit.delay_s), False)
+    sigma2 = s_per / max(dof - int(own.sum()), 1)
+    k = int(own.sum())
+    accepted = k > 0 and (s_common - s_per) / sigma2 > _CHI2_95[min(k, len(_CHI2_95)) - 1]
     return taus, delay, res, bool(accepted)

@@ -349,14 +349,23 @@ def _with_delay(sse, final, base, lo, hi, dlo, dhi, grid, dt_s) -> LagFit:
     ``base`` (the lag alone, at ``dlo``) is kept unless the dead time tells."""
     taus = np.linspace(lo, hi, max(grid // 2, 4))
     delays = np.unique(np.r_[np.arange(dlo, dhi, dt_s), dhi])
-    scan = np.array([[sse(t, d) for t in taus] for d in delays])
+
+    def safe(t, d):  # a corner of the range the data cannot be solved at is no optimum
+        try:
+            return sse(t, d)
+        except NoEstimate:
+            return math.inf
+
+    scan = np.array([[safe(t, d) for t in taus] for d in delays])
+    if not np.isfinite(scan).any():
+        return replace(base, delay_status="not identifiable")
     i, j = np.unravel_index(int(np.argmin(scan)), scan.shape)
     span = np.array([hi - lo, dhi - dlo])
     origin = np.array([lo, dlo])
 
     def f(x):
         p = origin + np.clip(x, 0.0, 1.0) * span
-        return sse(p[0], p[1])
+        return safe(p[0], p[1])
 
     x0 = (np.array([taus[j], delays[i]]) - origin) / span
     opt = minimize(f, x0, method="Nelder-Mead", bounds=[(0.0, 1.0), (0.0, 1.0)],
@@ -512,6 +521,15 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
         return taus, delay, theta_now
 
     common = float(fit.lag_s)
+    try:
+        return _per_engine_steps(solve, gauss_newton, fit, taus, delay, theta_now, free,
+                                 common, n, min_efficiency, transient)
+    except NoEstimate:  # the derivative columns leave it ill-conditioned: the data cannot
+        return np.full(n, common), fit.delay_s, fit.result, False  # tell the lags apart
+
+
+def _per_engine_steps(solve, gauss_newton, fit, taus, delay, theta_now, free, common, n,
+                      min_efficiency, transient):
     taus, delay, theta_now = gauss_newton(taus, delay, theta_now, free)
     # Which engines' own lags the data tell from the common one: each lag's standard error
     # from its derivative column (the sandwich covariance, which holds under a real IMU's
@@ -522,6 +540,8 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     theta = np.maximum(res.theta[:n], min_efficiency)
     se = np.abs(res.std_err[n_par:n_par + n] / theta)
     own = free & (np.abs(taus - common) > SIGNIFICANT * se)
+    if not own.any():
+        return np.full(n, common), fit.delay_s, fit.result, False
     if not own.all():
         taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
                                               float(fit.delay_s), theta_now, own)

@@ -332,3 +332,24 @@ def test_the_search_objective_is_the_estimators_residual(transient, fixed):
     for tau, delay in [(0.0, 0.0), (0.05, 0.013), (0.2, 0.04)]:
         full = _solve(freqs, DT, u, z, reg, tau, 20, fixed, transient, delay=delay)[1]
         assert fast(tau, delay) == pytest.approx(full, rel=1e-9)
+
+
+def test_per_engine_lags_the_data_cannot_tell_apart_keep_the_common_fit():
+    """One sine per engine is too little to tell each engine's gain from its lag: the
+    derivative columns leave the solve ill-conditioned, and the common fit is kept (this
+    raised out of the flight software's identification before)."""
+    from sysid import fit_with_lag, per_engine_lags
+    from sysid.lag import engine_response
+
+    rng = np.random.default_rng(0)
+    freqs = np.arange(2, 19) / 1.5
+    q = rng.uniform(-1.0, 1.0, (3, 8))
+    t = np.arange(200) * DT
+    u = 0.6 + 0.05 * np.sin(2 * np.pi * np.outer(t, freqs[:8]) + rng.uniform(0, 6, 8))
+    z = np.einsum("oi,ki->ko", q, engine_response(u, 0.05, DT, 0.02))[50:]
+    reg = lambda th: q * th  # noqa: E731
+    fit = fit_with_lag(freqs, DT, u[50:], z, reg, pre_throttles=u[:50], transient=True,
+                       delay_range_s=(0.0, 0.06))
+    taus, delay, res, accepted = per_engine_lags(freqs, DT, u[50:], z, reg, fit,
+                                                 pre_throttles=u[:50], transient=True)
+    assert not accepted and res is fit.result and np.all(taus == fit.lag_s)

@@ -159,13 +159,14 @@ def cusum_update(cols, thr, eff, slow, r, sig_m, frac: float, tmax, g, start,
     norm = np.sqrt((cm * cm).sum(axis=0))
     u = cm / norm
     proj = u.T @ xm  # (n,) along each engine's moment direction
-    # Smallest change of interest in sigma: a fraction of the engine's throttle lost
-    # (loss side), or the same fraction of its room to full thrust gained (stuck side).
+    # The shift each test is tuned for, in sigma. Loss side: a fraction ``frac`` of the
+    # engine's throttle lost (a weak engine is a partial loss). Stuck side: the whole
+    # room to full thrust, which is what sticking gains (no failure mode gains part of
+    # it), at least ``frac`` of full thrust for an engine already near full. Tuned to a
+    # fraction of the room instead, the stuck test integrated an adapted model's own
+    # error (an engine modelled a few per cent weak at 0.7 throttle) into false alarms.
     m_loss = np.maximum(frac * thr * eff * norm, 1e-9)
-    # An engine already near full thrust that sticks there changes little: the stuck
-    # side is tuned to at least ``frac`` of full thrust gained (else a model-form
-    # moment bias of a fraction of a sigma, integrated, reads as "stuck").
-    m_stuck = np.maximum(frac * np.maximum(tmax - thr, frac) * norm, 1e-9)
+    m_stuck = np.maximum(np.maximum(tmax - thr, frac) * norm, 1e-9)
     new = cusum_step(g, np.vstack([-proj, proj]), np.vstack([m_loss, m_stuck]))
     start[(g == 0.0) & (new > 0.0)] = count
     g[:] = new

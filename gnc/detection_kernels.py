@@ -87,7 +87,7 @@ def _cusum(cols, thr, eff, slow, r, sig_m, frac, tmax, g, start, count):
         nrm = math.sqrt(c0 * c0 + c1 * c1)
         proj = (c0 / nrm) * x0 + (c1 / nrm) * x1
         m_loss = max(frac * thr[j] * eff[j] * nrm, 1e-9)
-        m_stuck = max(frac * max(tmax[j] - thr[j], frac) * nrm, 1e-9)
+        m_stuck = max(max(tmax[j] - thr[j], frac) * nrm, 1e-9)
         for side in range(2):
             x = -proj if side == 0 else proj
             m = m_loss if side == 0 else m_stuck

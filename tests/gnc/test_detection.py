@@ -226,3 +226,34 @@ def test_engines_each_with_its_own_lag_in_the_allowance_raise_no_alarm(compiled)
             first = (k, d)
     assert first is not None and first[0] >= 300, first
     assert first[1].engine == 2 and first[1].mode == "loss"
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_engine_modelled_a_little_weak_is_not_read_as_stuck(compiled):
+    """An adapted model reads engine 8 6 % weak at 0.7 throttle (within an LN-200 fit's
+    error): a fixed offset along engine 8's stuck direction. Tuned to 30 % of the room to
+    full, the stuck test integrated it into an alarm; tuned to the whole room (what
+    sticking gains), 30 s pass without one, and engine 8 then sticking is found and named."""
+    n, k_fail = 3200, 3000
+    cmds = np.full(8, 0.7)
+    model = PlantModel(np.r_[1, 1, 1, 1, 1, 1, 1, 0.94], np.zeros(3))
+    rng = np.random.default_rng(5)
+    det = ResidualDetector(DetectionConfig(holdoff_s=0.0, model_sigma_moment=0.02), Q0,
+                           SCALES, np.zeros(3), INERTIA, MASS, 0.01, np.ones(8),
+                           compiled=compiled)
+    det.rearm(model, holdoff_s=0.0)
+    first = None
+    for k in range(n):
+        thrust = cmds.copy()
+        if k >= k_fail:
+            thrust[7] = 1.0
+        w = Q0 @ thrust
+        noise = rng.normal(0.0, 0.01, 2) * SCALES[1:]
+        s = AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                          np.r_[0.0, (w[1:] + noise) / INERTIA[1:]], cmds)
+        det.on_sample(s, k, model, MASS)
+        d = det.poll((k + 1) * 0.01)
+        if d is not None and first is None:
+            first = (k, d)
+    assert first is not None and first[0] >= k_fail, first
+    assert first[0] - k_fail < 20 and first[1].engine == 8 and first[1].mode == "stuck"

@@ -440,6 +440,11 @@ class DetectionConfig:
     lag_allowance_s: float = param(0.15, lo=0.0, hi=1.0, unit="s",
                                    doc="engine lags up to this are not failures: the part of "
                                        "the residual such a lag explains is not tested")
+    baseline_time_s: float = param(
+        3.0, lo=0.0, hi=1000.0, unit="s",
+        doc="the moment residual's slowly varying mean (an adapted model's own error) is "
+            "tracked with this time constant and left out of the test; a failure, a step, "
+            "is found long before it moves (0: none)")
     isolation_samples: int = param(3, lo=1, hi=100,
                                    doc="IMU samples averaged after an alarm to name the "
                                        "engine and mode")

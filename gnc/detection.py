@@ -229,6 +229,7 @@ class ResidualDetector:
             self._widen, self._cusum = widen_sigmas, cusum_update
             self._residual = None
         self._hist = np.zeros((4, 2))  # the compiled path's last predicted moments
+        self._baseline = np.zeros(2)  # slowly varying mean of the moment residual
         self._out = np.zeros(8)
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
@@ -310,7 +311,18 @@ class ResidualDetector:
             r, jump = self._residual_reference(sample, mass_kg, thr, eff, plant, ahead)
             sig_f, sig_m = self._sigmas(mass_kg)
         self.count += 1
-        self.buffer.append((self.count, r, thr))
+        if self.cfg.baseline_time_s > 0.0 and self._time_s >= self._armed_at_s:
+            # A fixed offset (the model's own error) integrates into an alarm however the
+            # spread is widened, since the tuned shift widens with it: an LN-200
+            # adaptation within its standard errors alarmed 6-15 s later and locked out
+            # healthy engines. Its slowly varying mean is left out; a failure's step moves
+            # it by 3 % in the 0.1 s the alarm takes. Not learned in a hold-off (a
+            # transient the model does not hold).
+            base = self._baseline.copy()
+            self._baseline += (1.0 - math.exp(-self.dt / self.cfg.baseline_time_s)) * (
+                r[1:] - self._baseline)
+            r = np.r_[r[0], r[1:] - base]
+        self.buffer.append((self.count, r, thr))  # isolation reads it, offset removed
         if len(self.buffer) > 200:
             self.buffer.pop(0)
         if self._time_s < self._armed_at_s:
@@ -398,6 +410,7 @@ class ResidualDetector:
         estimate's covariance, efficiencies then biases) widens the residual's expected
         spread (``x Sigma x^T`` per sample)."""
         self.model_cov = None if cov is None else np.asarray(cov, float)
+        self._baseline[:] = 0.0  # the new model's own error is learned afresh
         self.suspended = False
         self._alarm = None
         self.g[:] = 0.0

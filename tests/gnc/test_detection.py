@@ -257,3 +257,42 @@ def test_an_engine_modelled_a_little_weak_is_not_read_as_stuck(compiled):
             first = (k, d)
     assert first is not None and first[0] >= k_fail, first
     assert first[0] - k_fail < 20 and first[1].engine == 8 and first[1].mode == "stuck"
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_adapted_models_fixed_error_is_tracked_and_a_failure_still_found(compiled):
+    """After an adaptation with an LN-200 the model may be off by 0.1-0.27 (engine 8 read
+    20 % high, engine 2 10 % low here): a fixed offset that the CUSUM integrates into an alarm
+    however the spread is widened (``baseline_time_s = 0``). Tracked as the residual's
+    slow mean (3 s) it raises none in 30 s, and a 50 % loss of engine 5 afterwards is
+    found in the usual few samples and named."""
+    def fly(baseline_time_s):
+        n, k_fail = 3200, 3000
+        cmds = np.full(8, 0.6)
+        model = PlantModel(np.r_[1.0, 0.9, 1, 1, 1, 1, 1, 1.2], np.zeros(3))
+        cov = np.diag(np.r_[np.full(8, 0.05 ** 2), np.full(3, 0.01 ** 2)])
+        rng = np.random.default_rng(5)
+        cfg = DetectionConfig(holdoff_s=0.0, model_sigma_moment=0.02,
+                              baseline_time_s=baseline_time_s)
+        det = ResidualDetector(cfg, Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01,
+                               np.ones(8), compiled=compiled)
+        det.rearm(model, cov, holdoff_s=0.0)
+        for k in range(n):
+            eff = np.ones(8)
+            if k >= k_fail:
+                eff[4] = 0.5
+            w = Q0 @ (cmds * eff)
+            noise = rng.normal(0.0, 0.01, 2) * SCALES[1:]
+            s = AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                              np.r_[0.0, (w[1:] + noise) / INERTIA[1:]], cmds)
+            det.on_sample(s, k, model, MASS)
+            d = det.poll((k + 1) * 0.01)
+            if d is not None:
+                return k - k_fail, d
+        return None, None
+
+    late, d = fly(3.0)
+    assert late is not None and 0 <= late < 20, (late, d)
+    assert d.engine == 5 and d.mode == "partial"
+    early, _ = fly(0.0)
+    assert early is not None and early < 0  # the untracked offset alarmed before the loss

@@ -224,6 +224,17 @@ class _SearchResidual:
         return float(r @ r)
 
 
+def _window(throttles, measurements, pre_throttles):
+    """``(u, z, pre)``: the throttles with those flown before the window first (``pre``
+    of them), and the measurements, as float arrays."""
+    u = np.asarray(throttles, float)
+    pre = 0
+    if pre_throttles is not None and len(pre_throttles):
+        pre = len(pre_throttles)
+        u = np.concatenate([np.asarray(pre_throttles, float), u])
+    return u, np.asarray(measurements, float), pre
+
+
 def _range(name, rng, closed_ok):
     lo, hi = (float(x) for x in rng)
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo and
@@ -277,12 +288,7 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     """
     lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
     dlo, dhi = _range("delay_range_s", delay_range_s, closed_ok=True)
-    z = np.asarray(measurements, float)
-    u = np.asarray(throttles, float)
-    pre = 0
-    if pre_throttles is not None and len(pre_throttles):
-        pre = len(pre_throttles)
-        u = np.concatenate([np.asarray(pre_throttles, float), u])
+    u, z, pre = _window(throttles, measurements, pre_throttles)
 
     sse = _SearchResidual(freqs_hz, dt_s, u, z, regressor, pre, fixed, transient)
 
@@ -450,12 +456,7 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
         keeps ``fit``.
     """
     lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
-    z = np.asarray(measurements, float)
-    u = np.asarray(throttles, float)
-    pre = 0
-    if pre_throttles is not None and len(pre_throttles):
-        pre = len(pre_throttles)
-        u = np.concatenate([np.asarray(pre_throttles, float), u])
+    u, z, pre = _window(throttles, measurements, pre_throttles)
     fixed = dict(fixed or {})
     n = u.shape[1]
     free = np.array([i not in fixed and fit.result.theta[i] > min_efficiency

@@ -301,8 +301,9 @@ def test_each_engines_lag_noise_free(delay):
 
 
 def test_each_engines_lag_is_not_taken_from_noise():
-    """One lag for all in the data: the per-engine lags are refused by the likelihood
-    ratio in most noisy repeats (at most 6 of 30 taken)."""
+    """One lag for all in the data: the per-engine lags are refused (5 standard errors
+    from the common lag, and the likelihood ratio) in most noisy repeats (at most 6 of 30
+    taken)."""
     from sysid import fit_with_lag, lag_filter, per_engine_lags
 
     t, thr, freqs = excitation(1.5)

@@ -38,6 +38,10 @@ from sysid.regressors import ImuAligner
 
 # Time a maneuver needs beyond its length before touchdown (fit, model update, settling).
 MANEUVER_MARGIN_S = 3.0
+# An estimate whose efficiency of a lit engine lies this many standard errors outside
+# [0, 1] cannot be the plant: the maneuver is flown again (at most MAX_REPEATS times).
+IMPLAUSIBLE_SIGMAS = 3.0
+MAX_REPEATS = 2
 # A stuck engine detected less than this before the gate is shut at once, to learn early
 # whether it can be (a stuck engine that cannot shut needs a terminal burn) [s].
 LATE_STUCK_S = 12.0
@@ -176,6 +180,7 @@ class FlightSoftware:
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
+        self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -365,6 +370,27 @@ class FlightSoftware:
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
+        self._repeat_if_implausible(result)
+
+    def _repeat_if_implausible(self, result) -> None:
+        """Fly the maneuver again when the estimate cannot be the plant: a lit engine's
+        efficiency more than IMPLAUSIBLE_SIGMAS standard errors below 0 or above 1. The
+        estimate is flown meanwhile (it holds the failure), the new one replaces it. Why:
+        with an LN-200 and lagging engines an early fit read the lost engine at -0.35 and
+        its neighbours at 1.25 (4 standard errors out) and the vehicle crashed on it; a
+        second window gave a model it landed on."""
+        theta = np.asarray(result.theta, float)[:self.geom.n]
+        se = np.asarray(result.std_err, float)[:self.geom.n]
+        k = IMPLAUSIBLE_SIGMAS  # engines not estimated (fixed: no standard error) aside
+        wrong = (se > 0.0) & ((theta < -k * se) | (theta > 1.0 + k * se))
+        if not wrong.any() or self.repeated_maneuvers >= MAX_REPEATS:
+            return
+        room = self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S
+        if self._phase != Phase.GRAVITY_TURN or self._time_to_gate_s() < room:
+            return
+        self.repeated_maneuvers += 1
+        self.detector.suspended = True
+        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _choose_leg_set(self, nav) -> None:
         """The engines a terminal burn's last leg flies on, chosen where it begins: the

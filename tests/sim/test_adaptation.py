@@ -161,3 +161,21 @@ def test_a_dead_time_and_dispersed_lags_are_identified_and_flown(sets):
         lit = np.arange(8) != 3
         np.testing.assert_allclose(np.array(s["engine_lags_estimate_s"])[lit], truth[lit],
                                    rtol=0.1)
+
+
+def test_an_implausible_estimate_is_flown_again():
+    """Engine 6 lost at 6 s with an LN-200, the ESKF and lagging engines (0.06 s, 10 %
+    spread, 10 ms dead time): the first window reads engine 6 at -0.35 and engine 5 at
+    1.25, four standard errors outside [0, 1], and flown on that model the vehicle
+    crashed at 24 m/s. The maneuver is flown again and the vehicle lands on the second
+    estimate."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    scn = load_scenario(None, [
+        "failure.engine=6", "failure.time_s=6", "allocation.backend=osqp",
+        "imu.preset=ln200", "navigation.filter=eskf", "engine_dynamics.lag_s=0.06",
+        "engine_dynamics.delay_s=0.01", "engine_dynamics.lag_spread=0.1"])
+    s = Simulation(scn, history=False).run().summary
+    assert s["repeated_maneuvers"] == 1 and s["maneuvers"] == 2
+    assert s["landed"] and s["locked_out_engines"] == [6]

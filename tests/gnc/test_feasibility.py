@@ -305,10 +305,11 @@ def test_leg_weights_touch_only_a_terminal_leg():
 
 
 def test_no_landing_once_known_is_said():
-    """Stuck at 50.8 s, found unshuttable 0.28 s later: the gravity turn brakes hard by
-    then and the least steering thrust stops the vehicle above the ground. A landing
-    existed at the failure (infeasible_reason is None); the run says there was none left
-    when it was known."""
+    """Stuck at 50.8 s, found unshuttable 0.30 s later (0.28 s before the stuck test was
+    tuned to the whole room to full thrust: one flight-software step): the gravity turn
+    brakes hard by then and the least steering thrust stops the vehicle above the ground.
+    A landing existed at the failure (infeasible_reason is None); the run says there was
+    none left when it was known."""
     from sim.config import load_scenario
     from sim.run import Simulation
 
@@ -317,7 +318,7 @@ def test_no_landing_once_known_is_said():
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert s["infeasible_reason"] is None
     assert "no landing exists" in s["infeasible_when_known_reason"]
-    assert "found unshuttable at 51.0" in s["infeasible_when_known_reason"]
+    assert "found unshuttable at 51.10 s" in s["infeasible_when_known_reason"]
 
 
 def test_a_late_stuck_engine_that_shuts_still_lands_after_the_held_braking():

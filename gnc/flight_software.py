@@ -38,9 +38,12 @@ from sysid.regressors import ImuAligner
 
 # Time a maneuver needs beyond its length before touchdown (fit, model update, settling).
 MANEUVER_MARGIN_S = 3.0
-# An estimate whose efficiency of a lit engine lies this many standard errors outside
-# [0, 1] cannot be the plant: the maneuver is flown again (at most MAX_REPEATS times).
+# An estimate whose efficiency of an engine lies this many standard errors, and at least
+# IMPLAUSIBLE_MARGIN, outside [0, 1] cannot be the plant: the maneuver is flown again (at
+# most MAX_REPEATS times). The margin is the model-form error of a good fit (healthy
+# engines read 1.016 at a standard error of 0.004 with dispersed lags).
 IMPLAUSIBLE_SIGMAS = 3.0
+IMPLAUSIBLE_MARGIN = 0.1
 MAX_REPEATS = 2
 # A stuck engine detected less than this before the gate is shut at once, to learn early
 # whether it can be (a stuck engine that cannot shut needs a terminal burn) [s].
@@ -373,16 +376,18 @@ class FlightSoftware:
         self._repeat_if_implausible(result)
 
     def _repeat_if_implausible(self, result) -> None:
-        """Fly the maneuver again when the estimate cannot be the plant: a lit engine's
-        efficiency more than IMPLAUSIBLE_SIGMAS standard errors below 0 or above 1. The
+        """Fly the maneuver again when the estimate cannot be the plant: an engine's
+        efficiency more than IMPLAUSIBLE_SIGMAS standard errors (and IMPLAUSIBLE_MARGIN)
+        below 0 or above 1. The
         estimate is flown meanwhile (it holds the failure), the new one replaces it. Why:
         with an LN-200 and lagging engines an early fit read the lost engine at -0.35 and
         its neighbours at 1.25 (4 standard errors out) and the vehicle crashed on it; a
         second window gave a model it landed on."""
         theta = np.asarray(result.theta, float)[:self.geom.n]
         se = np.asarray(result.std_err, float)[:self.geom.n]
-        k = IMPLAUSIBLE_SIGMAS  # engines not estimated (fixed: no standard error) aside
-        wrong = (se > 0.0) & ((theta < -k * se) | (theta > 1.0 + k * se))
+        out = np.maximum(IMPLAUSIBLE_SIGMAS * se, IMPLAUSIBLE_MARGIN)
+        # Engines not estimated (fixed: no standard error) aside.
+        wrong = (se > 0.0) & ((theta < -out) | (theta > 1.0 + out))
         if not wrong.any() or self.repeated_maneuvers >= MAX_REPEATS:
             return
         room = self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S

@@ -179,3 +179,19 @@ def test_an_implausible_estimate_is_flown_again():
     s = Simulation(scn, history=False).run().summary
     assert s["repeated_maneuvers"] == 1 and s["maneuvers"] == 2
     assert s["landed"] and s["locked_out_engines"] == [6]
+
+
+def test_a_good_fit_a_little_over_one_is_not_flown_again():
+    """Engine 6 stuck on engines with a 0.1 s lag spread 15 % and a 30 ms dead time: the
+    fit reads healthy engine 8 at 1.016 with a standard error of 0.004 (model-form error,
+    4 standard errors over 1). That is no reason to fly the maneuver again (the 0.1
+    margin); with a second window, flown on the changed plant, it touched down at 4.6 m/s."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    scn = load_scenario(None, [
+        "failure.engine=6", "failure.mode=stuck", "allocation.backend=osqp",
+        "engine_dynamics.lag_s=0.1", "engine_dynamics.delay_s=0.03",
+        "engine_dynamics.lag_spread=0.15", "engine_dynamics.seed=2"])
+    s = Simulation(scn, history=False).run().summary
+    assert s["repeated_maneuvers"] == 0 and s["landed"] and s["fit_error"] < 0.05

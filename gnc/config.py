@@ -426,8 +426,9 @@ class DetectionConfig:
     false_alarm_rate_per_s: float = param(1e-6, lo=0.0, lo_open=True, hi=1.0, unit="1/s",
                                           doc="design false-alarm rate of the whole test")
     min_thrust_change: float = param(0.3, lo=0.05, hi=1.0,
-                                     doc="smallest thrust change the test is tuned for, "
-                                         "fraction of the engine's throttle")
+                                     doc="loss the test is tuned for, fraction of the "
+                                         "engine's throttle (the stuck side: the room to "
+                                         "full thrust, at least this)")
     model_sigma_moment: float = param(0.02, lo=0.0, hi=1.0,
                                       doc="model-form error allowance of the non-dimensional "
                                           "moments (1-sigma, per sample)")

@@ -305,11 +305,12 @@ def test_leg_weights_touch_only_a_terminal_leg():
 
 
 def test_no_landing_once_known_is_said():
-    """Stuck at 50.8 s, found unshuttable 0.30 s later (0.28 s before the stuck test was
-    tuned to the whole room to full thrust: one flight-software step): the gravity turn
-    brakes hard by then and the least steering thrust stops the vehicle above the ground.
-    A landing existed at the failure (infeasible_reason is None); the run says there was
-    none left when it was known."""
+    """Stuck at 50.8 s, found unshuttable 0.30 s later (0.28 s before the detector's lag
+    allowance covered each engine's own lag: an engine just shut may still push through
+    its lag, so the one that does not stop is seen a flight-software step later): the
+    gravity turn brakes hard by then and the least steering thrust stops the vehicle above
+    the ground. A landing existed at the failure (infeasible_reason is None); the run says
+    there was none left when it was known."""
     from sim.config import load_scenario
     from sim.run import Simulation
 

@@ -227,24 +227,23 @@ class Adaptation:
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
         u = np.array([t for t, _ in self._samples])
         z = np.array([m for _, m in self._samples])
+        shared = dict(pre_throttles=np.array(self._history) if self._history else None,
+                      fixed=self._fixed(), transient=True, covariance=self.cfg.covariance)
+        lag_range = (0.0, self.cfg.engine_lag_max_s)
+
+        def reg(th):
+            return regressor(th, self.q0, self.scales)
+
         try:
-            fit = fit_with_lag(freqs, self.dt, u, z,
-                               lambda th: regressor(th, self.q0, self.scales),
-                               (0.0, self.cfg.engine_lag_max_s),
-                               pre_throttles=np.array(self._history) if self._history else None,
-                               fixed=self._fixed(), transient=True,
-                               covariance=self.cfg.covariance,
-                               delay_range_s=(0.0, self.cfg.engine_delay_max_s))
+            fit = fit_with_lag(freqs, self.dt, u, z, reg, lag_range,
+                               delay_range_s=(0.0, self.cfg.engine_delay_max_s), **shared)
         except NoEstimate as exc:
             self.status = f"no estimate: {exc}"
             return None
         if self.cfg.engine_lag_per_engine and fit.status != "not identifiable":
             taus, delay, res, accepted = per_engine_lags(
-                freqs, self.dt, u, z, lambda th: regressor(th, self.q0, self.scales), fit,
-                pre_throttles=np.array(self._history) if self._history else None,
-                fixed=self._fixed(), transient=True, covariance=self.cfg.covariance,
-                lag_range_s=(0.0, self.cfg.engine_lag_max_s),
-                delay_max_s=self.cfg.engine_delay_max_s)
+                freqs, self.dt, u, z, reg, fit, lag_range_s=lag_range,
+                delay_max_s=self.cfg.engine_delay_max_s, **shared)
             if accepted:
                 fit = replace(fit, result=res, delay_s=delay,
                               lags_s=tuple(float(t) for t in taus))

@@ -230,6 +230,8 @@ class ResidualDetector:
             self._residual = None
         self._hist = np.zeros((4, 2))  # the compiled path's last predicted moments
         self._baseline = np.zeros(2)  # slowly varying mean of the moment residual
+        self._baseline_gain = (1.0 - math.exp(-float(imu_dt_s) / cfg.baseline_time_s)
+                               if cfg.baseline_time_s > 0.0 else 0.0)
         self._out = np.zeros(8)
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
@@ -239,7 +241,7 @@ class ResidualDetector:
         self.mass_full = float(mass_full_kg)
         self.dt = float(imu_dt_s)
         self.tmax = np.asarray(throttle_max, float)
-        self.lag = float(engine_model_lag_s)
+        self.lag = float(engine_model_lag_s)  # sets the lag model's decay and gain
         self.delay_s = 0.0  # the engines' dead time as identified (the commands before it)
         self._commands: list = []  # recent commands, for the dead time
         na = cfg.accel_noise_mps2_rthz if cfg.accel_noise_mps2_rthz is not None else \
@@ -272,6 +274,24 @@ class ResidualDetector:
         self.levels = tuple(float(x) for x in np.geomspace(2.0, 2000.0, 31))
         self.crossings: dict[float, float] = {}
 
+    @property
+    def lag(self):
+        """The engine lag the model passes the commands through [s]: one for every engine,
+        or each engine's own (n,). Setting it computes the per-sample decay and gain once
+        (this runs at the IMU rate)."""
+        return self._lag
+
+    @lag.setter
+    def lag(self, value) -> None:
+        self._lag = value
+        lag = np.asarray(value, float)
+        if not np.any(lag > 0.0):
+            self._lag_decay = self._lag_gain = None
+            return
+        self._lag_decay = np.where(lag > 0.0, np.exp(-self.dt / np.maximum(lag, 1e-300)),
+                                   0.0)
+        self._lag_gain = lag / self.dt * (1.0 - self._lag_decay)
+
     # -- the Detector protocol --------------------------------------------------------
     def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
         """See :class:`Detector`; ``ahead`` holds the throttles flown in the (up to two)
@@ -280,15 +300,12 @@ class ResidualDetector:
         thr = np.asarray(sample.throttle, float)
         if self.delay_s > 0.0:
             thr = self._delayed(thr)
-        lag = self.lag  # one for every engine, or each engine's own (n,)
-        if (lag > 0.0) if isinstance(lag, float) else bool(np.any(lag > 0.0)):
+        if self._lag_gain is not None:
             if self._lagged is None:
                 self._lagged = thr.copy()
-            lag = np.asarray(lag, float)
-            decay = np.where(lag > 0.0, np.exp(-self.dt / np.maximum(lag, 1e-300)), 0.0)
             x0 = self._lagged
-            self._lagged = thr + (x0 - thr) * decay
-            thr = thr + (x0 - thr) * lag / self.dt * (1.0 - decay)
+            self._lagged = thr + (x0 - thr) * self._lag_decay
+            thr = thr + (x0 - thr) * self._lag_gain
         # What an engine lag up to lag_allowance_s could make of these commands.
         if self._slow is None:
             self._slow = thr.copy()
@@ -318,10 +335,9 @@ class ResidualDetector:
             # healthy engines. Its slowly varying mean is left out; a failure's step moves
             # it by 3 % in the 0.1 s the alarm takes. Not learned in a hold-off (a
             # transient the model does not hold).
-            base = self._baseline.copy()
-            self._baseline += (1.0 - math.exp(-self.dt / self.cfg.baseline_time_s)) * (
-                r[1:] - self._baseline)
-            r = np.r_[r[0], r[1:] - base]
+            r = r.copy()
+            r[1:] -= self._baseline
+            self._baseline += self._baseline_gain * r[1:]  # b += a (r_raw - b)
         self.buffer.append((self.count, r, thr))  # isolation reads it, offset removed
         if len(self.buffer) > 200:
             self.buffer.pop(0)

@@ -56,27 +56,21 @@ def _cusum(cols, thr, eff, slow, r, sig_m, frac, tmax, g, start, count):
     n = cols.shape[1]
     x0 = r[1] / sig_m[0]
     x1 = r[2] / sig_m[1]
-    d0 = 0.0
-    d1 = 0.0
+    # Each engine's part of the lag nuisance, whitened (the reference's ``each``).
+    n0 = np.empty(n)
+    n1 = np.empty(n)
     for j in range(n):
         w = (slow[j] - thr[j]) * eff[j]
-        d0 += cols[1, j] * w
-        d1 += cols[2, j] * w
-    d0 /= sig_m[0]
-    d1 /= sig_m[1]
+        n0[j] = cols[1, j] * w / sig_m[0]
+        n1[j] = cols[2, j] * w / sig_m[1]
+    d0 = n0.sum()
+    d1 = n1.sum()
     size = math.hypot(d0, d1)
-    total = 0.0
-    for j in range(n):
-        w = (slow[j] - thr[j]) * eff[j]
-        total += abs(cols[1, j] * w / sig_m[0]) + abs(cols[2, j] * w / sig_m[1])
-    if total > 1e-12:  # the zonotope's box in the (v, w) frame (see the reference)
+    if np.abs(n0).sum() + np.abs(n1).sum() > 1e-12:  # the zonotope's box (the reference)
         v0, v1 = (d0 / size, d1 / size) if size > 1e-12 else (1.0, 0.0)
         for axis in range(2):
             e0, e1 = (v0, v1) if axis == 0 else (-v1, v0)
-            reach = 0.0
-            for j in range(n):
-                w = (slow[j] - thr[j]) * eff[j]
-                reach += abs(e0 * cols[1, j] * w / sig_m[0] + e1 * cols[2, j] * w / sig_m[1])
+            reach = np.abs(e0 * n0 + e1 * n1).sum()
             along = min(max(e0 * x0 + e1 * x1, -reach), reach)
             x0 = x0 - along * e0
             x1 = x1 - along * e1

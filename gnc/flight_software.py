@@ -378,11 +378,10 @@ class FlightSoftware:
     def _repeat_if_implausible(self, result) -> None:
         """Fly the maneuver again when the estimate cannot be the plant: an engine's
         efficiency more than IMPLAUSIBLE_SIGMAS standard errors (and IMPLAUSIBLE_MARGIN)
-        below 0 or above 1. The
-        estimate is flown meanwhile (it holds the failure), the new one replaces it. Why:
-        with an LN-200 and lagging engines an early fit read the lost engine at -0.35 and
-        its neighbours at 1.25 (4 standard errors out) and the vehicle crashed on it; a
-        second window gave a model it landed on."""
+        below 0 or above 1. The estimate is flown meanwhile (it holds the failure), the new
+        one replaces it. Why: with an LN-200 and lagging engines an early fit read the lost
+        engine at -0.35 and its neighbours at 1.25 (4 standard errors out) and the vehicle
+        crashed on it; a second window gave a model it landed on."""
         theta = np.asarray(result.theta, float)[:self.geom.n]
         se = np.asarray(result.std_err, float)[:self.geom.n]
         out = np.maximum(IMPLAUSIBLE_SIGMAS * se, IMPLAUSIBLE_MARGIN)

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 from scipy.signal import lfilter
+from scipy.stats import chi2
 
 from sysid.slsfd import SLSFD, NoEstimate, SlsfdResult
 
@@ -146,29 +147,42 @@ def _regressors(regressor, u) -> np.ndarray:
     return np.array(first + [regressor(uk) for uk in u[2:]])
 
 
-def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
-           covariance="sandwich", delay=0.0):
+def _with_transient(xs, tau, dt):
+    """``xs`` (N, n_out, n_par) with one transient column per output appended. A failure
+    just before the window leaves the failed engine's thrust decaying through the lag into
+    it: exp(-t / tau) along some output direction, the same shape whatever the onset (the
+    exponential forgets it). One column per output with that shape carries it, so it does
+    not bias the efficiencies."""
+    n_out = xs.shape[1]
+    shape = np.exp(-np.arange(len(xs)) * dt / max(tau, TRANSIENT_MIN_S))
+    return np.concatenate([xs, shape[:, None, None] * np.eye(n_out)[None]], axis=2)
+
+
+def _fit(freqs, dt, xs, z, fixed, covariance):
+    """SLSFD on the stacked regressors ``xs``: ``(result, residual sum of squares, dof)``."""
     est = SLSFD(freqs, dt, covariance=covariance)
-    xs = _regressors(regressor, engine_response(u, tau, dt, delay)[pre:])
-    n_par = xs.shape[2]
-    if transient:
-        # A failure just before the window leaves the failed engine's thrust decaying
-        # through the lag into it: exp(-t / tau) along some output direction, the same
-        # shape whatever the onset (the exponential forgets it). One column per output
-        # with that shape carries it, so it does not bias the efficiencies.
-        n_out = xs.shape[1]
-        shape = np.exp(-np.arange(len(xs)) * dt / max(tau, TRANSIENT_MIN_S))
-        extra = shape[:, None, None] * np.eye(n_out)[None]
-        xs = np.concatenate([xs, extra], axis=2)
     est.update(xs[0], z[0])
     est.update_batch(xs[1:], z[1:])
     res = est.solve(fixed=fixed)
     a, _ = est.stacked()
     dof = a.shape[0] - (a.shape[1] - len(fixed or {}))
-    if transient:
-        res = replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
-                      std_err=res.std_err[:n_par])
     return res, res.residual_variance * dof, dof
+
+
+def _first(res, n_par):
+    """``res`` without the parameters after the first ``n_par`` (the transient's)."""
+    return replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
+                   std_err=res.std_err[:n_par])
+
+
+def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
+           covariance="sandwich", delay=0.0):
+    xs = _regressors(regressor, engine_response(u, tau, dt, delay)[pre:])
+    n_par = xs.shape[2]
+    if transient:
+        xs = _with_transient(xs, tau, dt)
+    res, sse, dof = _fit(freqs, dt, xs, z, fixed, covariance)
+    return (_first(res, n_par) if transient else res), sse, dof
 
 
 class _SearchResidual:
@@ -195,9 +209,7 @@ class _SearchResidual:
         xs = _regressors(self.regressor, engine_response(self.u, tau, self.dt, delay)
                          [self.pre:])
         if self.transient:
-            n_out = xs.shape[1]
-            shape = np.exp(-np.arange(len(xs)) * self.dt / max(tau, TRANSIENT_MIN_S))
-            xs = np.concatenate([xs, shape[:, None, None] * np.eye(n_out)[None]], axis=2)
+            xs = _with_transient(xs, tau, self.dt)
         if not np.isfinite(xs).all():  # the estimator refuses such samples: solve in full
             return _solve(*self.args[:5], tau, self.pre, self.fixed, self.transient,
                           delay=delay)[1]
@@ -422,10 +434,6 @@ def _hessian(f, x, h) -> np.ndarray:
 # out about half the scatter (lags 45-55 % off at 3.7-4.5 of them flew a crash).
 SIGNIFICANT = 5.0
 
-# Chi-square 95 % points for 1..16 degrees of freedom (the per-engine lag test).
-_CHI2_95 = (3.841, 5.991, 7.815, 9.488, 11.070, 12.592, 14.067, 15.507, 16.919, 18.307,
-            19.675, 21.026, 22.362, 23.685, 24.996, 26.296)
-
 
 def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
                     fit: LagFit, pre_throttles=None, fixed=None, transient: bool = False,
@@ -491,24 +499,15 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             cols.append(xd[:, :, None])
             if not move_delay:
                 extra_fixed[n_par + n] = 0.0
-        if transient:
-            n_out = x.shape[1]
-            shape = np.exp(-np.arange(len(x)) * dt_s / max(float(np.mean(taus)),
-                                                            TRANSIENT_MIN_S))
-            cols.append(shape[:, None, None] * np.eye(n_out)[None])
         xs = np.concatenate(cols, axis=2)
-        est = SLSFD(freqs_hz, dt_s, covariance=covariance)
-        est.update(xs[0], z[0])
-        est.update_batch(xs[1:], z[1:])
-        res = est.solve(fixed=extra_fixed)
-        a, _ = est.stacked()
-        dof = a.shape[0] - (a.shape[1] - len(extra_fixed))
-        return res, n_par, res.residual_variance * dof, dof
+        if transient:
+            xs = _with_transient(xs, float(np.mean(taus)), dt_s)
+        return (n_par, *_fit(freqs_hz, dt_s, xs, z, extra_fixed, covariance))
 
     def gauss_newton(taus, delay, theta_now, free):
         for _ in range(iterations):
             before = (taus.copy(), delay)
-            res, n_par, _, _ = solve(taus, delay, True, free)
+            n_par, res, _, _ = solve(taus, delay, True, free)
             theta = res.theta[:n]
             c = res.theta[n_par:n_par + n]
             ok = free & (theta > min_efficiency)
@@ -522,36 +521,31 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
         return taus, delay, theta_now
 
     common = float(fit.lag_s)
+    unchanged = np.full(n, common), fit.delay_s, fit.result, False
     try:
-        return _per_engine_steps(solve, gauss_newton, fit, taus, delay, theta_now, free,
-                                 common, n, min_efficiency, transient)
+        taus, delay, theta_now = gauss_newton(taus, delay, theta_now, free)
+        # Which engines' own lags the data tell from the common one: each lag's standard
+        # error from its derivative column (the sandwich covariance, which holds under a
+        # real IMU's coloured residuals; the likelihood ratio alone took lags 55 % off
+        # with an LN-200), an engine kept on its own lag only when that is more than
+        # SIGNIFICANT of them away; the rest share the common lag and the step is solved
+        # again for those kept.
+        n_par, res, _, _ = solve(taus, delay, True)
+        theta = np.maximum(res.theta[:n], min_efficiency)
+        se = np.abs(res.std_err[n_par:n_par + n] / theta)
+        own = free & (np.abs(taus - common) > SIGNIFICANT * se)
+        k = int(own.sum())
+        if k == 0:
+            return unchanged
+        if k < n:
+            taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
+                                                  float(fit.delay_s), theta_now, own)
+        n_par, res, s_per, dof = solve(taus, delay, False)
+        if transient:
+            res = _first(res, n_par)
+        s_common = solve(np.full(n, common), float(fit.delay_s), False)[2]
+        sigma2 = s_per / max(dof - k, 1)
+        accepted = (s_common - s_per) / sigma2 > chi2.ppf(0.95, k)
+        return taus, delay, res, bool(accepted)
     except NoEstimate:  # the derivative columns leave it ill-conditioned: the data cannot
-        return np.full(n, common), fit.delay_s, fit.result, False  # tell the lags apart
-
-
-def _per_engine_steps(solve, gauss_newton, fit, taus, delay, theta_now, free, common, n,
-                      min_efficiency, transient):
-    taus, delay, theta_now = gauss_newton(taus, delay, theta_now, free)
-    # Which engines' own lags the data tell from the common one: each lag's standard error
-    # from its derivative column (the sandwich covariance, which holds under a real IMU's
-    # coloured residuals; the likelihood ratio alone took lags 55 % off with an LN-200),
-    # an engine kept on its own lag only when that is more than SIGNIFICANT of them away;
-    # the rest share the common lag and the step is solved again for those kept.
-    res, n_par, _, _ = solve(taus, delay, True)
-    theta = np.maximum(res.theta[:n], min_efficiency)
-    se = np.abs(res.std_err[n_par:n_par + n] / theta)
-    own = free & (np.abs(taus - common) > SIGNIFICANT * se)
-    if not own.any():
-        return np.full(n, common), fit.delay_s, fit.result, False
-    if not own.all():
-        taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
-                                              float(fit.delay_s), theta_now, own)
-    res, n_par, s_per, dof = solve(taus, delay, False)
-    if transient:
-        res = replace(res, theta=res.theta[:n_par], cov=res.cov[:n_par, :n_par],
-                      std_err=res.std_err[:n_par])
-    _, _, s_common, _ = solve(np.full(n, common), float(fit.delay_s), False)
-    sigma2 = s_per / max(dof - int(own.sum()), 1)
-    k = int(own.sum())
-    accepted = k > 0 and (s_common - s_per) / sigma2 > _CHI2_95[min(k, len(_CHI2_95)) - 1]
-    return taus, delay, res, bool(accepted)
+        return unchanged  # tell the lags apart

@@ -265,6 +265,9 @@ class FlightSoftware:
         # The maneuver window starts at the next IMU interval; the estimate starts from
         # the current model (an engine not lit over the window keeps its value).
         self._bias_before_failure = np.array(self.plant.bias, float)
+        if det.engine is not None and det.mode in ("loss", "partial") and \
+                self._phase == Phase.GRAVITY_TURN:
+            self._fly_maneuver_on_isolation(det)
         self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _time_to_go_s(self) -> float:
@@ -302,6 +305,19 @@ class FlightSoftware:
         self._choose_vertical_set()
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant, holdoff_s=holdoff_s)
+
+    def _fly_maneuver_on_isolation(self, det) -> None:
+        """Allocate the maneuver on the detector's isolation: the named engine at its
+        remaining thrust, still lit and excited, so the estimate covers it and can correct
+        a wrong isolation. Flown on the model before the failure, the turn would lose the
+        named engine's share of its thrust for the maneuver's length (a six-engine vehicle
+        losing one at 20 s: 5 m/s it could not make up before the gate)."""
+        eff = np.array(self.plant.efficiency, float)
+        i = det.engine - 1
+        eff[i] = 0.0 if det.mode == "loss" or not np.isfinite(det.efficiency) \
+            else float(det.efficiency)
+        self.plant = PlantModel(eff, np.array(self.plant.bias, float))
+        self._q_eff = self.plant.effectiveness(self.geom)
 
     def _adopt_unshuttable(self, i: int) -> None:
         """Engine ``i`` was shut and still thrusts at full: model it lit at full throttle

@@ -195,3 +195,36 @@ def test_a_good_fit_a_little_over_one_is_not_flown_again():
         "engine_dynamics.lag_spread=0.15", "engine_dynamics.seed=2"])
     s = Simulation(scn, history=False).run().summary
     assert s["repeated_maneuvers"] == 0 and s["landed"] and s["fit_error"] < 0.05
+
+
+@pytest.mark.parametrize("engine, time_s", [(2, 20.0), (5, 26.3)])
+def test_the_maneuver_after_a_loss_flies_on_the_isolation(engine, time_s):
+    """The six-engine example loses an engine in the gravity turn. Its turn flies 484 kN
+    and the five left give 494 kN balanced, so the turn cannot afford the maneuver flown
+    on the model from before the failure (the named engine's share of the thrust missing
+    for 1.7 s, about 5 m/s): every loss reached the gate at 35-40 m/s. Allocated on the
+    detector's isolation, the maneuver keeps the commanded thrust and the vehicle lands,
+    the estimate still covering the named engine (it stays lit and excited)."""
+    from pathlib import Path
+
+    from sim.config import load_scenario
+    from sim.outputs import history_frame
+    from sim.run import Simulation
+
+    cfg = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
+    scn = load_scenario(cfg, [f"failure.engine={engine}", f"failure.time_s={time_s}",
+                              "allocation.backend=osqp", "adaptation.method=casadi",
+                              "detection.method=residual",
+                              'adaptation.engine_model_lag_s="estimate"'])
+    run = Simulation(scn).run()
+    s = run.summary
+    assert s["detected_engine"] == engine and s["detected_mode"] == "loss"
+    assert s["landed"] and s["locked_out_engines"] == [engine]
+    assert s["fit_error"] < 0.05
+    h = history_frame(run.history)
+    t0 = s["detection_time_s"]
+    window = h[(h.time_s > t0 + 0.1) & (h.time_s < t0 + 1.5)]
+    assert window[f"throttle_cmd_{engine}"].std() > 0.01  # excited: in the estimate
+    # the thrust flown during the maneuver is what guidance asked of the five engines
+    asked = window.guidance_throttle * 5 * 130e3
+    assert np.median(np.abs(window.thrust_n / asked - 1.0)) < 0.05

@@ -38,6 +38,14 @@ from sysid.regressors import ImuAligner
 
 # Time a maneuver needs beyond its length before touchdown (fit, model update, settling).
 MANEUVER_MARGIN_S = 3.0
+# A maneuver flown on the detector's isolation starts this long after it [s]: the model
+# change steps every command, and a step at the window's start, through engines that lag
+# apart, is read into the efficiencies (a 40 % engine read at 5 %; 0.1 s of settling was
+# enough for lags of 0.05-0.11 s behind a 20 ms dead time).
+ISOLATION_SETTLE_S = 0.3
+# The maneuver is flown on the isolation when the turn's spare throttle is less than this
+# many times what making up the maneuver's lost thrust before the gate takes.
+MAKEUP_FACTOR = 2.0
 # An estimate whose efficiency of an engine lies this many standard errors, and at least
 # IMPLAUSIBLE_MARGIN, outside [0, 1] cannot be the plant: the maneuver is flown again (at
 # most MAX_REPEATS times). The margin is the model-form error of a good fit (healthy
@@ -184,6 +192,8 @@ class FlightSoftware:
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
+        # Throttle an engine is held at while a maneuver flies on an isolation (NaN: free).
+        self._pin = np.full(self.geom.n, np.nan)
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -262,13 +272,17 @@ class FlightSoftware:
             if self._time_to_go_s() < self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S:
                 return
             self.detector.suspended = True
-        # The maneuver window starts at the next IMU interval; the estimate starts from
-        # the current model (an engine not lit over the window keeps its value).
+        # The maneuver window starts at the next IMU interval (on the isolation, once the
+        # engines have settled on it); the estimate starts from the current model (an
+        # engine not lit over the window keeps its value).
         self._bias_before_failure = np.array(self.plant.bias, float)
+        settle = 0
         if det.engine is not None and det.mode in ("loss", "partial") and \
-                self._phase == Phase.GRAVITY_TURN:
+                self._phase == Phase.GRAVITY_TURN and self._turn_short_for_maneuver(det):
             self._fly_maneuver_on_isolation(det)
-        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
+            settle = int(round(ISOLATION_SETTLE_S / self.adaptation.dt))
+        self.adaptation.start(self.nav.time_s + settle * self.adaptation.dt,
+                              self._interval + 1 + settle, self.plant.efficiency)
 
     def _time_to_go_s(self) -> float:
         """Time to touchdown [s] if the vertical descent is flown from here (inf in the
@@ -306,18 +320,63 @@ class FlightSoftware:
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant, holdoff_s=holdoff_s)
 
+    def _isolation_efficiency(self, det) -> np.ndarray:
+        """The model's efficiencies with the detector's named engine at its remaining
+        thrust."""
+        eff = np.array(self.plant.efficiency, float)
+        eff[det.engine - 1] = 0.0 if det.mode == "loss" or not np.isfinite(det.efficiency) \
+            else float(det.efficiency)
+        return eff
+
+    def _lit_thrust(self, q_eff, efficiency, lit) -> tuple[float, float]:
+        """Full thrust [N] and effective specific impulse [s] of the lit engines."""
+        thrust_full = float((q_eff[0] * self.geom.throttle_max)[lit].sum())
+        flow = self.geom.max_thrust_n * efficiency / self.geom.isp_s
+        return thrust_full, thrust_full / max(float(flow[lit].sum()), 1e-9)
+
+    def _turn_short_for_maneuver(self, det) -> bool:
+        """Whether the turn cannot afford the maneuver flown on the model from before the
+        failure: the named engine's lost share of the thrust missing for the maneuver's
+        length, made up over the time to the gate, needs more than (half) the throttle
+        the turn has to spare on the isolation.
+
+        Where it can afford it the maneuver is flown on that model: the failure's
+        transient, fought by the attitude loop on the wrong model, excites the engines
+        beyond the multisine (with an LN-200 the estimate's error on 64 flights: median
+        0.087 on that model against 0.110 on the isolation and 0.158 on it settled)."""
+        eff = self._isolation_efficiency(det)
+        q_iso = PlantModel(eff, self.plant.bias).effectiveness(self.geom)
+        lit = self.lit_engines()
+        thrust_full, isp = self._lit_thrust(q_iso, eff, lit)
+        spare = self.guidance.turn_spare_throttle(
+            self.nav.state(), self.mass_kg, thrust_full, isp,
+            self._balanced_share(lit, q_iso, thrust_full))
+        i = det.engine - 1
+        lost = (self._q_eff[0, i] - q_iso[0, i]) * float(self._held[i]) / max(thrust_full, 1.0)
+        length = self.adaptation.cfg.maneuver_T_s + ISOLATION_SETTLE_S
+        return spare < MAKEUP_FACTOR * lost * length / max(self._time_to_gate_s(), length)
+
     def _fly_maneuver_on_isolation(self, det) -> None:
         """Allocate the maneuver on the detector's isolation: the named engine at its
-        remaining thrust, still lit and excited, so the estimate covers it and can correct
-        a wrong isolation. Flown on the model before the failure, the turn would lose the
+        remaining thrust, held at its throttle, still lit and excited, so the estimate
+        covers it and can correct a wrong isolation. Flown on the model before the failure, the turn would lose the
         named engine's share of its thrust for the maneuver's length (a six-engine vehicle
         losing one at 20 s: 5 m/s it could not make up before the gate)."""
-        eff = np.array(self.plant.efficiency, float)
         i = det.engine - 1
-        eff[i] = 0.0 if det.mode == "loss" or not np.isfinite(det.efficiency) \
-            else float(det.efficiency)
-        self.plant = PlantModel(eff, np.array(self.plant.bias, float))
+        self.plant = PlantModel(self._isolation_efficiency(det),
+                                np.array(self.plant.bias, float))
         self._q_eff = self.plant.effectiveness(self.geom)
+        # The named engine is held at its throttle, inside the excitation's room: a model
+        # that gives it no thrust would let an allocator put it anywhere (the
+        # pseudo-inverse at 0, clipped to its minimum, with the excitation clipped away).
+        amp = self.adaptation.cfg.maneuver_amp
+        self._pin = np.full(self.geom.n, np.nan)
+        self._pin[i] = min(max(float(self._held[i]), self.geom.throttle_min[i] + amp),
+                           self.geom.throttle_max[i] - amp)
+        # The turn's throttle steps up for the thrust lost now, before the window, not at
+        # the next guidance update inside it: a step in every command mid-window, seen
+        # through lagging engines, read a 40 % engine at 5 %.
+        self.guidance.replan()
 
     def _adopt_unshuttable(self, i: int) -> None:
         """Engine ``i`` was shut and still thrusts at full: model it lit at full throttle
@@ -459,11 +518,9 @@ class FlightSoftware:
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
-        fx_full = q_eff[0] * self.geom.throttle_max
-        thrust_full = float(fx_full[lit].sum())
+        thrust_full, isp = self._lit_thrust(q_eff, self.plant.efficiency, lit)
         self._update_balanced_share(lit, q_eff, thrust_full)
         flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
-        isp = thrust_full / max(float(flow[lit].sum()), 1e-9)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
                 cmd.phase == Phase.GRAVITY_TURN:
@@ -514,16 +571,27 @@ class FlightSoftware:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
         stuck = self.unshuttable & lit
-        if stuck.any():
-            # Lit at full whatever the command: a known wrench the others allocate around.
-            bias = bias + q_eff[:, stuck] @ self.geom.throttle_max[stuck]
-            lower = np.where(stuck, 0.0, lower)
-            upper = np.where(stuck, 0.0, upper)
+        if not self.adaptation.active:
+            self._pin[:] = np.nan  # the maneuver is over: every engine allocated again
+        pinned = lit & np.isfinite(self._pin)
+        engine_lower, engine_upper = lower, upper
+        if stuck.any() or pinned.any():
+            # Lit at full whatever the command (stuck) or held where it was (pinned): a
+            # known wrench the others allocate around.
+            fixed = np.where(stuck, self.geom.throttle_max, np.where(pinned, self._pin, 0.0))
+            held = stuck | pinned
+            bias = bias + q_eff[:, held] @ fixed[held]
+            lower = np.where(held, 0.0, lower)
+            upper = np.where(held, 0.0, upper)
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         self.controller.saturated = np.array([False, "My" in res.unmet_axes,
                                               "Mz" in res.unmet_axes])
         self.guidance.allocation_unmet = bool(res.unmet_axes)
         throttle = np.where(lit, res.throttle + excite, 0.0)
+        if pinned.any():
+            throttle = np.where(pinned, self._pin + excite, throttle)
+            lower, upper = np.where(pinned, engine_lower, lower), \
+                np.where(pinned, engine_upper, upper)
         # The engines clip what leaves their range; the mass estimate follows suit.
         flown = np.clip(throttle, lower, upper)
         if stuck.any():
@@ -544,10 +612,15 @@ class FlightSoftware:
         if key == self._balanced_key:
             return
         self._balanced_key = key
+        self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
+
+    def _balanced_share(self, lit, q_eff, thrust_full: float) -> float:
+        """The largest share of ``thrust_full`` the lit engines give with zero pitch and
+        yaw moment (1 where no set balances: the allocation then says so)."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
         _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max)
         share = hi / thrust_full if np.isfinite(hi) and thrust_full > 0 else 1.0
-        self.guidance.balanced_share = float(min(max(share, 0.0), 1.0))
+        return float(min(max(share, 0.0), 1.0))
 
     def _slew_bounds(self, lit, lower, upper):
         """Throttle range this step under the known slew limit, and the throttles of the

@@ -253,6 +253,11 @@ class Guidance:
         self.phase = Phase.GRAVITY_TURN
         self._next_update_s = -np.inf
 
+    def replan(self) -> None:
+        """Solve the turn's throttle again at the next command (the model changed), not at
+        the next scheduled update."""
+        self._next_update_s = -np.inf
+
     @property
     def in_terminal_leg(self) -> bool:
         """Below the gate of a terminal burn (the flight software lights the leg's set)."""
@@ -318,23 +323,14 @@ class Guidance:
                   else cfg.gate_speed_mps)
         if nav.time_s >= self._next_update_s and h - gate_h > 1.0:
             self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
-            fpa_down = -flight_path_angle(nav.r_m, v_rel)
-            mdot_full = thrust_full_n / (isp_s * self.g0)
-
-            def miss(thr):
-                return self._predict(thr, speed, fpa_down, h - gate_h, mass_kg,
-                                     thrust_full_n, mdot_full, g, r, gate_v)
-
+            miss = self._turn_miss(nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v)
             lo = self._min_throttle
             if self.terminal and miss(np.array([lo]))[0] < 0.0:
                 # Even the least thrust of every engine lit slows the vehicle to the gate
                 # speed above the gate: the leg (its smaller set) starts here.
                 self._terminal_leg = True
                 return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
-            # The turn cannot ask for more than the lit engines give balanced: two engines
-            # lost on one side leave 343 kN of 600 (the plan would be met by 0.8 x 600 and
-            # the vehicle would reach the gate fast).
-            hi = max(min(cfg.gt_throttle_max, self.balanced_share), lo)
+            hi = self._turn_ceiling(self.balanced_share)
             self._throttle = solve_throttle(miss, lo, hi, self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
@@ -348,6 +344,50 @@ class Guidance:
         a_lat = max(-lim, min(lim, a_lat))
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
         return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
+
+    def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v):
+        """The gate miss of constant-throttle turns from the navigated state, as a
+        function of the throttle (see :func:`predict_gate_miss`)."""
+        r = norm(nav.r_m)
+        g = self.planet.mu_m3ps2 / (r * r)
+        speed = norm(v_rel)
+        fpa_down = -flight_path_angle(nav.r_m, v_rel)
+        mdot_full = thrust_full_n / (isp_s * self.g0)
+        height = h - self.cfg.gate_altitude_m
+
+        def miss(thr):
+            return self._predict(thr, speed, fpa_down, height, mass_kg, thrust_full_n,
+                                 mdot_full, g, r, gate_v)
+        return miss
+
+    def _turn_ceiling(self, balanced_share: float) -> float:
+        """The turn's highest throttle: no more than the lit engines give balanced (two
+        engines lost on one side leave 343 kN of 600; the plan would be met by 0.8 x 600
+        and the vehicle would reach the gate fast)."""
+        return max(min(self.cfg.gt_throttle_max, balanced_share), self._min_throttle)
+
+    def turn_spare_throttle(self, nav: NavState, mass_kg: float, thrust_full_n: float,
+                            isp_s: float, balanced_share: float) -> float:
+        """The throttle the turn has to spare [-, share of ``thrust_full_n``] with lit
+        engines of that full thrust and balanced share: its ceiling less the constant
+        throttle that reaches the gate at the gate speed (negative: the ceiling falls
+        short; the ceiling itself outside the gravity turn)."""
+        hi = self._turn_ceiling(balanced_share)
+        h = self.planet.altitude(nav.r_m)
+        if self.phase != Phase.GRAVITY_TURN or self.terminal or \
+                h - self.cfg.gate_altitude_m <= 1.0:
+            return hi
+        v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
+        miss = self._turn_miss(nav, mass_kg, thrust_full_n, isp_s, v_rel, h,
+                               self.cfg.gate_speed_mps)
+        if miss(np.array([hi]))[0] > 0.0:
+            # Short even at the ceiling: how far, as the throttle that many m^2/s^2 of
+            # miss would take at the local slope.
+            lower = max(hi - 0.05, self._min_throttle)
+            f = miss(np.array([lower, hi]))
+            slope = (f[0] - f[1]) / max(hi - lower, 1e-9)
+            return -float(f[1]) / max(slope, 1e-9)
+        return hi - solve_throttle(miss, self._min_throttle, hi, self._throttle)
 
     def _tan_tilt_max(self, h: float, leg_time_to_go_s: float | None = None) -> float:
         """Tangent of the tilt the vertical descent may ask for at height ``h``: its

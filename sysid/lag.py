@@ -22,8 +22,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.signal import lfilter
-from scipy.stats import chi2
 
 from sysid.slsfd import SLSFD, NoEstimate, SlsfdResult
 
@@ -39,6 +37,8 @@ def lag_filter(u, tau_s: float, dt_s: float) -> np.ndarray:
     u = np.asarray(u, float)
     if tau_s <= 0.0 or len(u) == 0:
         return u.copy()
+    from scipy.signal import lfilter  # here: importing scipy.signal costs every start-up
+
     decay = math.exp(-dt_s / tau_s)
     gain = tau_s / dt_s * (1.0 - decay)
     # x_{k+1} = decay x_k + (1 - decay) u_k from x_0 = u_0; the interval mean is
@@ -545,6 +545,8 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             res = _first(res, n_par)
         s_common = solve(np.full(n, common), float(fit.delay_s), False)[2]
         sigma2 = s_per / max(dof - k, 1)
+        from scipy.stats import chi2  # here: importing scipy.stats costs every start-up
+
         accepted = (s_common - s_per) / sigma2 > chi2.ppf(0.95, k)
         return taus, delay, res, bool(accepted)
     except NoEstimate:  # the derivative columns leave it ill-conditioned: the data cannot

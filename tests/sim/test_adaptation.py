@@ -228,3 +228,52 @@ def test_the_maneuver_after_a_loss_flies_on_the_isolation(engine, time_s):
     # the thrust flown during the maneuver is what guidance asked of the five engines
     asked = window.guidance_throttle * 5 * 130e3
     assert np.median(np.abs(window.thrust_n / asked - 1.0)) < 0.05
+
+
+@pytest.mark.parametrize("engine, mode, time_s", [(4, "partial", 19.1), (2, "loss", 29.3)])
+def test_the_isolation_is_settled_before_the_window(engine, mode, time_s, monkeypatch):
+    """Allocated on the isolation, every command steps at the detection; through engines
+    that lag apart (0.08 s, 20 % spread, 20 ms dead time) a step at the window's start was
+    read into the efficiencies (engine 4 at 40 % read at 5 %, fit error 0.18; engine 2's
+    loss at 29.3 s landed at 3.6 m/s). The window now starts once the engines have
+    settled on the new commands. (These eight-engine turns have thrust to spare and would
+    fly the maneuver on the former model: the isolation is forced here.)"""
+    from gnc.flight_software import FlightSoftware
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    monkeypatch.setattr(FlightSoftware, "_turn_short_for_maneuver", lambda self, det: True)
+    scn = load_scenario(None, [
+        f"failure.engine={engine}", f"failure.mode={mode}", "failure.efficiency=0.4",
+        f"failure.time_s={time_s}", "engine_dynamics.lag_s=0.08",
+        "engine_dynamics.lag_spread=0.2", "engine_dynamics.delay_s=0.02",
+        "engine_dynamics.seed=5", "allocation.backend=osqp", "adaptation.method=casadi",
+        "detection.method=residual", 'adaptation.engine_model_lag_s="estimate"'])
+    s = Simulation(scn, history=False).run().summary
+    assert s["landed"] and s["detected_engine"] == engine
+    assert s["fit_error"] < 0.02
+
+
+@pytest.mark.parametrize("six, expected", [(True, True), (False, False)])
+def test_only_a_turn_short_of_thrust_flies_the_maneuver_on_the_isolation(six, expected,
+                                                                         monkeypatch):
+    """Engine 3 lost at 20 s. The eight-engine turn has 0.11 of its throttle to spare on
+    the seven left and flies the maneuver on the model it had (the failure's transient
+    excites the identification beyond the multisine); the six-engine turn has 0.015,
+    less than twice what making up the maneuver's lost thrust takes, and flies it on
+    the isolation."""
+    from pathlib import Path
+
+    from gnc.flight_software import FlightSoftware
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    said = []
+    decide = FlightSoftware._turn_short_for_maneuver
+    monkeypatch.setattr(FlightSoftware, "_turn_short_for_maneuver",
+                        lambda self, det: said.append(decide(self, det)) or said[-1])
+    cfg = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml" if six else None
+    scn = load_scenario(cfg, ["failure.engine=3", "failure.time_s=20", "allocation.backend=osqp",
+                              "detection.method=residual"])
+    s = Simulation(scn, history=False).run().summary
+    assert said == [expected] and s["landed"]

@@ -359,9 +359,10 @@ class FlightSoftware:
     def _fly_maneuver_on_isolation(self, det) -> None:
         """Allocate the maneuver on the detector's isolation: the named engine at its
         remaining thrust, held at its throttle, still lit and excited, so the estimate
-        covers it and can correct a wrong isolation. Flown on the model before the failure, the turn would lose the
-        named engine's share of its thrust for the maneuver's length (a six-engine vehicle
-        losing one at 20 s: 5 m/s it could not make up before the gate)."""
+        covers it and can correct a wrong isolation. Flown on the model before the
+        failure, the turn loses the named engine's share of its thrust for the maneuver's
+        length (a six-engine vehicle losing one at 20 s: 5 m/s it could not make up
+        before the gate)."""
         i = det.engine - 1
         self.plant = PlantModel(self._isolation_efficiency(det),
                                 np.array(self.plant.bias, float))

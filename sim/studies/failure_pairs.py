@@ -24,7 +24,7 @@ from sim.config import load_scenario
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.compare import METHODS, _method_overrides, _row
 from sim.studies.failure_time import OWNED_KEYS
-from sim.studies.runner import StudyError, refuse_owned_overrides
+from sim.studies.runner import StudyError, refuse_owned_overrides, study_engines
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class FailurePairsStudy:
     first_s: float = 15.0
     second_s: float = 53.0
     methods: tuple = ("ours", "paper")
-    engines: tuple = tuple(range(1, 9))
+    engines: tuple = ()  # () = every engine of the scenario's vehicle
     config: str | None = None
     overrides: tuple = ()
 
@@ -63,11 +63,12 @@ class FailurePairsStudy:
         if not 0.0 <= self.first_s < self.second_s <= 1e4:
             raise StudyError(f"--first-s {self.first_s:g}, --second-s {self.second_s:g}: "
                              "need 0 <= first < second <= 10000 s")
-        if len(self.engines) < 2:
+        engines = study_engines(self.engines, self.config, self.overrides)
+        if len(engines) < 2:
             raise StudyError("--engines: needs at least two engines to pair")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-pairs")
         out = []
-        for i, j in itertools.combinations(self.engines, 2):
+        for i, j in itertools.combinations(engines, 2):
             for meth in self.methods:
                 out.append(dict(
                     case_id=f"e{i}-e{j}-{meth}",
@@ -108,7 +109,8 @@ class FailurePairsStudy:
         mass = scn.vehicle.mass_kg - float(nominal["fuel_used_kg"])
         weight = mass * planet_model(scn).surface_gravity_mps2
         rows = []
-        for i, j in itertools.combinations(self.engines, 2):
+        for i, j in itertools.combinations(study_engines(self.engines, self.config,
+                                                         self.overrides), 2):
             six = [k for k in range(geom.n) if k not in (i - 1, j - 1)]
             lo, hi = balanced_range(q, six, geom.throttle_min, geom.throttle_max)
             sets = []
@@ -168,12 +170,15 @@ class FailurePairsStudy:
         p.add_argument("--second-s", type=float, default=53.0,
                        help="onset of the second loss [s] (default 53, in the vertical descent)")
         p.add_argument("--methods", default="ours,paper")
-        p.add_argument("--engines", default="1-8")
+        p.add_argument("--engines", default="",
+                       help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
+                            "the vehicle)")
         p.add_argument("--out", default="out/study_failure_pairs", help="output directory")
 
     @classmethod
     def from_args(cls, a) -> FailurePairsStudy:
         from sim.cli_types import engines, words
 
-        return cls(a.first_s, a.second_s, tuple(words(a.methods)), tuple(engines(a.engines)),
+        return cls(a.first_s, a.second_s, tuple(words(a.methods)),
+                   tuple(engines(a.engines) if a.engines else ()),
                    a.config, tuple(a.set or ()))

@@ -18,7 +18,7 @@ import pandas as pd
 from sim.config import load_scenario
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.compare import METHODS, compare_case
-from sim.studies.runner import StudyError, refuse_owned_overrides
+from sim.studies.runner import StudyError, refuse_owned_overrides, study_engines
 
 OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
               "detection.method")
@@ -50,7 +50,7 @@ class FailureTimeStudy:
     before_touchdown_s: float = 1.0
     modes: tuple = ("loss", "stuck", "partial")
     methods: tuple = ("ours", "paper")
-    engines: tuple = tuple(range(1, 9))
+    engines: tuple = ()  # () = every engine of the scenario's vehicle
     config: str | None = None
     overrides: tuple = ()
     times_s: tuple = ()
@@ -94,9 +94,10 @@ class FailureTimeStudy:
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-time")
         from sim.studies.compare import _method_overrides
 
+        engines = study_engines(self.engines, self.config, self.overrides)
         out = []
         for t in self.times():
-            for e in self.engines:
+            for e in engines:
                 for mode in self.modes:
                     effs = self.efficiencies if mode == "partial" else (None,)
                     for eff in effs:
@@ -190,7 +191,9 @@ class FailureTimeStudy:
                        help="comma list of loss, stuck, partial, stuck-noshut (stuck and "
                             "unable to shut down) (default loss,stuck,partial)")
         p.add_argument("--methods", default="ours,paper")
-        p.add_argument("--engines", default="1-8")
+        p.add_argument("--engines", default="",
+                       help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
+                            "the vehicle)")
         from sim.cli_types import floats
 
         p.add_argument("--times-s", type=floats, default="",
@@ -205,5 +208,6 @@ class FailureTimeStudy:
         from sim.cli_types import engines, words
 
         return cls(a.step_s, a.before_touchdown_s, tuple(words(a.modes)),
-                   tuple(words(a.methods)), tuple(engines(a.engines)), a.config,
+                   tuple(words(a.methods)),
+                   tuple(engines(a.engines) if a.engines else ()), a.config,
                    tuple(a.set or ()), tuple(a.times_s), tuple(a.efficiencies))

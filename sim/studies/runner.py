@@ -142,6 +142,18 @@ def append_row(path: Path, row: dict) -> None:
         os.close(fd)
 
 
+def study_engines(engines, config, overrides) -> tuple[int, ...]:
+    """The engines a study fails: ``engines`` if given (each checked against the
+    scenario's vehicle), else every engine of that vehicle."""
+    from sim.config import load_scenario
+
+    n = load_scenario(config, list(overrides)).vehicle.n_engines
+    bad = [e for e in engines if not 1 <= e <= n]
+    if bad:
+        raise StudyError(f"--engines {bad[0]}: must be in [1, {n}] (the vehicle's engines)")
+    return tuple(engines) if engines else tuple(range(1, n + 1))
+
+
 def refuse_owned_overrides(overrides, owned: tuple[str, ...], study: str) -> None:
     """A ``--set`` of a key the study itself sets per case would relabel every case
     (``--set failure.engine=0`` in compare); refuse it.

@@ -193,6 +193,28 @@ def test_failure_time_study_tabulates_weak_engines_by_efficiency(tmp_path):
     assert "efficiency" in res.text and "0.3, 0.5" in res.text
 
 
+def test_failure_time_study_fails_every_engine_of_the_vehicle_it_flies(tmp_path):
+    """On the six-engine example the sweep's cases are its six engines (it used to list
+    engines 7 and 8 too, each a configuration error in the table), and an engine the
+    vehicle does not have is refused with the range."""
+    from pathlib import Path
+
+    from sim.studies import ExecutionOptions
+    from sim.studies.failure_time import FailureTimeStudy
+    from sim.studies.runner import StudyError
+
+    six = str(Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml")
+    opts = ExecutionOptions(tmp_path / "ft", 1, None, plots=False, progress=False)
+    study = FailureTimeStudy(modes=("loss",), methods=("ours",), config=six, times_s=(20.0,))
+    assert sorted(c["case_id"] for c in study.cases(opts)) == [
+        f"t20-e{e}-loss-ours" for e in range(1, 7)]
+    eight = FailureTimeStudy(modes=("loss",), methods=("ours",), times_s=(20.0,))
+    assert len(eight.cases(opts)) == 8
+    with pytest.raises(StudyError, match=r"--engines 7: must be in \[1, 6\]"):
+        FailureTimeStudy(modes=("loss",), methods=("ours",), config=six, engines=(7,),
+                         times_s=(20.0,)).cases(opts)
+
+
 def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, capsys):
     """Two pairs: each flight loses both engines at the given times, and the table says
     whether six engines can hover (both pairs can: a balanced set of the six holds the

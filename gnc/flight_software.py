@@ -342,8 +342,10 @@ class FlightSoftware:
 
         Where it can afford it the maneuver is flown on that model: the failure's
         transient, fought by the attitude loop on the wrong model, excites the engines
-        beyond the multisine (with an LN-200 the estimate's error on 64 flights: median
-        0.087 on that model against 0.110 on the isolation and 0.158 on it settled)."""
+        beyond the multisine (with an LN-200 and lagging engines, 0.06 s spread 10 % behind
+        10 ms, each engine lost or at 40 % at 6 and 31 s, IMU seeds 1 and 2: the
+        estimate's error median 0.087 on that model against 0.110 on the isolation and
+        0.158 on it settled 0.3 s; session 10)."""
         eff = self._isolation_efficiency(det)
         q_iso = PlantModel(eff, self.plant.bias).effectiveness(self.geom)
         lit = self.lit_engines()

@@ -108,8 +108,12 @@ def test_a_failed_run_leaves_no_stale_success(tmp_path):
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"landed": True}))
     (out / "history.parquet").write_text("old")
+    # A vanishing inertia blows up on the first moment; an engine lost at 2 s makes one
+    # (the nominal flight's moments can be exactly zero, which some machines' rounding
+    # gives and others' does not).
     r = run(["sim", "run", "--no-plots", "--out", str(out),
-             "--set", "vehicle.inertia_full_kgm2=[1e-300, 1e-300, 1e-300]"], tmp_path)
+             "--set", "vehicle.inertia_full_kgm2=[1e-300, 1e-300, 1e-300]",
+             "--set", "failure.engine=3", "--set", "failure.time_s=2"], tmp_path)
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr and "non-finite" in r.stderr
     summary = json.loads((out / "summary.json").read_text())

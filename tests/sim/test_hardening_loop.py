@@ -24,10 +24,11 @@ def test_a_burst_of_nan_commands_is_flown_through_on_the_held_solution():
 
 
 def test_a_non_finite_state_stops_the_run_at_once():
-    """An absurd inertia makes the rigid body blow up; the loop must stop at the first
-    non-finite state instead of running to max_time_s."""
+    """An absurd inertia makes the rigid body blow up on the first moment (an engine lost
+    at 2 s makes one: a nominal flight's can be exactly zero on one machine's rounding);
+    the loop must stop at the first non-finite state instead of running to max_time_s."""
     scn = load_scenario(None, ["vehicle.inertia_full_kgm2=[1e-300, 1e-300, 1e-300]",
-                               "sim.max_time_s=150"])
+                               "failure.engine=3", "failure.time_s=2", "sim.max_time_s=150"])
     res = Simulation(scn, history=False).run()
     s = res.summary
     assert s["end_reason"] == "non_finite_state"

@@ -192,8 +192,8 @@ class FlightSoftware:
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
-        # Throttle an engine is held at while a maneuver flies on an isolation (NaN: free).
-        self._pin = np.full(self.geom.n, np.nan)
+        # (engine index, throttle) held while a maneuver flies on an isolation, or None.
+        self._pin: tuple[int, float] | None = None
         # Optional test input: t [s] -> rotation vector [rad], body axes, applied to the
         # guidance direction (attitude steps and doublets for flight-test-style checks).
         self.pointing_offset = None
@@ -307,10 +307,8 @@ class FlightSoftware:
         """The plant model of the detector's isolation: the named engine at its remaining
         thrust (a loss or a stuck engine is locked out). ``holdoff_s``: the detector's
         hold-off after it (default its own)."""
-        eff = np.array(self.plant.efficiency, float)
         i = det.engine - 1
-        eff[i] = 0.0 if det.mode in ("loss", "stuck") or not np.isfinite(det.efficiency) \
-            else float(det.efficiency)
+        eff = self._isolation_efficiency(det)
         self.plant = PlantModel(eff, np.array(self.plant.bias, float))
         if det.mode in ("loss", "stuck") or eff[i] < self.adaptation.lockout:
             self.locked_out[i] = True
@@ -324,15 +322,16 @@ class FlightSoftware:
         """The model's efficiencies with the detector's named engine at its remaining
         thrust."""
         eff = np.array(self.plant.efficiency, float)
-        eff[det.engine - 1] = 0.0 if det.mode == "loss" or not np.isfinite(det.efficiency) \
-            else float(det.efficiency)
+        eff[det.engine - 1] = 0.0 if det.mode in ("loss", "stuck") or \
+            not np.isfinite(det.efficiency) else float(det.efficiency)
         return eff
 
-    def _lit_thrust(self, q_eff, efficiency, lit) -> tuple[float, float]:
-        """Full thrust [N] and effective specific impulse [s] of the lit engines."""
+    def _lit_thrust(self, q_eff, efficiency, lit) -> tuple[float, float, np.ndarray]:
+        """Full thrust [N] and effective specific impulse [s] of the lit engines, and each
+        engine's full-throttle thrust over its specific impulse [N/s] (the mass flow times g0)."""
         thrust_full = float((q_eff[0] * self.geom.throttle_max)[lit].sum())
         flow = self.geom.max_thrust_n * efficiency / self.geom.isp_s
-        return thrust_full, thrust_full / max(float(flow[lit].sum()), 1e-9)
+        return thrust_full, thrust_full / max(float(flow[lit].sum()), 1e-9), flow
 
     def _turn_short_for_maneuver(self, det) -> bool:
         """Whether the turn cannot afford the maneuver flown on the model from before the
@@ -349,7 +348,7 @@ class FlightSoftware:
         eff = self._isolation_efficiency(det)
         q_iso = PlantModel(eff, self.plant.bias).effectiveness(self.geom)
         lit = self.lit_engines()
-        thrust_full, isp = self._lit_thrust(q_iso, eff, lit)
+        thrust_full, isp, _ = self._lit_thrust(q_iso, eff, lit)
         spare = self.guidance.turn_spare_throttle(
             self.nav.state(), self.mass_kg, thrust_full, isp,
             self._balanced_share(lit, q_iso, thrust_full))
@@ -373,9 +372,8 @@ class FlightSoftware:
         # that gives it no thrust would let an allocator put it anywhere (the
         # pseudo-inverse at 0, clipped to its minimum, with the excitation clipped away).
         amp = self.adaptation.cfg.maneuver_amp
-        self._pin = np.full(self.geom.n, np.nan)
-        self._pin[i] = min(max(float(self._held[i]), self.geom.throttle_min[i] + amp),
-                           self.geom.throttle_max[i] - amp)
+        self._pin = (i, min(max(float(self._held[i]), self.geom.throttle_min[i] + amp),
+                            self.geom.throttle_max[i] - amp))
         # The turn's throttle steps up for the thrust lost now, before the window, not at
         # the next guidance update inside it: a step in every command mid-window, seen
         # through lagging engines, read a 40 % engine at 5 %.
@@ -521,9 +519,8 @@ class FlightSoftware:
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
-        thrust_full, isp = self._lit_thrust(q_eff, self.plant.efficiency, lit)
+        thrust_full, isp, flow = self._lit_thrust(q_eff, self.plant.efficiency, lit)
         self._update_balanced_share(lit, q_eff, thrust_full)
-        flow = self.geom.max_thrust_n * self.plant.efficiency / self.geom.isp_s
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
                 cmd.phase == Phase.GRAVITY_TURN:
@@ -574,14 +571,17 @@ class FlightSoftware:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
         stuck = self.unshuttable & lit
-        if not self.adaptation.active:
-            self._pin[:] = np.nan  # the maneuver is over: every engine allocated again
-        pinned = lit & np.isfinite(self._pin)
+        if self._pin is not None and not self.adaptation.active:
+            self._pin = None  # the maneuver is over: every engine allocated again
+        pinned = np.zeros(self.geom.n, bool)
+        if self._pin is not None:
+            pinned[self._pin[0]] = lit[self._pin[0]]
         engine_lower, engine_upper = lower, upper
         if stuck.any() or pinned.any():
             # Lit at full whatever the command (stuck) or held where it was (pinned): a
             # known wrench the others allocate around.
-            fixed = np.where(stuck, self.geom.throttle_max, np.where(pinned, self._pin, 0.0))
+            fixed = np.where(stuck, self.geom.throttle_max, 0.0)
+            fixed = np.where(pinned & ~stuck, self._pin[1] if pinned.any() else 0.0, fixed)
             held = stuck | pinned
             bias = bias + q_eff[:, held] @ fixed[held]
             lower = np.where(held, 0.0, lower)
@@ -592,7 +592,7 @@ class FlightSoftware:
         self.guidance.allocation_unmet = bool(res.unmet_axes)
         throttle = np.where(lit, res.throttle + excite, 0.0)
         if pinned.any():
-            throttle = np.where(pinned, self._pin + excite, throttle)
+            throttle = np.where(pinned, self._pin[1] + excite, throttle)
             lower, upper = np.where(pinned, engine_lower, lower), \
                 np.where(pinned, engine_upper, upper)
         # The engines clip what leaves their range; the mass estimate follows suit.

@@ -380,11 +380,11 @@ class Guidance:
         v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
         miss = self._turn_miss(nav, mass_kg, thrust_full_n, isp_s, v_rel, h,
                                self.cfg.gate_speed_mps)
-        if miss(np.array([hi]))[0] > 0.0:
+        lower = max(hi - 0.05, self._min_throttle)
+        f = miss(np.array([lower, hi]))
+        if f[1] > 0.0:
             # Short even at the ceiling: how far, as the throttle that many m^2/s^2 of
             # miss would take at the local slope.
-            lower = max(hi - 0.05, self._min_throttle)
-            f = miss(np.array([lower, hi]))
             slope = (f[0] - f[1]) / max(hi - lower, 1e-9)
             return -float(f[1]) / max(slope, 1e-9)
         return hi - solve_throttle(miss, self._min_throttle, hi, self._throttle)

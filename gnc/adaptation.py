@@ -15,7 +15,8 @@ import numpy as np
 
 from gnc.config import param
 from sysid import SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies, per_engine_lags
-from sysid.regressors import measurement, regressor
+from sysid.lag import engine_response
+from sysid.regressors import MOMENT_ROWS, measurement, regressor, stencil_matched
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,11 @@ class AdaptationConfig:
         "sandwich", choices=("sandwich", "paper"),
         doc="form of the estimate's reported covariance: per-harmonic residual power in a "
             "sandwich (holds under coloured residuals) or the paper's pooled Eq. 7")
+    stencil_matched: bool = param(
+        True, doc="pass the moment rows' regressors through what the five-point rate "
+                  "stencil does to a thrust held over each IMU interval, as the measured "
+                  "angular acceleration is (exact for held thrust); false: the paper's "
+                  "regressors as they are, which read every efficiency 1-2 % low at 100 Hz")
     checkout_at_s: float | None = param(
         None, lo=0.0, hi=1e4, unit="s",
         doc="fly the maneuver once at this time on a healthy vehicle (a check-out, as in "
@@ -158,6 +164,7 @@ class Adaptation:
         self._seen = 0
         self._lagged = None
         self._samples = []
+        self._ahead = []
         self.status = "maneuver"
 
     def excitation(self, time_s: float) -> np.ndarray:
@@ -166,9 +173,11 @@ class Adaptation:
             return np.zeros(self.n)
         return self.design.value(time_s - self.start_s)
 
-    def on_sample(self, s, interval: int, mass_kg: float):
+    def on_sample(self, s, interval: int, mass_kg: float, ahead=()):
         """Feed one aligned sample (of IMU interval ``interval``); returns the SLSFD
-        estimate when the maneuver's window is complete, else None."""
+        estimate when the maneuver's window is complete, else None. ``ahead``: the
+        throttles held over the two intervals after this sample's (the rate stencil
+        reaches them; needed with ``stencil_matched``)."""
         if not self.active or interval < self._first:
             # The throttles flown before the window: the engine model runs through them,
             # so that the window does not start on engines assumed settled.
@@ -178,12 +187,13 @@ class Adaptation:
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)
         throttle = s.throttle
         self._lit_seen |= np.asarray(throttle) > 0.0
-        if self.estimate_lag:
+        if self.estimate_lag or self.cfg.stencil_matched:
             self._samples.append((np.asarray(throttle, float).copy(), z))
             self._seen += 1
             if self._seen < self._n_samples:
                 return None
-            return self._finish_with_lag()
+            self._ahead = [np.asarray(t, float).copy() for t in ahead]
+            return self._finish_with_lag() if self.estimate_lag else self._finish_known()
         if self.cfg.engine_model_lag_s > 0.0:
             # The known engine model, run in the time domain on the commands: exact from
             # the first sample (the engines start the window settled on the pre-maneuver
@@ -212,6 +222,35 @@ class Adaptation:
         self.status = "identified"
         return self.result
 
+    def _window(self):
+        """``(u, z, pre, post)`` of the window: throttles (N, n) and measurements (N, 3)
+        flown, with the throttles before (M, n) and after it (P, n)."""
+        u = np.array([t for t, _ in self._samples])
+        z = np.array([m for _, m in self._samples])
+        pre = np.array(self._history) if self._history else np.empty((0, self.n))
+        post = np.array(self._ahead) if self._ahead else np.empty((0, self.n))
+        return u, z, pre, post
+
+    def _finish_known(self):
+        """The window is complete, the engine lag known (0: thrust = command): SLSFD on
+        the engine model's response, the moment rows through the rate stencil."""
+        self.done = True
+        u, z, pre, post = self._window()
+        response = engine_response(np.concatenate([pre, u, post]),
+                                   float(self.cfg.engine_model_lag_s), self.dt)
+        lo = max(len(pre) - 2, 0)
+        xs = regressor(response[lo:len(pre) + len(u) + 2][:, None, :], self.q0, self.scales)
+        xs = stencil_matched(xs, len(pre) - lo, len(u), MOMENT_ROWS)
+        for x, m in zip(xs, z, strict=True):
+            self._est.update(x, m)
+        try:
+            self.result = self._est.solve(fixed=self._fixed())
+        except NoEstimate as exc:
+            self.status = f"no estimate: {exc}"
+            return None
+        self.status = "identified"
+        return self.result
+
     def _fixed(self) -> dict:
         """Engines not lit over the window: no data, they keep the current model's value."""
         return {int(i): float(self.current_eff[i]) for i in np.nonzero(~self._lit_seen)[0]}
@@ -225,10 +264,11 @@ class Adaptation:
         (:func:`sysid.fit_with_lag`)."""
         self.done = True
         freqs = harmonic_frequencies(self.cfg.maneuver_T_s, 12.0, 2.0 / self.cfg.maneuver_T_s)
-        u = np.array([t for t, _ in self._samples])
-        z = np.array([m for _, m in self._samples])
-        shared = dict(pre_throttles=np.array(self._history) if self._history else None,
+        u, z, pre, post = self._window()
+        shared = dict(pre_throttles=pre if len(pre) else None,
                       fixed=self._fixed(), transient=True, covariance=self.cfg.covariance)
+        if self.cfg.stencil_matched:
+            shared.update(post_throttles=post, stencil_rows=MOMENT_ROWS)
         lag_range = (0.0, self.cfg.engine_lag_max_s)
 
         def reg(th):

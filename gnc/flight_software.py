@@ -216,7 +216,8 @@ class FlightSoftware:
         k = self._interval - 2  # the aligned sample is of interval k (five-point stencil)
         self.detector.on_sample(sample, k, self.plant, self.mass_kg,
                                 ahead=self._recent_held[1:])
-        result = self.adaptation.on_sample(sample, k, self.mass_kg)
+        result = self.adaptation.on_sample(sample, k, self.mass_kg,
+                                           ahead=self._recent_held[1:])
         if result is not None:
             self._adopt(result)
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 
+from sysid.regressors import stencil_matched
 from sysid.slsfd import SLSFD, NoEstimate, SlsfdResult
 
 __all__ = ["LagFit", "dead_time", "engine_response", "fit_with_lag", "lag_filter",
@@ -147,6 +148,17 @@ def _regressors(regressor, u) -> np.ndarray:
     return np.array(first + [regressor(uk) for uk in u[2:]])
 
 
+def _regress(regressor, response, pre: int, count: int, rows) -> np.ndarray:
+    """The window's regressors (count, n_out, n_par) from the engines' response over
+    ``pre`` intervals before it, the window and any after it; the outputs ``rows`` through
+    the rate stencil (:func:`sysid.regressors.stencil_matched`)."""
+    if not rows:
+        return _regressors(regressor, response[pre:pre + count])
+    lo = max(pre - 2, 0)
+    xs = _regressors(regressor, response[lo:pre + count + 2])
+    return stencil_matched(xs, pre - lo, count, rows)
+
+
 def _with_transient(xs, tau, dt):
     """``xs`` (N, n_out, n_par) with one transient column per output appended. A failure
     just before the window leaves the failed engine's thrust decaying through the lag into
@@ -176,8 +188,8 @@ def _first(res, n_par):
 
 
 def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
-           covariance="sandwich", delay=0.0):
-    xs = _regressors(regressor, engine_response(u, tau, dt, delay)[pre:])
+           covariance="sandwich", delay=0.0, rows=()):
+    xs = _regress(regressor, engine_response(u, tau, dt, delay), pre, len(z), rows)
     n_par = xs.shape[2]
     if transient:
         xs = _with_transient(xs, tau, dt)
@@ -192,9 +204,10 @@ class _SearchResidual:
     times; the winner is solved in full). The measurements' transform and the phasors
     are computed once."""
 
-    def __init__(self, freqs_hz, dt_s, u, z, regressor, pre, fixed, transient):
+    def __init__(self, freqs_hz, dt_s, u, z, regressor, pre, fixed, transient, rows=()):
         self.args = (freqs_hz, dt_s, u, z, regressor, pre, fixed, transient)
         self.dt, self.u, self.regressor, self.pre = dt_s, u, regressor, pre
+        self.rows, self.count = tuple(rows), len(z)
         self.fixed, self.transient = dict(fixed or {}), transient
         n = len(z)
         omega = 2.0 * np.pi * np.atleast_1d(np.asarray(freqs_hz, float))
@@ -206,13 +219,13 @@ class _SearchResidual:
         self.y = np.concatenate([(self.cos @ dz).reshape(-1), (-self.sin @ dz).reshape(-1)])
 
     def __call__(self, tau, delay) -> float:
-        xs = _regressors(self.regressor, engine_response(self.u, tau, self.dt, delay)
-                         [self.pre:])
+        xs = _regress(self.regressor, engine_response(self.u, tau, self.dt, delay),
+                      self.pre, self.count, self.rows)
         if self.transient:
             xs = _with_transient(xs, tau, self.dt)
         if not np.isfinite(xs).all():  # the estimator refuses such samples: solve in full
             return _solve(*self.args[:5], tau, self.pre, self.fixed, self.transient,
-                          delay=delay)[1]
+                          delay=delay, rows=self.rows)[1]
         n_par = xs.shape[-1]
         dx = (xs - xs[0]).reshape(len(xs), -1)
         a = np.vstack([(self.cos @ dx).reshape(-1, n_par),
@@ -231,19 +244,21 @@ class _SearchResidual:
         theta, _, _, sv = np.linalg.lstsq(a, y, rcond=None)
         if not (sv[-1] > 0 and sv[0] / sv[-1] <= 1e6):
             return _solve(*self.args[:5], tau, self.pre, self.fixed, self.transient,
-                          delay=delay)[1]  # the estimator's own verdict (NoEstimate)
+                          delay=delay, rows=self.rows)[1]  # the estimator's own verdict
         r = y - a @ theta
         return float(r @ r)
 
 
-def _window(throttles, measurements, pre_throttles):
+def _window(throttles, measurements, pre_throttles, post_throttles=None):
     """``(u, z, pre)``: the throttles with those flown before the window first (``pre``
-    of them), and the measurements, as float arrays."""
+    of them) and any flown after it last, and the measurements, as float arrays."""
     u = np.asarray(throttles, float)
     pre = 0
     if pre_throttles is not None and len(pre_throttles):
         pre = len(pre_throttles)
         u = np.concatenate([np.asarray(pre_throttles, float), u])
+    if post_throttles is not None and len(post_throttles):
+        u = np.concatenate([u, np.asarray(post_throttles, float).reshape(-1, u.shape[1])])
     return u, np.asarray(measurements, float), pre
 
 
@@ -259,7 +274,8 @@ def _range(name, rng, closed_ok):
 def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
                  lag_range_s=(0.0, 0.3), grid: int = 16, iterations: int = 30,
                  pre_throttles=None, fixed=None, transient: bool = False,
-                 covariance: str = "sandwich", delay_range_s=(0.0, 0.0)) -> LagFit:
+                 covariance: str = "sandwich", delay_range_s=(0.0, 0.0),
+                 post_throttles=None, stencil_rows=()) -> LagFit:
     """Efficiencies, biases, the engine lag and (optionally) a dead time from one
     maneuver's samples.
 
@@ -289,6 +305,12 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
         Form of the reported covariance (see :class:`sysid.SLSFD`).
     delay_range_s : (lo, hi)
         Search range of the dead time [s]; ``lo == hi`` (the default (0, 0)) fixes it.
+    post_throttles : (P, n), optional
+        Throttles flown just after the window (the rate stencil reaches two ahead).
+    stencil_rows : sequence of int
+        Outputs measured through the five-point rate stencil (the moments of
+        :mod:`sysid.regressors`): their regressors pass through the same
+        (:func:`sysid.regressors.stencil_matched`); empty: none.
 
     Raises
     ------
@@ -300,13 +322,13 @@ def fit_with_lag(freqs_hz, dt_s: float, throttles, measurements, regressor,
     """
     lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
     dlo, dhi = _range("delay_range_s", delay_range_s, closed_ok=True)
-    u, z, pre = _window(throttles, measurements, pre_throttles)
-
-    sse = _SearchResidual(freqs_hz, dt_s, u, z, regressor, pre, fixed, transient)
+    u, z, pre = _window(throttles, measurements, pre_throttles, post_throttles)
+    rows = tuple(stencil_rows)
+    sse = _SearchResidual(freqs_hz, dt_s, u, z, regressor, pre, fixed, transient, rows)
 
     def final(tau, delay):
         return _solve(freqs_hz, dt_s, u, z, regressor, tau, pre, fixed, transient,
-                      covariance, delay=delay)
+                      covariance, delay=delay, rows=rows)
 
     base = _lag_search(sse, final, lo, hi, grid, iterations, dlo)
     if dhi <= dlo:
@@ -439,7 +461,8 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
                     fit: LagFit, pre_throttles=None, fixed=None, transient: bool = False,
                     covariance: str = "sandwich", lag_range_s=(0.0, 0.3),
                     iterations: int = 10, min_efficiency: float = 0.2,
-                    delay_max_s: float | None = None):
+                    delay_max_s: float | None = None, post_throttles=None,
+                    stencil_rows=()):
     """Each engine's own lag, from a common-lag ``fit`` (:func:`fit_with_lag`) of the same
     data, by Gauss-Newton: one extra column per engine, the derivative of its regressor
     column with respect to its lag (``theta_i x_i(tau + d_i) ~ theta_i x_i(tau) + theta_i
@@ -461,10 +484,11 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
         and ``delay_max_s``) and the estimate at them. ``accepted``: some engine kept its
         own lag and the likelihood ratio of the per-engine lags against the common one
         passes (chi-square with one degree per engine kept, 95 %); when False the caller
-        keeps ``fit``.
+        keeps ``fit``. ``post_throttles`` and ``stencil_rows`` as in :func:`fit_with_lag`.
     """
     lo, hi = _range("lag_range_s", lag_range_s, closed_ok=False)
-    u, z, pre = _window(throttles, measurements, pre_throttles)
+    u, z, pre = _window(throttles, measurements, pre_throttles, post_throttles)
+    rows, count = tuple(stencil_rows), len(z)
     fixed = dict(fixed or {})
     n = u.shape[1]
     free = np.array([i not in fixed and fit.result.theta[i] > min_efficiency
@@ -480,7 +504,7 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
 
     def solve(taus, delay, derivatives, free=free):
         delayed = dead_time(u, delay, dt_s)
-        x = _regressors(regressor, lag_filter_each(delayed, taus, dt_s)[pre:])
+        x = _regress(regressor, lag_filter_each(delayed, taus, dt_s), pre, count, rows)
         cols = [x]
         extra_fixed = dict(fixed)
         n_par = x.shape[2]
@@ -488,14 +512,14 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             t_lo = np.maximum(taus - h, 0.0)
             dx = (lag_filter_each(delayed, taus + h, dt_s) -
                   lag_filter_each(delayed, t_lo, dt_s)) / (taus + h - t_lo)
-            cols.append(_regressors(regressor, dx[pre:])[:, :, :n])
+            cols.append(_regress(regressor, dx, pre, count, rows)[:, :, :n])
             extra_fixed.update({n_par + i: 0.0 for i in range(n) if not free[i]})
             # The common dead time's column: the model's change with it at the current
             # efficiencies (Gauss-Newton in the one parameter shared by every engine).
             d_lo = max(delay - h, 0.0)
             dd = (lag_filter_each(dead_time(u, delay + h, dt_s), taus, dt_s) -
                   lag_filter_each(dead_time(u, d_lo, dt_s), taus, dt_s)) / (delay + h - d_lo)
-            xd = _regressors(regressor, dd[pre:])[:, :, :n] @ theta_now
+            xd = _regress(regressor, dd, pre, count, rows)[:, :, :n] @ theta_now
             cols.append(xd[:, :, None])
             if not move_delay:
                 extra_fixed[n_par + n] = 0.0

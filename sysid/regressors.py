@@ -18,12 +18,23 @@ Angular acceleration is not measured. The IMU gives interval averages of the rat
 are samples of the box-filtered rate at the interval midpoints; differentiating them gives
 the interval average of the angular acceleration, aligned in time with the interval's
 average specific force and the throttle held over it. The five-point central stencil
-``(-w_{k+2} + 8 w_{k+1} - 8 w_{k-1} + w_{k-2}) / (12 dt)`` does it to fourth order: its gain
-error at 12 Hz and 100 Hz sampling is 1 % where the three-point difference loses 9 %
-(sin(w dt) / (w dt)), which measurably biased the efficiencies (fit error 0.051 -> see the
-issue notes). Two samples of latency buy that; a one-sided difference would be half a
-sample late, a 0.38 rad phase error at 12 Hz. The frequency-domain fit then rejects the
-noise that differencing amplifies above the analysis band.
+``(-w_{k+2} + 8 w_{k+1} - 8 w_{k-1} + w_{k-2}) / (12 dt)`` does it to fourth order for a
+smooth rate: its gain error at 12 Hz and 100 Hz sampling is 1 % where the three-point
+difference loses 9 % (sin(w dt) / (w dt)). Two samples of latency buy that; a one-sided
+difference would be half a sample late, a 0.38 rad phase error at 12 Hz. The
+frequency-domain fit then rejects the noise that differencing amplifies above the
+analysis band.
+
+The engines' thrust is not smooth: it is held over each interval (the throttle is a
+zero-order hold, and a lagging engine's thrust is flown as its interval mean). With the
+angular acceleration ``a_j`` held over interval j the mean rate of the interval is
+``w(s_j) + dt a_j / 2`` (``s_j`` its start), and the stencil returns
+``(-a_{k-2} / 2 + 3 a_{k-1} + 7 a_k + 3 a_{k+1} - a_{k+2} / 2) / 12``
+(:data:`STENCIL_ON_HELD`), not ``a_k``: a gain of ``(7 + 6 cos x - cos 2x) / 12`` at
+``x = w dt``, 0.943 at 12 Hz and 100 Hz, which read every efficiency 1-2 % low (a
+noise-free check-out read the eight healthy engines 0.975-0.991). The moment rows'
+regressors are therefore passed through the same kernel (:func:`stencil_matched`), which
+is exact for held thrust: both sides of the equation-error model see the same filter.
 """
 
 from __future__ import annotations
@@ -98,6 +109,37 @@ def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_positio
     f, m = force_moment(sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
                         mass_kg, inertia_kgm2, imu_position_m)
     return np.array([f[0], m[1], m[2]]) / np.asarray(scales, float)
+
+
+# What the five-point stencil of interval-mean rates makes of an angular acceleration held
+# over each interval: weights on the held values at k-2 .. k+2 (see the module docstring).
+STENCIL_ON_HELD = np.array([-0.5, 3.0, 7.0, 3.0, -0.5]) / 12.0
+# The measurement's rows made from the stencil's angular acceleration: C_my, C_mz.
+MOMENT_ROWS = (1, 2)
+
+
+def stencil_matched(xs, first: int, count: int, rows=MOMENT_ROWS) -> np.ndarray:
+    """Regressor samples ``xs[first:first + count]`` with the outputs ``rows`` seen as the
+    measurement sees them: through :data:`STENCIL_ON_HELD` over their neighbours.
+
+    Parameters
+    ----------
+    xs : (M, n_out, ...) regressors of consecutive IMU intervals, each the interval's held
+        (or interval-mean) thrust; two before ``first`` and two after the last are used
+        (missing ones repeat the nearest: an engine settled there).
+    first, count : int
+        The window's samples in ``xs``.
+    rows : sequence of int
+        Outputs measured through the stencil (empty: ``xs`` as it is).
+    """
+    xs = np.asarray(xs, float)
+    out = xs[first:first + count].copy()
+    rows = list(rows)
+    if rows and count > 0:
+        idx = np.clip(np.arange(first - 2, first + count + 2), 0, len(xs) - 1)
+        ext = xs[idx][:, rows]
+        out[:, rows] = sum(w * ext[j:j + count] for j, w in enumerate(STENCIL_ON_HELD))
+    return out
 
 
 def regressor(throttle, nominal_effectiveness, scales) -> np.ndarray:

@@ -19,18 +19,20 @@ from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.runner import StudyError, refuse_owned_overrides
 
 # method -> (allocation backend, adaptation enabled, multisine method, detection, engine
-# model). The paper's method keeps the paper's assumptions: the oracle (the failure
-# announced at its onset) and thrust = command (engine model lag 0), so that the table shows
-# what it does on real engines; ours detects the failure on board and identifies the lag
-# ("ours+oracle" is ours told by the oracle, to show what detection costs); the crossings
-# keep the paper's assumptions, so that they isolate allocation and maneuver.
+# model, regressors matched to the rate stencil). The paper's method keeps the paper's
+# assumptions: the oracle (the failure announced at its onset), thrust = command (engine
+# model lag 0) and the paper's regressors, so that the table shows what it does on real
+# engines; ours detects the failure on board, identifies the lag and sees the throttles
+# through the stencil the angular acceleration is measured with ("ours+oracle" is ours told
+# by the oracle, to show what detection costs); the crossings keep the paper's assumptions,
+# so that they isolate allocation and maneuver.
 METHODS = {
-    "none": ("pinv", False, "simplex", "oracle", "0.0"),
-    "paper": ("pinv", True, "simplex", "oracle", "0.0"),
-    "ours": ("osqp", True, "casadi", "residual", '"estimate"'),
-    "ours+oracle": ("osqp", True, "casadi", "oracle", '"estimate"'),
-    "qp+simplex": ("osqp", True, "simplex", "oracle", "0.0"),
-    "pinv+casadi": ("pinv", True, "casadi", "oracle", "0.0"),
+    "none": ("pinv", False, "simplex", "oracle", "0.0", False),
+    "paper": ("pinv", True, "simplex", "oracle", "0.0", False),
+    "ours": ("osqp", True, "casadi", "residual", '"estimate"', True),
+    "ours+oracle": ("osqp", True, "casadi", "oracle", '"estimate"', True),
+    "qp+simplex": ("osqp", True, "simplex", "oracle", "0.0", False),
+    "pinv+casadi": ("pinv", True, "casadi", "oracle", "0.0", False),
 }
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
@@ -53,16 +55,17 @@ def cases(which: str, n_engines: int = 8) -> list[tuple[int, str]]:
 
 
 OWNED_KEYS = ("failure.engine", "failure.mode", "allocation.backend", "adaptation.enabled",
-              "detection.method", "adaptation.engine_model_lag_s",
+              "detection.method", "adaptation.engine_model_lag_s", "adaptation.stencil_matched",
               "adaptation.method", "adaptation.maneuver_T_s", "adaptation.maneuver_amp")
 
 
 def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
                       maneuver_amp=0.05) -> list[str]:
-    backend, enabled, ms, detection, lag_model = METHODS[method]
+    backend, enabled, ms, detection, lag_model, matched = METHODS[method]
     return [f"failure.engine={engine}", f"failure.mode={mode}",
             f"allocation.backend={backend}", f"adaptation.enabled={str(enabled).lower()}",
             f"detection.method={detection}", f"adaptation.engine_model_lag_s={lag_model}",
+            f"adaptation.stencil_matched={str(matched).lower()}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
             f"adaptation.maneuver_amp={maneuver_amp}"]
 

@@ -277,3 +277,27 @@ def test_only_a_turn_short_of_thrust_flies_the_maneuver_on_the_isolation(six, ex
                               "detection.method=residual"])
     s = Simulation(scn, history=False).run().summary
     assert said == [expected] and s["landed"]
+
+
+@pytest.mark.parametrize("sets", [
+    (),
+    ("engine_dynamics.lag_s=0.08", "engine_dynamics.lag_spread=0.2",
+     "engine_dynamics.delay_s=0.02", "engine_dynamics.seed=5"),
+])
+def test_a_noise_free_check_out_reads_the_healthy_engines_at_one(sets):
+    """A check-out maneuver at 20 s on a healthy vehicle and a perfect IMU: the eight
+    efficiencies are 1 and the biases 0. The regressors as the paper writes them read the
+    engines 0.975-0.991 and the force bias 0.076 (and with lagging engines 0.997-1.033):
+    the stencil the angular acceleration is measured with sees held thrust through
+    STENCIL_ON_HELD, and the moment rows' regressors now pass through it too."""
+    from sim.config import load_scenario
+    from sim.run import Simulation, engine_lags
+
+    scn = load_scenario(None, ["adaptation.checkout_at_s=20", *sets])
+    s = Simulation(scn, history=False).run().summary
+    theta = np.array(s["theta_hat"])
+    np.testing.assert_allclose(theta[:8], 1.0, atol=2e-3)
+    np.testing.assert_allclose(theta[8:], 0.0, atol=3e-3)
+    if scn.engine_dynamics.lag_spread:
+        np.testing.assert_allclose(s["engine_lags_estimate_s"],
+                                   engine_lags(scn.engine_dynamics, 8), rtol=0.02)

@@ -197,14 +197,17 @@ def test_a_good_fit_a_little_over_one_is_not_flown_again():
     assert s["repeated_maneuvers"] == 0 and s["landed"] and s["fit_error"] < 0.05
 
 
-@pytest.mark.parametrize("engine, time_s", [(2, 20.0), (5, 26.3)])
+@pytest.mark.parametrize("engine, time_s", [(2, 20.0), (5, 26.3), (4, 20.0)])
 def test_the_maneuver_after_a_loss_flies_on_the_isolation(engine, time_s):
     """The six-engine example loses an engine in the gravity turn. Its turn flies 484 kN
     and the five left give 494 kN balanced, so the turn cannot afford the maneuver flown
     on the model from before the failure (the named engine's share of the thrust missing
     for 1.7 s, about 5 m/s): every loss reached the gate at 35-40 m/s. Allocated on the
     detector's isolation, the maneuver keeps the commanded thrust and the vehicle lands,
-    the estimate still covering the named engine (it stays lit and excited)."""
+    the estimate still covering the named engine (it stays lit and excited). Engine 4's
+    loss flies its turn at the ceiling: on the regressors the paper writes (healthy
+    engines read 1-3 % low, the balanced ceiling a few kN lower) it touched down at
+    6.2 m/s."""
     from pathlib import Path
 
     from sim.config import load_scenario

@@ -63,6 +63,14 @@ CONFIRM_HOLDOFF_S = 0.15
 # How long after a late stuck engine is shut the flight software waits to learn whether the
 # shut-down took (the re-armed detector's hold-off and its own delay) before braking again.
 CONFIRM_WINDOW_S = 0.35
+# ... and how near the gate it must be for that wait [s, time to the gate at the detection].
+# Only an engine that cannot shut gains from the wait, and only with the ground that close:
+# flown without it, eight engines landed every such engine found through 0.57 s before the
+# gate and none at 0.52 s (the least steering thrust stopped the vehicle above the ground),
+# while a turn at its ceiling cannot make the wait's braking back: six engines' stuck engines
+# that shut, found 1.3-12 s before the gate, touched down at 3.5-6.6 m/s after it and at
+# 2.50 m/s without.
+CONFIRM_HOLD_WITHIN_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -256,8 +264,10 @@ class FlightSoftware:
             # still pushes (the maneuver would take that long again); an engine that shut
             # is flown on the isolation, as in the vertical descent.
             self._bias_before_failure = np.array(self.plant.bias, float)
+            near_gate = self._time_to_gate_s() < CONFIRM_HOLD_WITHIN_S
             self._adopt_isolation(det, holdoff_s=CONFIRM_HOLDOFF_S)
-            self._hold_braking_until_s = clock_s + CONFIRM_WINDOW_S
+            if near_gate:
+                self._hold_braking_until_s = clock_s + CONFIRM_WINDOW_S
             return
         if det.engine is not None and self._phase == Phase.GRAVITY_TURN and \
                 self._time_to_gate_s() < self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S:
@@ -529,7 +539,7 @@ class FlightSoftware:
             # throttle: an engine that cannot shut leaves a terminal burn that needs the
             # speed (near the gate the turn brakes at some 9 m/s^2, and 0.2 s of it was
             # the landing at 50.4-50.5 s); one that shut costs the turn 0.35 s of braking,
-            # which it makes up.
+            # which eight engines make up so near the gate (CONFIRM_HOLD_WITHIN_S).
             least = self.guidance.cfg.gt_throttle_min
             if cmd.throttle > least:
                 cmd = GuidanceCommand(cmd.phase, cmd.direction, least * thrust_full, least)

@@ -49,6 +49,20 @@ def test_a_stuck_engine_just_before_the_gate_does_not_flip_the_vehicle(t):
     assert s["touchdown_pitch_deg"] < 2.0
 
 
+@pytest.mark.parametrize("engine,t", [(3, 45.0), (2, 40.0), (5, 48.5)])
+def test_a_late_stuck_engine_that_shuts_lands_on_a_turn_at_its_ceiling(engine, t):
+    """A stuck engine found less than 12 s before the gate is shut at once. The braking
+    held to the turn's least throttle until the shut-down is seen to take is flown only
+    within CONFIRM_HOLD_WITHIN_S of the gate (an engine that cannot shut needs the speed
+    only there): held at every late detection, the six-engine turn, flying at its
+    ceiling, could not make it back (these touched down at 6.57, 5.52 and 3.57 m/s)."""
+    s = fly(f"failure.engine={engine}", "failure.mode=stuck", f"failure.time_s={t}",
+            config=ROOT / "configs" / "six_engines.toml")
+    assert s["landed"], s
+    assert s["locked_out_engines"] == [engine] and not s["terminal_burn"]
+    assert s["touchdown_vertical_speed_mps"] < 2.7
+
+
 def test_the_lit_set_in_vertical_descent_keeps_data_engines_only():
     """An engine not lit over the maneuver's window keeps its model value (no data), so
     the fit is on the lit engines and biases only."""

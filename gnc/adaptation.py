@@ -213,6 +213,11 @@ class Adaptation:
         self._seen += 1
         if self._seen < self._n_samples:
             return None
+        return self._solve()
+
+    def _solve(self):
+        """The window is complete: SLSFD's estimate on what it was fed (None, with the
+        reason in ``status``, if there is none)."""
         self.done = True
         try:
             self.result = self._est.solve(fixed=self._fixed())
@@ -234,7 +239,6 @@ class Adaptation:
     def _finish_known(self):
         """The window is complete, the engine lag known (0: thrust = command): SLSFD on
         the engine model's response, the moment rows through the rate stencil."""
-        self.done = True
         u, z, pre, post = self._window()
         response = engine_response(np.concatenate([pre, u, post]),
                                    float(self.cfg.engine_model_lag_s), self.dt)
@@ -243,13 +247,7 @@ class Adaptation:
         xs = stencil_matched(xs, len(pre) - lo, len(u), MOMENT_ROWS)
         for x, m in zip(xs, z, strict=True):
             self._est.update(x, m)
-        try:
-            self.result = self._est.solve(fixed=self._fixed())
-        except NoEstimate as exc:
-            self.status = f"no estimate: {exc}"
-            return None
-        self.status = "identified"
-        return self.result
+        return self._solve()
 
     def _fixed(self) -> dict:
         """Engines not lit over the window: no data, they keep the current model's value."""

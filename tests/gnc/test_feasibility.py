@@ -322,6 +322,24 @@ def test_no_landing_once_known_is_said():
     assert "found unshuttable at 51.10 s" in s["infeasible_when_known_reason"]
 
 
+def test_the_wait_for_the_shut_down_is_kept_within_a_second_of_the_gate(monkeypatch):
+    """Engine 6 stuck at 50.5 s and cannot shut, found 0.52 s before the gate: braking
+    hard while the flight software learns that the engine does not stop takes the speed
+    the terminal burn needs (without the wait the vehicle stopped above the ground, climbed
+    and fell at 113 m/s). ``CONFIRM_HOLD_WITHIN_S`` keeps the wait there."""
+    import gnc.flight_software as fsw
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            "failure.engine=6", "failure.time_s=50.5"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["terminal_burn"] and s["landed"], s
+    monkeypatch.setattr(fsw, "CONFIRM_HOLD_WITHIN_S", 0.0)
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert not s["landed"]
+
+
 def test_a_late_stuck_engine_that_shuts_still_lands_after_the_held_braking():
     """The held braking costs a stuck engine that does shut 0.35 s of the turn's braking
     1 s before the gate; the turn makes it up on the other seven."""

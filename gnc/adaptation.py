@@ -15,8 +15,8 @@ import numpy as np
 
 from gnc.config import param
 from sysid import SLSFD, NoEstimate, fit_with_lag, harmonic_frequencies, per_engine_lags
-from sysid.lag import engine_response
-from sysid.regressors import MOMENT_ROWS, measurement, regressor, stencil_matched
+from sysid.lag import engine_response, window_regressors
+from sysid.regressors import MOMENT_ROWS, measurement, regressor
 
 
 @dataclass(frozen=True)
@@ -242,9 +242,8 @@ class Adaptation:
         u, z, pre, post = self._window()
         response = engine_response(np.concatenate([pre, u, post]),
                                    float(self.cfg.engine_model_lag_s), self.dt)
-        lo = max(len(pre) - 2, 0)
-        xs = regressor(response[lo:len(pre) + len(u) + 2][:, None, :], self.q0, self.scales)
-        xs = stencil_matched(xs, len(pre) - lo, len(u), MOMENT_ROWS)
+        xs = window_regressors(lambda th: regressor(th, self.q0, self.scales), response,
+                               len(pre), len(u), MOMENT_ROWS)
         for x, m in zip(xs, z, strict=True):
             self._est.update(x, m)
         return self._solve()

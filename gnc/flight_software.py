@@ -68,8 +68,8 @@ CONFIRM_WINDOW_S = 0.35
 # flown without it, eight engines landed every such engine found through 0.57 s before the
 # gate and none at 0.52 s (the least steering thrust stopped the vehicle above the ground),
 # while a turn at its ceiling cannot make the wait's braking back: six engines' stuck engines
-# that shut, found 1.3-12 s before the gate, touched down at 3.5-6.6 m/s after it and at
-# 2.50 m/s without.
+# that shut, found 1.6-12 s before the gate, touched down at 3.5-6.6 m/s after it and at
+# 2.50-2.54 m/s without.
 CONFIRM_HOLD_WITHIN_S = 1.0
 
 

@@ -27,7 +27,7 @@ from sysid.regressors import stencil_matched
 from sysid.slsfd import SLSFD, NoEstimate, SlsfdResult
 
 __all__ = ["LagFit", "dead_time", "engine_response", "fit_with_lag", "lag_filter",
-           "lag_filter_each", "per_engine_lags"]
+           "lag_filter_each", "per_engine_lags", "window_regressors"]
 
 LR_95 = 3.841  # chi-square(1) 95 % point
 
@@ -148,10 +148,11 @@ def _regressors(regressor, u) -> np.ndarray:
     return np.array(first + [regressor(uk) for uk in u[2:]])
 
 
-def _regress(regressor, response, pre: int, count: int, rows) -> np.ndarray:
-    """The window's regressors (count, n_out, n_par) from the engines' response over
-    ``pre`` intervals before it, the window and any after it; the outputs ``rows`` through
-    the rate stencil (:func:`sysid.regressors.stencil_matched`)."""
+def window_regressors(regressor, response, pre: int, count: int, rows=()) -> np.ndarray:
+    """The window's regressors (count, n_out, n_par) from ``regressor`` over the engines'
+    response (N, n): ``pre`` intervals before the window, the window and any after it; the
+    outputs ``rows`` through the rate stencil (:func:`sysid.regressors.stencil_matched`,
+    which reaches two intervals either side)."""
     if not rows:
         return _regressors(regressor, response[pre:pre + count])
     lo = max(pre - 2, 0)
@@ -189,7 +190,8 @@ def _first(res, n_par):
 
 def _solve(freqs, dt, u, z, regressor, tau, pre=0, fixed=None, transient=False,
            covariance="sandwich", delay=0.0, rows=()):
-    xs = _regress(regressor, engine_response(u, tau, dt, delay), pre, len(z), rows)
+    xs = window_regressors(regressor, engine_response(u, tau, dt, delay), pre, len(z),
+                           rows)
     n_par = xs.shape[2]
     if transient:
         xs = _with_transient(xs, tau, dt)
@@ -219,8 +221,9 @@ class _SearchResidual:
         self.y = np.concatenate([(self.cos @ dz).reshape(-1), (-self.sin @ dz).reshape(-1)])
 
     def __call__(self, tau, delay) -> float:
-        xs = _regress(self.regressor, engine_response(self.u, tau, self.dt, delay),
-                      self.pre, self.count, self.rows)
+        xs = window_regressors(self.regressor,
+                               engine_response(self.u, tau, self.dt, delay),
+                               self.pre, self.count, self.rows)
         if self.transient:
             xs = _with_transient(xs, tau, self.dt)
         if not np.isfinite(xs).all():  # the estimator refuses such samples: solve in full
@@ -504,7 +507,8 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
 
     def solve(taus, delay, derivatives, free=free):
         delayed = dead_time(u, delay, dt_s)
-        x = _regress(regressor, lag_filter_each(delayed, taus, dt_s), pre, count, rows)
+        x = window_regressors(regressor, lag_filter_each(delayed, taus, dt_s), pre, count,
+                              rows)
         cols = [x]
         extra_fixed = dict(fixed)
         n_par = x.shape[2]
@@ -512,14 +516,14 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             t_lo = np.maximum(taus - h, 0.0)
             dx = (lag_filter_each(delayed, taus + h, dt_s) -
                   lag_filter_each(delayed, t_lo, dt_s)) / (taus + h - t_lo)
-            cols.append(_regress(regressor, dx, pre, count, rows)[:, :, :n])
+            cols.append(window_regressors(regressor, dx, pre, count, rows)[:, :, :n])
             extra_fixed.update({n_par + i: 0.0 for i in range(n) if not free[i]})
             # The common dead time's column: the model's change with it at the current
             # efficiencies (Gauss-Newton in the one parameter shared by every engine).
             d_lo = max(delay - h, 0.0)
             dd = (lag_filter_each(dead_time(u, delay + h, dt_s), taus, dt_s) -
                   lag_filter_each(dead_time(u, d_lo, dt_s), taus, dt_s)) / (delay + h - d_lo)
-            xd = _regress(regressor, dd, pre, count, rows)[:, :, :n] @ theta_now
+            xd = window_regressors(regressor, dd, pre, count, rows)[:, :, :n] @ theta_now
             cols.append(xd[:, :, None])
             if not move_delay:
                 extra_fixed[n_par + n] = 0.0

@@ -183,6 +183,7 @@ class FlightSoftware:
         self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
+        self._lit_set_cache = None  # (q_eff, efficiency, lit bytes, values): _lit_set_values
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -343,6 +344,22 @@ class FlightSoftware:
         thrust_full = float((q_eff[0] * self.geom.throttle_max)[lit].sum())
         flow = self.geom.max_thrust_n * efficiency / self.geom.isp_s
         return thrust_full, thrust_full / max(float(flow[lit].sum()), 1e-9), flow
+
+    def _lit_set_values(self, lit):
+        """``_lit_thrust`` of the model and the throttle bounds of the lit set, worked out
+        again only when the set or the model changes (not every step: small numpy calls
+        were a fifth of the step). The model's arrays are replaced, never written in
+        place, so holding them and comparing identities is the check; the values are
+        read, never written, by the step."""
+        q_eff, eff, key = self._q_eff, self.plant.efficiency, lit.tobytes()
+        c = self._lit_set_cache
+        if c is not None and c[0] is q_eff and c[1] is eff and c[2] == key:
+            return c[3]
+        values = (*self._lit_thrust(q_eff, eff, lit),
+                  np.where(lit, self.geom.throttle_min, 0.0),
+                  np.where(lit, self.geom.throttle_max, 0.0))
+        self._lit_set_cache = (q_eff, eff, key, values)
+        return values
 
     def _turn_short_for_maneuver(self, det) -> bool:
         """Whether the turn cannot afford the maneuver flown on the model from before the
@@ -530,7 +547,7 @@ class FlightSoftware:
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
-        thrust_full, isp, flow = self._lit_thrust(q_eff, self.plant.efficiency, lit)
+        thrust_full, isp, flow, _, _ = self._lit_set_values(lit)
         self._update_balanced_share(lit, q_eff, thrust_full)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
@@ -571,10 +588,11 @@ class FlightSoftware:
             direction = np.array(dcm(from_rotvec(tuple(rot)))) @ direction
         moment = self.controller.moment_command(direction, nav.dcm, nav.omega_radps,
                                                 self.mass_kg)
-        lower = np.where(lit, self.geom.throttle_min, 0.0)
-        upper = np.where(lit, self.geom.throttle_max, 0.0)
-        excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0)
-        room = self.adaptation.cfg.maneuver_amp if self.adaptation.active else 0.0
+        _, _, _, lower, upper = self._lit_set_values(lit)
+        active = self.adaptation.active
+        excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0) if active \
+            else None
+        room = self.adaptation.cfg.maneuver_amp if active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
         bias = self.plant.bias_vector(self.scales)
         ramp = None
@@ -601,9 +619,11 @@ class FlightSoftware:
         self.controller.saturated = np.array([False, "My" in res.unmet_axes,
                                               "Mz" in res.unmet_axes])
         self.guidance.allocation_unmet = bool(res.unmet_axes)
-        throttle = np.where(lit, res.throttle + excite, 0.0)
+        throttle = np.where(lit, res.throttle if excite is None else res.throttle + excite,
+                            0.0)
         if pinned.any():
-            throttle = np.where(pinned, self._pin[1] + excite, throttle)
+            throttle = np.where(pinned, self._pin[1] + (0.0 if excite is None else excite),
+                                throttle)
             lower, upper = np.where(pinned, engine_lower, lower), \
                 np.where(pinned, engine_upper, upper)
         # The engines clip what leaves their range; the mass estimate follows suit.

@@ -56,10 +56,10 @@ class StrapdownNavigator:
     def __init__(self, planet: PlanetModel, imu_position_m, r_m, v_mps, q, omega_radps,
                  time_s: float = 0.0, compiled: bool = False):
         self.planet = planet
-        self._kernel = None
+        self._kernel = self._com_kernel = None
         if compiled:
-            from gnc.navigation_kernels import strapdown_step
-            self._kernel = strapdown_step
+            from gnc.navigation_kernels import com_state, strapdown_step
+            self._kernel, self._com_kernel = strapdown_step, com_state
             self._gravity_params = (float(planet.mu_m3ps2), float(planet.radius_m),
                                     float(planet.j2))
         self.lever = np.asarray(imu_position_m, float)
@@ -99,6 +99,9 @@ class StrapdownNavigator:
 
     def state(self) -> NavState:
         """The navigated centre-of-mass state."""
+        if self._com_kernel is not None:
+            r, v, c = self._com_kernel(self.r, self.v, self.q, self.omega, self.lever)
+            return NavState(self.time_s, r, v, self.q, self.omega.copy(), c)
         c = np.array(quat.dcm(self.q))
         r = self.r - c @ self.lever
         v = self.v - c @ quat.cross(self.omega, self.lever)

@@ -1,8 +1,9 @@
-"""Compiled (numba) twin of the strapdown propagation step.
+"""Compiled (numba) twins of the strapdown propagation step and of the centre-of-mass state.
 
-:meth:`gnc.navigation.StrapdownNavigator.update` is the reference (plain floats, for
-reading); this is the same arithmetic in the same order, compiled, for the IMU-rate hot
-path. tests/gnc/test_navigation_kernels.py holds the two together.
+:meth:`gnc.navigation.StrapdownNavigator.update` and ``.state`` are the references (plain
+floats and small numpy, for reading); these are the same arithmetic, compiled, for the
+IMU-rate and flight-software-rate hot paths. tests/gnc/test_navigation_kernels.py holds
+them together.
 """
 
 from __future__ import annotations
@@ -47,3 +48,28 @@ def strapdown_step(r, v, q, dv, dth, dt_s: float, mu: float, radius: float, j2: 
     return _step(r, v, (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                  np.asarray(dv, dtype=np.float64), np.asarray(dth, dtype=np.float64),
                  float(dt_s), mu, radius, j2)
+
+
+@njit(cache=True)
+def _com_state(r, v, q, omega, lever):
+    c = np.empty((3, 3))
+    d = _dcm(q)
+    for i in range(3):
+        for j in range(3):
+            c[i, j] = d[i][j]
+    w0, w1, w2 = omega[0], omega[1], omega[2]
+    l0, l1, l2 = lever[0], lever[1], lever[2]
+    x0, x1, x2 = w1 * l2 - w2 * l1, w2 * l0 - w0 * l2, w0 * l1 - w1 * l0  # omega x lever
+    r_cm = np.empty(3)
+    v_cm = np.empty(3)
+    for i in range(3):
+        r_cm[i] = r[i] - (c[i, 0] * l0 + c[i, 1] * l1 + c[i, 2] * l2)
+        v_cm[i] = v[i] - (c[i, 0] * x0 + c[i, 1] * x1 + c[i, 2] * x2)
+    return r_cm, v_cm, c
+
+
+def com_state(r, v, q, omega, lever):
+    """Centre-of-mass ``(r [m], v [m/s], dcm)`` of the IMU point's state (as
+    :meth:`gnc.navigation.StrapdownNavigator.state`)."""
+    return _com_state(r, v, (float(q[0]), float(q[1]), float(q[2]), float(q[3])), omega,
+                      lever)

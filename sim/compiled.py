@@ -112,3 +112,113 @@ def rk4_step(s: np.ndarray, dt: float, force_b, moment_b, mdot: float,
     """Compiled :func:`sim.dynamics.rk4_step`; ``packed`` from :func:`pack_params`."""
     return _rk4(s, float(dt), np.asarray(force_b, np.float64),
                 np.asarray(moment_b, np.float64), float(mdot), packed)
+
+
+# -- engines -------------------------------------------------------------------------------
+# Failure modes as the kernel takes them.
+MODE_CODES = {"loss": 0, "stuck": 1, "partial": 2}
+
+
+# Columns of the packed engine parameters (:func:`pack_engines`).
+_LO, _HI, _LAG, _TMAX, _FLOW, _FORCE, _MOMENT = 0, 1, 2, 3, 4, 5, 8
+N_ENGINE_PARAMS = 11
+
+
+def pack_engines(throttle_min, throttle_max, lags_s, max_thrust_n, flow_per_n,
+                 force_per_n, moment_per_n) -> np.ndarray:
+    """Each engine's parameters as the (n, 11) float64 array :func:`engine_step` takes."""
+    n = len(np.atleast_1d(max_thrust_n))
+    out = np.empty((n, N_ENGINE_PARAMS))
+    for col, v in ((_LO, throttle_min), (_HI, throttle_max), (_LAG, lags_s),
+                   (_TMAX, max_thrust_n), (_FLOW, flow_per_n)):
+        out[:, col] = v
+    out[:, _FORCE:_FORCE + 3] = force_per_n
+    out[:, _MOMENT:_MOMENT + 3] = moment_per_n
+    return out
+
+
+def pack_failures(failures) -> np.ndarray:
+    """``FailureConfig``s (in time order) as (m, 4) rows: engine, mode code, can shut
+    down, efficiency."""
+    out = np.zeros((len(failures), 4))
+    for row, f in zip(out, failures, strict=True):
+        row[:] = f.engine, MODE_CODES[f.mode], float(f.can_shut_down), f.efficiency
+    return out
+
+
+@njit(cache=True)
+def engine_step(command, lit, params, dt, state, memory, queue, delay_steps, rate,
+                failures, n_failed, out, clipped, wrench):
+    """One step of :meth:`sim.engines.Engines._step` (clip, dead time, slew, lag,
+    failures, sums), the same arithmetic in the same order, in place.
+
+    ``params`` from :func:`pack_engines`, ``failures`` from :func:`pack_failures` (the
+    first ``n_failed`` have begun). ``state`` (2, n) is [lagged, slewed] throttle;
+    ``memory`` = [steps taken, lag started, slew started]; ``queue`` (delay_steps + 1, n)
+    holds the recent clipped commands, command k in row k % (delay_steps + 1) (the
+    reference's list: the command ``delay_steps`` ago, the first one before that).
+    ``out`` (3, n) gets the throttle flown, the thrust [N] and the clip amount; ``clipped``
+    the clipped flags; ``wrench`` force (3) [N], moment (3) [N m], propellant flow [kg/s].
+    """
+    n = command.shape[0]
+    target = np.empty(n)
+    for i in range(n):
+        c, lo, hi = command[i], params[i, _LO], params[i, _HI]
+        if lit[i]:
+            target[i] = min(max(c, lo), hi)
+            clipped[i] = (c < lo - 1e-9) or (c > hi + 1e-9)
+        else:
+            target[i] = 0.0
+            clipped[i] = False
+        out[2, i] = abs(c - target[i]) if clipped[i] else 0.0
+    k = int(memory[0])
+    memory[0] += 1.0
+    if delay_steps > 0:
+        rows = delay_steps + 1
+        queue[k % rows, :] = target
+        j = max(k - delay_steps, 0) % rows
+        for i in range(n):
+            target[i] = queue[j, i]
+    if rate > 0.0:
+        if memory[2] == 0.0:
+            state[1, :] = target
+            memory[2] = 1.0
+        step = rate * dt
+        for i in range(n):
+            state[1, i] = state[1, i] + min(max(target[i] - state[1, i], -step), step)
+            target[i] = state[1, i]
+    throttle = out[0]
+    if memory[1] == 0.0:
+        memory[1] = 1.0
+        for i in range(n):
+            state[0, i] = target[i]
+            throttle[i] = target[i]
+    else:
+        for i in range(n):
+            x0, lag = state[0, i], params[i, _LAG]
+            if lag > 0.0:
+                decay = math.exp(-dt / lag)
+                gain = lag / dt * (1.0 - decay)
+            else:
+                decay = 0.0
+                gain = 0.0
+            state[0, i] = target[i] + (x0 - target[i]) * decay
+            throttle[i] = target[i] + (x0 - target[i]) * gain
+    for j in range(n_failed):
+        i = int(failures[j, 0]) - 1
+        mode = int(failures[j, 1])
+        if mode == 0:
+            throttle[i] = 0.0
+        elif mode == 1:
+            throttle[i] = params[i, _HI] if (lit[i] or failures[j, 2] == 0.0) else 0.0
+        else:
+            throttle[i] *= failures[j, 3]
+    for a in range(7):
+        wrench[a] = 0.0
+    for i in range(n):
+        t = throttle[i] * params[i, _TMAX]
+        out[1, i] = t
+        for a in range(3):
+            wrench[a] += t * params[i, _FORCE + a]
+            wrench[3 + a] += t * params[i, _MOMENT + a]
+        wrench[6] += t * params[i, _FLOW]

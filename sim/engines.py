@@ -62,10 +62,15 @@ class Engines:
         Dead time in physics steps.
     rate_limit_per_s : float
         Throttle slew limit [1/s] (0 = none).
+    compiled : bool
+        Step with :func:`sim.compiled.engine_step` (numba), the same arithmetic; the
+        plain code here stays the reference (tests/sim/test_compiled.py holds them
+        together).
     """
 
     def __init__(self, geom: EngineGeometry, lag_s=0.0, g0_mps2: float = G0_MPS2,
-                 failure=None, delay_steps: int = 0, rate_limit_per_s: float = 0.0):
+                 failure=None, delay_steps: int = 0, rate_limit_per_s: float = 0.0,
+                 compiled: bool = False):
         self.geom = geom
         self.lags = np.broadcast_to(np.asarray(lag_s, float), (geom.n,)).copy()
         self.lag_s = float(self.lags.max(initial=0.0))  # 0: no lag on any engine
@@ -89,6 +94,22 @@ class Engines:
         self._force_per_n = geom.direction
         self._moment_per_n = np.cross(geom.position_m, geom.direction)
         self._flow_per_n = 1.0 / (geom.isp_s * g0_mps2)
+        self._kernel = self._compiled_state() if compiled else None
+        if self._kernel is not None:
+            self.state = self._kernel["state"][0]  # the kernel's lagged throttle, a view
+
+    def _compiled_state(self) -> dict:
+        """The arrays :func:`sim.compiled.engine_step` reads and keeps its state in."""
+        from sim import compiled
+
+        g, n = self.geom, self.geom.n
+        return dict(step=compiled.engine_step,
+                    params=compiled.pack_engines(g.throttle_min, g.throttle_max, self.lags,
+                                                 g.max_thrust_n, self._flow_per_n,
+                                                 self._force_per_n, self._moment_per_n),
+                    failures=compiled.pack_failures(self.failures),
+                    state=np.zeros((2, n)), memory=np.zeros(3),
+                    queue=np.zeros((self.delay_steps + 1, n)))
 
     def failed(self, time_s: float) -> int:
         """How many of the failures have begun by ``time_s``."""
@@ -112,6 +133,8 @@ class Engines:
 
     def _step_full(self, command, lit, time_s: float, dt_s: float) -> EngineOutput:
         failed = self.failed(time_s)
+        if self._kernel is not None:
+            return self._step_compiled(command, lit, failed, dt_s)
         if self._static and self._last is not None:
             # Zero-order hold: the command is held over several physics steps, and without
             # a lag the output is the same until the command or the failure state changes.
@@ -142,6 +165,15 @@ class Engines:
         return EngineOutput(throttle, thrust, thrust @ self._force_per_n,
                             thrust @ self._moment_per_n, float(thrust @ self._flow_per_n),
                             clipped, amount)
+
+    def _step_compiled(self, command, lit, failed: int, dt_s: float) -> EngineOutput:
+        k, n = self._kernel, self.geom.n
+        out, clipped, wrench = np.empty((3, n)), np.empty(n, np.bool_), np.empty(7)
+        k["step"](np.asarray(command, float), np.asarray(lit, np.bool_), k["params"],
+                  float(dt_s), k["state"], k["memory"], k["queue"], self.delay_steps,
+                  self.rate, k["failures"], failed, out, clipped, wrench)
+        return EngineOutput(out[0], out[1], wrench[0:3], wrench[3:6], float(wrench[6]),
+                            clipped, out[2])
 
     def _dynamics(self, target: np.ndarray, dt_s: float) -> np.ndarray:
         """Dead time, slew limit, lag; returns the throttle flown over this step (its exact

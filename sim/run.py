@@ -175,7 +175,7 @@ class Simulation:
         engines = Engines(geom, engine_lags(ed, geom.n), scn.planet.g0_mps2,
                           failure=scn.all_failures,
                           delay_steps=int(round(ed.delay_s * scn.sim.rate_hz)),
-                          rate_limit_per_s=ed.rate_limit_per_s)
+                          rate_limit_per_s=ed.rate_limit_per_s, compiled=scn.sim.compiled)
         imu = Imu(imu_errors(scn.imu), seed=scn.imu.seed)
         params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),

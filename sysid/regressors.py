@@ -95,12 +95,18 @@ class ImuAligner:
         self._buf: deque = deque(maxlen=5)
 
     def push(self, dv_mps, dtheta_rad, throttle) -> AlignedSample | None:
-        self._buf.append((np.asarray(dv_mps, float) / self.dt,
-                          np.asarray(dtheta_rad, float) / self.dt, np.asarray(throttle, float)))
+        w = np.asarray(dtheta_rad, float) / self.dt
+        # The rates also as floats: the stencil on three components is cheaper in plain
+        # float arithmetic than in five numpy calls (the same operations, the same result).
+        self._buf.append((np.asarray(dv_mps, float) / self.dt, w, np.asarray(throttle, float),
+                          w.tolist()))
         if len(self._buf) < 5:
             return None
-        (_, wm2, _), (_, wm1, _), (a0, w0, t0), (_, wp1, _), (_, wp2, _) = self._buf
-        return AlignedSample(a0, w0, (wm2 - 8.0 * wm1 + 8.0 * wp1 - wp2) / (12.0 * self.dt), t0)
+        (_, _, _, m2), (_, _, _, m1), (a0, w0, t0, _), (_, _, _, p1), (_, _, _, p2) = \
+            self._buf
+        k = 12.0 * self.dt
+        return AlignedSample(a0, w0, np.array([(m2[j] - 8.0 * m1[j] + 8.0 * p1[j] - p2[j]) / k
+                                               for j in range(3)]), t0)
 
 
 def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_position_m,

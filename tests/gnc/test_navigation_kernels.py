@@ -33,3 +33,18 @@ def test_a_thousand_steps_equal_the_reference():
         np.testing.assert_allclose(b.q, a.q, atol=1e-13)
         np.testing.assert_allclose(b.omega_radps, a.omega_radps, atol=1e-15)
         assert b.time_s == a.time_s
+
+
+def test_the_compiled_centre_of_mass_state_equals_the_reference():
+    """The same IMU-point state read out both ways: position, velocity (the lever arm's
+    rotation term) and the rotation matrix."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        ref, fast = _pair(rng)
+        fast.r, fast.v, fast.q, fast.omega = ref.r, ref.v, ref.q, rng.normal(size=3)
+        ref.omega = fast.omega
+        a, b = ref.state(), fast.state()
+        np.testing.assert_allclose(b.dcm, a.dcm, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(b.r_m, a.r_m, rtol=1e-15)
+        np.testing.assert_allclose(b.v_mps, a.v_mps, rtol=1e-13, atol=1e-13)
+        assert not np.allclose(b.v_mps, ref.v)  # the lever arm term is there to check

@@ -48,3 +48,47 @@ def test_a_whole_flight_equals_the_reference_to_1e9(backend):
         scale = np.abs(y).max()
         assert np.abs(x - y).max() <= 1e-9 * scale, key
     assert runs[0].summary["landed"] == runs[1].summary["landed"]
+
+
+ENGINE_CASES = {
+    "static": dict(lag_s=0.0),
+    "lag": dict(lag_s=0.05),
+    "lags apart, dead time, slew": dict(lag_s=np.linspace(0.0, 0.12, 8), delay_steps=3,
+                                        rate_limit_per_s=2.0),
+    "dead time only": dict(lag_s=0.0, delay_steps=1),
+}
+
+
+@pytest.mark.parametrize("case", list(ENGINE_CASES))
+def test_the_compiled_engines_step_as_the_reference(case):
+    """Random commands outside and inside the range, engines lit and unlit, and a
+    failure of every mode (a stuck engine that cannot shut among them) starting mid-stream:
+    each output of every step the same as the plain engine model's, to rounding."""
+    from gnc.config import FailureConfig, VehicleConfig
+    from gnc.vehicle import engine_geometry
+    from sim.engines import Engines
+
+    geom = engine_geometry(VehicleConfig())
+    failures = [FailureConfig(engine=2, mode="loss", time_s=0.3),
+                FailureConfig(engine=5, mode="stuck", time_s=0.5, can_shut_down=False),
+                FailureConfig(engine=7, mode="partial", time_s=0.7, efficiency=0.4),
+                FailureConfig(engine=4, mode="stuck", time_s=0.9)]
+    ref, fast = (Engines(geom, failure=failures, compiled=c, **ENGINE_CASES[case])
+                 for c in (False, True))
+    rng = np.random.default_rng(3)
+    dt = 0.01
+    last = None
+    for k in range(150):
+        command = rng.uniform(-0.2, 1.3, 8)
+        lit = rng.random(8) > 0.2
+        if k % 7 and last is not None:  # held commands, as the flight software's rate gives them
+            command, lit = last
+        last = command, lit
+        a, b = (e.step(command, lit, k * dt, dt, propellant_kg=1e9 if k < 140 else 5.0)
+                for e in (ref, fast))
+        for name in ("throttle", "thrust_n", "force_b", "moment_b", "clip_amount"):
+            x, y = getattr(b, name), getattr(a, name)
+            np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-9, err_msg=f"{name} @ {k}")
+        assert b.mdot_kgps == pytest.approx(a.mdot_kgps, rel=1e-13)
+        np.testing.assert_array_equal(b.clipped, a.clipped)
+        np.testing.assert_allclose(fast.state, ref.state, rtol=1e-13, atol=1e-15)

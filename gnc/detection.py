@@ -224,10 +224,10 @@ class ResidualDetector:
         if compiled:
             from gnc import detection_kernels as k
             self._widen, self._cusum = k.widen_sigmas, k.cusum_update
-            self._residual = k.residual
+            self._sample_kernel = k.sample_step
         else:
             self._widen, self._cusum = widen_sigmas, cusum_update
-            self._residual = None
+            self._sample_kernel = None
         self._hist = np.zeros((4, 2))  # the compiled path's last predicted moments
         self._baseline = np.zeros(2)  # slowly varying mean of the moment residual
         self._baseline_gain = (1.0 - math.exp(-float(imu_dt_s) / cfg.baseline_time_s)
@@ -251,6 +251,12 @@ class ResidualDetector:
         self.accel_sigma = float(na) / math.sqrt(self.dt)  # interval mean [m/s^2]
         # Rate noise of an interval mean, through the five-point stencil [rad/s^2].
         self.wdot_sigma = float(ng) / math.sqrt(self.dt) * math.sqrt(130.0) / (12.0 * self.dt)
+        # The compiled path's state and constants (gnc.detection_kernels.sample_step).
+        self._filt = np.zeros((3, self.n))
+        self._consts = np.array([
+            self.accel_sigma, self.wdot_sigma, cfg.model_sigma_force, cfg.model_sigma_moment,
+            1.0 - math.exp(-self.dt / cfg.lag_allowance_s) if cfg.lag_allowance_s > 0.0
+            else 0.0, self._baseline_gain, cfg.min_thrust_change])
         self.n_tests = 2 * self.n
         self.threshold = lorden_threshold(self.n_tests, cfg.false_alarm_rate_per_s, self.dt)
         self.g = np.zeros((2, self.n))  # [loss side, stuck side] x engine
@@ -291,6 +297,8 @@ class ResidualDetector:
         self._lag_decay = np.where(lag > 0.0, np.exp(-self.dt / np.maximum(lag, 1e-300)),
                                    0.0)
         self._lag_gain = lag / self.dt * (1.0 - self._lag_decay)
+        self._lag_rows = np.array([np.broadcast_to(self._lag_decay, (self.n,)),
+                                   np.broadcast_to(self._lag_gain, (self.n,))])
 
     # -- the Detector protocol --------------------------------------------------------
     def on_sample(self, sample, interval: int, plant, mass_kg: float, ahead=()) -> None:
@@ -300,6 +308,9 @@ class ResidualDetector:
         thr = np.asarray(sample.throttle, float)
         if self.delay_s > 0.0:
             thr = self._delayed(thr)
+        if self._sample_kernel is not None:
+            self._on_sample_compiled(sample, thr, plant, mass_kg, ahead)
+            return
         if self._lag_gain is not None:
             if self._lagged is None:
                 self._lagged = thr.copy()
@@ -317,16 +328,8 @@ class ResidualDetector:
         if self.suspended or self._pending is not None:
             return
         eff = np.asarray(plant.efficiency, float)
-        if self._residual is not None:
-            out = self._out
-            self._residual(self.cols, thr, sample, mass_kg, self.inertia_per_kg, self.rho,
-                           self.scales, eff, np.asarray(plant.bias, float), self._hist, ahead,
-                           self.accel_sigma, self.wdot_sigma, self.cfg, out)
-            r, jump = out[0:3].copy(), out[3:5]
-            sig_f, sig_m = float(out[5]), out[6:8]
-        else:
-            r, jump = self._residual_reference(sample, mass_kg, thr, eff, plant, ahead)
-            sig_f, sig_m = self._sigmas(mass_kg)
+        r, jump = self._residual_reference(sample, mass_kg, thr, eff, plant, ahead)
+        sig_f, sig_m = self._sigmas(mass_kg)
         self.count += 1
         if self.cfg.baseline_time_s > 0.0 and self._time_s >= self._armed_at_s:
             # A fixed offset (the model's own error) integrates into an alarm however the
@@ -357,6 +360,45 @@ class ResidualDetector:
         self.statistic = self._cusum(self.cols, thr, eff, self._slow, r, sig_m,
                                      self.cfg.min_thrust_change, self.tmax, self.g,
                                      self.start, self.count)
+        self._after_test()
+
+    def _on_sample_compiled(self, sample, thr_in, plant, mass_kg: float, ahead) -> None:
+        """:meth:`on_sample` from the engine model on, its arithmetic in one compiled call
+        (:func:`gnc.detection_kernels.sample_step`)."""
+        from gnc.detection_kernels import FILTERED, NOT_ARMED, WIDENED
+
+        stop = self.suspended or self._pending is not None
+        count = self.count if stop else self.count + 1
+        armed = self._time_s >= self._armed_at_s
+        eff = np.asarray(plant.efficiency, float)
+        thr, r, out = np.empty(self.n), np.empty(3), self._out
+        code = self._sample_kernel(
+            thr_in, self._lag_gain is not None, self._lag_rows if self._lag_gain is not None
+            else self._filt[:2], self._filt, stop, self.cols, sample, mass_kg,
+            self.inertia_per_kg, self.rho, self.scales, eff, np.asarray(plant.bias, float),
+            self._hist, ahead, self._consts, self.cfg.baseline_time_s > 0.0 and armed,
+            self._baseline, armed, _NO_COV if self.model_cov is None else self.model_cov,
+            self._alarm is not None, self.tmax, self.g, self.start, count, thr, r, out)
+        if code == FILTERED:
+            return
+        self.count = count
+        self.buffer.append((count, r, thr))
+        if len(self.buffer) > 200:
+            self.buffer.pop(0)
+        if code == NOT_ARMED:
+            self.statistic = 0.0
+            return
+        if code == WIDENED:
+            _, _, since = self._alarm
+            if count - since >= self.cfg.isolation_samples + 2:
+                self._pending = self._isolate(since + 2, float(out[0]), out[1:3].copy(), eff)
+                self._alarm = None
+            return
+        self.statistic = float(out[3])
+        self._after_test()
+
+    def _after_test(self) -> None:
+        """The levels crossed and the alarm, after a CUSUM update."""
         if self.statistic > self.max_statistic:
             self.max_statistic = self.statistic
             for lv in self.levels:

@@ -153,16 +153,84 @@ def _residual(cols, thr, accel, omega, omega_dot, mass, inertia_per_kg, rho, sca
         out[6 + a] = max(s, 1e-9)
 
 
-def residual(cols, thr, sample, mass_kg, inertia_per_kg, rho, scales, eff, bias, hist,
-             ahead, accel_sigma, wdot_sigma, cfg, out):
-    """One sample's residual ``z - z_hat`` (``out[0:3]``), the commanded-moment jump the
-    stencil sees over the last three predictions and ``ahead`` (``out[3:5]``) and the
-    IMU's spread ``sig_f, sig_m`` (``out[5:8]``), compiled: the reference is the arithmetic
-    of :meth:`gnc.detection.ResidualDetector.on_sample`. ``hist`` (4, 2) holds the last
-    three predicted moments and their count (``hist[3, 0]``), updated in place."""
-    a0 = ahead[0] if len(ahead) > 0 else thr
-    a1 = ahead[1] if len(ahead) > 1 else thr
-    _residual(cols, thr, sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
-              float(mass_kg), inertia_per_kg, rho, scales, eff, bias, hist, a0, a1,
-              len(ahead), accel_sigma, wdot_sigma, cfg.model_sigma_force,
-              cfg.model_sigma_moment, out)
+# Where :func:`sample_step` stopped (what the detector does next).
+FILTERED, NOT_ARMED, WIDENED, TESTED = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _sample(thr_in, lag_on, lag, filt, stop, cols, accel, omega, omega_dot, mass,
+            inertia_per_kg, rho, scales, eff, bias, hist, ahead0, ahead1, n_ahead, consts,
+            baseline_on, baseline, armed, cov, alarm, tmax, g, start, count, thr, r, out):
+    n = thr_in.shape[0]
+    # The engine lag model (lag = [decay, gain]) and the slow commands (filt = [lagged,
+    # slow, started flags in filt[2, 0:2]]), as the reference's first lines.
+    if lag_on:
+        if filt[2, 0] == 0.0:
+            filt[0, :] = thr_in
+            filt[2, 0] = 1.0
+        for i in range(n):
+            x0, t = filt[0, i], thr_in[i]
+            filt[0, i] = t + (x0 - t) * lag[0, i]
+            thr[i] = t + (x0 - t) * lag[1, i]
+    else:
+        thr[:] = thr_in
+    if filt[2, 1] == 0.0:
+        filt[1, :] = thr
+        filt[2, 1] = 1.0
+    a = consts[4]
+    if a > 0.0:
+        for i in range(n):
+            filt[1, i] = filt[1, i] + a * (thr[i] - filt[1, i])
+    else:
+        filt[1, :] = thr
+    if stop:
+        return FILTERED
+    res = np.empty(8)
+    _residual(cols, thr, accel, omega, omega_dot, mass, inertia_per_kg, rho, scales, eff,
+              bias, hist, ahead0, ahead1, n_ahead, consts[0], consts[1], consts[2],
+              consts[3], res)
+    for i in range(3):
+        r[i] = res[i]
+    if baseline_on:
+        for k in range(2):
+            r[1 + k] -= baseline[k]
+        for k in range(2):
+            baseline[k] += consts[5] * r[1 + k]
+    if not armed:
+        g[:, :] = 0.0
+        start[:, :] = count
+        return NOT_ARMED
+    sig_f, sig_m = _widen(cols, thr, cov, res[5], res[6:8], res[3:5])
+    out[0], out[1], out[2] = sig_f, sig_m[0], sig_m[1]
+    out[4], out[5] = res[3], res[4]
+    if alarm:
+        return WIDENED
+    out[3] = _cusum(cols, thr, eff, filt[1], r, sig_m, consts[6], tmax, g, start, count)
+    return TESTED
+
+
+def sample_step(thr_in, lag_on: bool, lag, filt, stop: bool, cols, sample, mass_kg: float,
+                inertia_per_kg, rho, scales, eff, bias, hist, ahead, consts,
+                baseline_on: bool, baseline, armed: bool, cov, alarm: bool, tmax, g, start,
+                count: int, thr, r, out) -> int:
+    """One sample of :meth:`gnc.detection.ResidualDetector.on_sample` from its engine
+    model to its CUSUM update in one compiled call (the reference is that method's plain
+    path; the delayed commands, the isolation and the alarm stay in Python). Returns
+    where it stopped: ``FILTERED`` (suspended: the engine model and slow commands only),
+    ``NOT_ARMED`` (in a hold-off), ``WIDENED`` (an alarm collecting samples) or
+    ``TESTED``; fills ``thr`` (the modelled throttles), ``r`` (the residual, its
+    slowly varying moment offset removed) and ``out`` = [sig_f, sig_m (2), statistic,
+    the commanded-moment jump the stencil sees (2)].
+
+    ``lag`` (2, n): the lag model's per-sample decay and gain; ``filt`` (3, n): the
+    lagged and slow commands and their started flags (row 2); ``consts`` = [accel_sigma,
+    wdot_sigma, model_sigma_force, model_sigma_moment, slow gain, baseline gain,
+    min_thrust_change].
+    """
+    a0 = ahead[0] if len(ahead) > 0 else thr_in
+    a1 = ahead[1] if len(ahead) > 1 else thr_in
+    return _sample(thr_in, lag_on, lag, filt, stop, cols, sample.accel_mps2,
+                   sample.omega_radps, sample.omega_dot_radps2, float(mass_kg),
+                   inertia_per_kg, rho, scales, eff, bias, hist, a0, a1, len(ahead), consts,
+                   baseline_on, baseline, armed, cov, alarm, tmax, g, start, count, thr, r,
+                   out)

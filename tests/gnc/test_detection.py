@@ -162,6 +162,8 @@ def test_a_model_with_biases_sees_no_jump_at_steady_throttle(compiled):
     det._widen = spy
     for k in range(10):
         det.on_sample(sample, k, plant, MASS, ahead=(thr, thr))
+        if compiled:  # one compiled call: the jump it widened with is in its output
+            seen.append(det._out[4:6].copy())
     assert len(seen) == 10 and np.abs(np.array(seen)).max() < 1e-12
 
 

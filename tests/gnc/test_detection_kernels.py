@@ -69,3 +69,71 @@ def test_a_detected_failure_is_the_same_either_way():
         runs[0]["detection_max_statistic"], rel=1e-9)
     assert runs[1]["touchdown_speed_mps"] == pytest.approx(runs[0]["touchdown_speed_mps"],
                                                            rel=1e-9)
+
+
+@pytest.mark.parametrize("lag_allowance_s, baseline_time_s", [(0.15, 2.0), (0.0, 0.0)])
+def test_a_sample_stream_through_the_compiled_detector_is_the_reference_one(
+        lag_allowance_s, baseline_time_s):
+    """The whole per-sample path, sample by sample, on a stream that visits every branch:
+    the hold-off, the test, an alarm and its isolation (an engine's thrust lost from sample
+    250), a re-arm on a model with a covariance, a lag model and a dead time set mid-stream,
+    a phase change's hold-off and a suspension. Statistic, CUSUMs, change points, the
+    isolation buffer and the detections the same either way."""
+    from gnc.config import DetectionConfig, VehicleConfig
+    from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+    from sysid.regressors import AlignedSample
+
+    veh = VehicleConfig()
+    geom = engine_geometry(veh)
+    cfg = DetectionConfig(lag_allowance_s=lag_allowance_s, baseline_time_s=baseline_time_s)
+    args = (cfg, PlantModel.nominal(geom.n).effectiveness(geom), reference_scales(veh),
+            veh.imu_position_m, veh.inertia_full_kgm2, veh.mass_kg, 0.01, geom.throttle_max,
+            1e-4, 1e-5)
+    ref_det, fast_det = (ref.ResidualDetector(*args, compiled=c) for c in (False, True))
+    plant = PlantModel.nominal(geom.n)
+    q = plant.effectiveness(geom)
+    rng = np.random.default_rng(5)
+    held = [rng.uniform(0.4, 0.9, geom.n) for _ in range(3)]
+    found = {False: [], True: []}
+    for k in range(700):
+        thr = held[0]
+        true_thr = thr.copy()
+        if 250 <= k < 400:
+            true_thr[2] = 0.0  # engine 3 lost: the alarm and its isolation
+        mass = veh.mass_kg - 5.0 * k
+        f = q @ true_thr
+        inertia = np.asarray(veh.inertia_full_kgm2)
+        sample = AlignedSample(np.array([f[0] / mass, 0.0, 0.0]) + rng.normal(0, 1e-3, 3),
+                               rng.normal(0, 1e-3, 3),
+                               np.array([0.0, f[1] / inertia[1], f[2] / inertia[2]])
+                               + rng.normal(0, 1e-3, 3), thr)
+        cov = np.diag(rng.uniform(1e-6, 1e-4, geom.n + 3))
+        for det in (ref_det, fast_det):
+            if k == 420:
+                det.rearm(plant, cov=cov, holdoff_s=0.2)
+            if k == 480:
+                det.lag = np.linspace(0.02, 0.09, geom.n)
+            if k == 520:
+                det.delay_s = 0.015
+            if k == 560:
+                det.hold_off()
+            det.suspended = 600 <= k < 640
+            det.on_sample(sample, k, plant, mass, ahead=held[1:])
+            d = det.poll(k * 0.01)
+            if d is not None:
+                found[det is fast_det].append((d.time_s, d.engine, d.mode))
+                det.rearm(plant)
+        assert fast_det.statistic == pytest.approx(ref_det.statistic, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(fast_det.g, ref_det.g, rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(fast_det.start, ref_det.start)
+        assert fast_det.count == ref_det.count
+        assert len(fast_det.buffer) == len(ref_det.buffer)
+        if ref_det.buffer:
+            (ka, ra, ta), (kb, rb, tb) = ref_det.buffer[-1], fast_det.buffer[-1]
+            assert ka == kb
+            np.testing.assert_allclose(rb, ra, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(tb, ta, rtol=1e-12)
+        held = held[1:] + [np.clip(held[-1] + rng.normal(0, 0.02, geom.n), 0.4, 0.9)]
+    assert found[True] == found[False]
+    assert any(e == 3 and m == "loss" for _, e, m in found[False])  # the alarm was reached
+    assert ref_det.max_statistic > ref_det.threshold

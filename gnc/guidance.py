@@ -204,15 +204,18 @@ class Guidance:
     plane_normal_planet : (3,)
         Unit normal of the initial trajectory plane, planet-fixed axes at t = 0.
     compiled : bool
-        Predict the gravity turn with :mod:`gnc.guidance_kernels` (numba) instead of the
-        reference :func:`predict_gate_miss`.
+        Predict the gravity turn, and work out the state's kinematics and the turn's
+        direction, with :mod:`gnc.guidance_kernels` (numba) instead of the reference
+        :func:`predict_gate_miss` and the plain code here.
     """
 
     def __init__(self, cfg: GuidanceConfig, planet: PlanetModel,
                  plane_normal_planet: np.ndarray, compiled: bool = False):
         self.cfg = cfg
+        self._kin = self._dir = None
         if compiled:
-            from gnc.guidance_kernels import predict_gate_miss as predict
+            from gnc import guidance_kernels as k
+            predict, self._kin, self._dir = k.predict_gate_miss, k.kinematics, k.turn_direction
         else:
             predict = predict_gate_miss
         self._predict = predict
@@ -292,9 +295,13 @@ class Guidance:
             Effective specific impulse of the lit engines.
         """
         cfg = self.cfg
-        up = local_frame(nav.r_m)
-        v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
-        h = self.planet.altitude(nav.r_m)
+        if self._kin is not None:
+            up, v_rel, h = self._kin(nav.r_m, nav.v_mps, self.planet.rotation_radps,
+                                     self.planet.site_radius_m)
+        else:
+            up = local_frame(nav.r_m)
+            v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
+            h = self.planet.altitude(nav.r_m)
         if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
                 h <= cfg.gate_altitude_m or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
@@ -334,16 +341,27 @@ class Guidance:
             self._throttle = solve_throttle(miss, lo, hi, self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
+        if self._dir is not None:
+            d = self._dir(nav.r_m, v_rel, speed, self.normal0,
+                          self.planet.rotation_radps * nav.time_s, cfg.crossrange_pos_gain,
+                          cfg.crossrange_vel_gain, thrust / mass_kg, self._tilt_gt)
+        else:
+            d = self._turn_direction(nav.r_m, v_rel, speed, nav.time_s, thrust / mass_kg)
+        return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
+
+    def _turn_direction(self, r_m, v_rel, speed: float, time_s: float, a_t: float):
+        """Against the relative velocity, tilted across the plane by the cross-range law
+        (at most ``crossrange_tilt_max_deg`` of the thrust acceleration ``a_t``)."""
+        cfg = self.cfg
         d0 = -v_rel / max(speed, 1e-9)
-        n = self.plane_normal(nav.time_s)
-        y_c = float(nav.r_m @ n)
+        n = self.plane_normal(time_s)
+        y_c = float(r_m @ n)
         v_c = float(v_rel @ n)
         a_lat = -(cfg.crossrange_pos_gain * y_c + cfg.crossrange_vel_gain * v_c)
-        a_t = thrust / mass_kg
         lim = a_t * self._tilt_gt
         a_lat = max(-lim, min(lim, a_lat))
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
-        return GuidanceCommand(Phase.GRAVITY_TURN, d / norm(d), thrust, throttle)
+        return d / norm(d)
 
     def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v):
         """The gate miss of constant-throttle turns from the navigated state, as a

@@ -70,3 +70,57 @@ def predict_gate_miss(throttle, speed_mps: float, fpa_down_rad: float,
                  float(fpa_down_rad), float(height_to_gate_m), float(mass_kg),
                  float(thrust_full_n), float(mdot_full_kgps), float(g_mps2), float(radius_m),
                  float(gate_speed_mps), int(max_steps))
+
+
+@njit(cache=True)
+def _kinematics(r, v, rotation, site_radius):
+    rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    up = np.empty(3)
+    for i in range(3):
+        up[i] = r[i] / rn
+    v_rel = np.empty(3)
+    v_rel[0] = v[0] - -rotation * r[1]
+    v_rel[1] = v[1] - rotation * r[0]
+    v_rel[2] = v[2] - 0.0
+    return up, v_rel, rn - site_radius
+
+
+def kinematics(r_m, v_mps, rotation_radps: float, site_radius_m: float):
+    """Local up, planet-relative velocity [m/s] and height above the site [m] of an
+    inertial state (as :func:`gnc.guidance.local_frame`, ``PlanetModel.relative_velocity``
+    and ``.altitude``)."""
+    return _kinematics(r_m, v_mps, float(rotation_radps), float(site_radius_m))
+
+
+@njit(cache=True)
+def _turn_direction(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_t, tilt):
+    s_ = max(speed, 1e-9)
+    d0 = np.empty(3)
+    for i in range(3):
+        d0[i] = -v_rel[i] / s_
+    c, s = math.cos(angle), math.sin(angle)
+    n = (c * normal0[0] - s * normal0[1], s * normal0[0] + c * normal0[1], normal0[2])
+    y_c = r[0] * n[0] + r[1] * n[1] + r[2] * n[2]
+    v_c = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2]
+    a_lat = -(pos_gain * y_c + vel_gain * v_c)
+    lim = a_t * tilt
+    a_lat = max(-lim, min(lim, a_lat))
+    k = a_lat / a_t - (d0[0] * n[0] + d0[1] * n[1] + d0[2] * n[2])
+    d = np.empty(3)
+    for i in range(3):
+        d[i] = d0[i] + k * n[i]
+    dn = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    for i in range(3):
+        d[i] /= dn
+    return d
+
+
+def turn_direction(r_m, v_rel_mps, speed_mps: float, normal0, angle_rad: float,
+                   pos_gain: float, vel_gain: float, accel_mps2: float, tan_tilt: float):
+    """The gravity turn's thrust direction (as :meth:`gnc.guidance.Guidance.
+    _turn_direction`): against the relative velocity, tilted across the plane (whose
+    normal at t = 0 is ``normal0``, turned by ``angle_rad`` about the pole) by the
+    cross-range law, at most ``tan_tilt`` of the thrust acceleration ``accel_mps2``."""
+    return _turn_direction(r_m, v_rel_mps, float(speed_mps), normal0, float(angle_rad),
+                           float(pos_gain), float(vel_gain), float(accel_mps2),
+                           float(tan_tilt))

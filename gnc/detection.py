@@ -225,6 +225,7 @@ class ResidualDetector:
             from gnc import detection_kernels as k
             self._widen, self._cusum = k.widen_sigmas, k.cusum_update
             self._sample_kernel = k.sample_step
+            self._codes = (k.FILTERED, k.NOT_ARMED, k.WIDENED)
         else:
             self._widen, self._cusum = widen_sigmas, cusum_update
             self._sample_kernel = None
@@ -365,8 +366,7 @@ class ResidualDetector:
     def _on_sample_compiled(self, sample, thr_in, plant, mass_kg: float, ahead) -> None:
         """:meth:`on_sample` from the engine model on, its arithmetic in one compiled call
         (:func:`gnc.detection_kernels.sample_step`)."""
-        from gnc.detection_kernels import FILTERED, NOT_ARMED, WIDENED
-
+        FILTERED, NOT_ARMED, WIDENED = self._codes
         stop = self.suspended or self._pending is not None
         count = self.count if stop else self.count + 1
         armed = self._time_s >= self._armed_at_s

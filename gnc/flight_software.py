@@ -216,7 +216,7 @@ class FlightSoftware:
             # filter's bias estimates removed (the paper smoothed the raw data instead).
             dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
         self._interval += 1
-        self._recent_held.append(np.array(self._held, float))
+        self._recent_held.append(self._held)  # replaced each step, never written in place
         if len(self._recent_held) > 3:
             self._recent_held.pop(0)
         sample = self.aligner.push(dv_mps, dtheta_rad, self._held)
@@ -600,17 +600,19 @@ class FlightSoftware:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
         stuck = self.unshuttable & lit
+        any_stuck = bool(stuck.any())
         if self._pin is not None and not self.adaptation.active:
             self._pin = None  # the maneuver is over: every engine allocated again
         pinned = np.zeros(self.geom.n, bool)
         if self._pin is not None:
             pinned[self._pin[0]] = lit[self._pin[0]]
+        any_pinned = bool(pinned[self._pin[0]]) if self._pin is not None else False
         engine_lower, engine_upper = lower, upper
-        if stuck.any() or pinned.any():
+        if any_stuck or any_pinned:
             # Lit at full whatever the command (stuck) or held where it was (pinned): a
             # known wrench the others allocate around.
             fixed = np.where(stuck, self.geom.throttle_max, 0.0)
-            fixed = np.where(pinned & ~stuck, self._pin[1] if pinned.any() else 0.0, fixed)
+            fixed = np.where(pinned & ~stuck, self._pin[1] if any_pinned else 0.0, fixed)
             held = stuck | pinned
             bias = bias + q_eff[:, held] @ fixed[held]
             lower = np.where(held, 0.0, lower)
@@ -621,14 +623,15 @@ class FlightSoftware:
         self.guidance.allocation_unmet = bool(res.unmet_axes)
         throttle = np.where(lit, res.throttle if excite is None else res.throttle + excite,
                             0.0)
-        if pinned.any():
+        if any_pinned:
             throttle = np.where(pinned, self._pin[1] + (0.0 if excite is None else excite),
                                 throttle)
             lower, upper = np.where(pinned, engine_lower, lower), \
                 np.where(pinned, engine_upper, upper)
-        # The engines clip what leaves their range; the mass estimate follows suit.
-        flown = np.clip(throttle, lower, upper)
-        if stuck.any():
+        # The engines clip what leaves their range; the mass estimate follows suit
+        # (numpy.clip's own definition, without its wrapper's cost).
+        flown = np.minimum(np.maximum(throttle, lower), upper)
+        if any_stuck:
             throttle = np.where(stuck, self.geom.throttle_max, throttle)
             flown = np.where(stuck, self.geom.throttle_max, flown)
         if ramp is not None:

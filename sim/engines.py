@@ -10,6 +10,7 @@ step size.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -88,6 +89,7 @@ class Engines:
             failures = tuple(failure)
         self.failures = tuple(f for f in failures if f.engine)  # applied in time order
         self.failures = tuple(sorted(self.failures, key=lambda f: f.time_s))
+        self._failure_times = [f.time_s for f in self.failures]  # sorted, for failed()
         self.state = np.zeros(geom.n)  # lagged throttle
         self._started = False
         self._last = None  # (command, lit, failed, output) of the last step
@@ -113,7 +115,7 @@ class Engines:
 
     def failed(self, time_s: float) -> int:
         """How many of the failures have begun by ``time_s``."""
-        return sum(time_s >= f.time_s for f in self.failures)
+        return bisect.bisect_right(self._failure_times, time_s)
 
     def step(self, command: np.ndarray, lit: np.ndarray, time_s: float,
              dt_s: float, propellant_kg: float = math.inf) -> EngineOutput:

@@ -34,16 +34,34 @@ class Imu:
         self.gyro_sf = bias_rng.normal(0.0, 1.0, 3) * e["gyro_scale_factor_ppm"] * 1e-6
         self.rng = noise_rng
         self.perfect = not any(e.values())
+        # Per-axis constants of the error model, accelerometer then gyro, and the noise
+        # drawn in blocks: a Generator's block of normals is the stream of its single
+        # draws, so the samples are the same as one draw per sample, for far less call
+        # overhead at the IMU rate.
+        self._gain = np.concatenate((1.0 + self.accel_sf, 1.0 + self.gyro_sf))
+        self._bias = np.concatenate((self.accel_bias, self.gyro_bias))
+        self._density = np.repeat([e["accel_noise_mps2_rthz"], e["gyro_noise_radps_rthz"]], 3)
+        self._dt = None  # the interval the rate-scaled constants are for
+        self._block = np.empty((0, 6))
+        self._next = 0
 
     def measure(self, dv_true: np.ndarray, dtheta_true: np.ndarray, dt_s: float):
         """Measured (dv [m/s], dtheta [rad]) for the true increments over ``dt_s``."""
         if self.perfect:
             return dv_true.copy(), dtheta_true.copy()
-        e = self.errors
-        sq = np.sqrt(dt_s)
-        noise = self.rng.standard_normal(6)
-        dv = (1.0 + self.accel_sf) * dv_true + self.accel_bias * dt_s \
-            + e["accel_noise_mps2_rthz"] * sq * noise[:3]
-        dth = (1.0 + self.gyro_sf) * dtheta_true + self.gyro_bias * dt_s \
-            + e["gyro_noise_radps_rthz"] * sq * noise[3:]
-        return dv, dth
+        if dt_s != self._dt:
+            self._dt = dt_s
+            self._bias_dt = self._bias * dt_s
+            self._sigma = self._density * np.sqrt(dt_s)
+        if self._next == len(self._block):
+            self._block = self.rng.standard_normal((NOISE_BLOCK, 6))
+            self._next = 0
+        noise = self._block[self._next]
+        self._next += 1
+        # (1 + sf) x + b dt + N sqrt(dt) n, in that order.
+        out = self._gain * np.concatenate((dv_true, dtheta_true)) + self._bias_dt \
+            + self._sigma * noise
+        return out[:3], out[3:]
+
+
+NOISE_BLOCK = 1024  # IMU samples of noise drawn at a time (about 10 s at 100 Hz)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -73,8 +74,7 @@ CONFIRM_WINDOW_S = 0.35
 CONFIRM_HOLD_WITHIN_S = 1.0
 
 
-@dataclass(frozen=True)
-class FswOutput:
+class FswOutput(NamedTuple):
     """One flight-software step.
 
     Attributes
@@ -703,15 +703,15 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         strapdown navigator started from the given state.
     compiled : bool
         Fly the compiled (numba) twins of the flight software's hot paths (the guidance
-        predictor, the attitude controller, the allocation front end; the detector and
-        navigator are passed in built).
+        predictor, the attitude controller, the allocation front end, the default
+        strapdown navigator; a detector or navigator passed in comes built).
     """
     geom = engine_geometry(vehicle)
     scales = reference_scales(vehicle)
     dt = 1.0 / control.fsw_hz
     parts = FswParts(
         navigator=navigator if navigator is not None else StrapdownNavigator(
-            planet, vehicle.imu_position_m, r_m, v_mps, q, omega_radps),
+            planet, vehicle.imu_position_m, r_m, v_mps, q, omega_radps, compiled=compiled),
         guidance=Guidance(guidance, planet, plane_normal_planet, compiled=compiled),
         controller=AttitudeController(control, vehicle.inertia_full_kgm2, vehicle.mass_kg,
                                       compiled=compiled),

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,8 +62,7 @@ class Phase(enum.IntEnum):
 PHASE_LABELS = tuple(p.label for p in Phase)
 
 
-@dataclass(frozen=True)
-class GuidanceCommand:
+class GuidanceCommand(NamedTuple):
     """What guidance asks of control and allocation.
 
     Attributes
@@ -296,12 +295,13 @@ class Guidance:
         """
         cfg = self.cfg
         if self._kin is not None:
-            up, v_rel, h = self._kin(nav.r_m, nav.v_mps, self.planet.rotation_radps,
-                                     self.planet.site_radius_m)
+            up, v_rel, h, speed, r = self._kin(nav.r_m, nav.v_mps, self.planet.rotation_radps,
+                                               self.planet.site_radius_m)
         else:
             up = local_frame(nav.r_m)
             v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
             h = self.planet.altitude(nav.r_m)
+            speed, r = norm(v_rel), norm(nav.r_m)
         if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
                 h <= cfg.gate_altitude_m or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
@@ -311,13 +311,12 @@ class Guidance:
             # velocity, would turn it over once the velocity reverses.
             self.phase = Phase.VERTICAL_DESCENT
         if self.phase == Phase.GRAVITY_TURN:
-            return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h)
+            return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h, speed,
+                                      r)
         return self._vertical(nav, mass_kg, thrust_full_n, up, v_rel)
 
-    def _gravity_turn(self, nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h):
+    def _gravity_turn(self, nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h, speed, r):
         cfg = self.cfg
-        speed = norm(v_rel)
-        r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
         if self.terminal and h <= cfg.gate_altitude_m:
             self._terminal_leg = True

@@ -82,13 +82,15 @@ def _kinematics(r, v, rotation, site_radius):
     v_rel[0] = v[0] - -rotation * r[1]
     v_rel[1] = v[1] - rotation * r[0]
     v_rel[2] = v[2] - 0.0
-    return up, v_rel, rn - site_radius
+    speed = math.sqrt(v_rel[0] * v_rel[0] + v_rel[1] * v_rel[1] + v_rel[2] * v_rel[2])
+    return up, v_rel, rn - site_radius, speed, rn
 
 
 def kinematics(r_m, v_mps, rotation_radps: float, site_radius_m: float):
-    """Local up, planet-relative velocity [m/s] and height above the site [m] of an
-    inertial state (as :func:`gnc.guidance.local_frame`, ``PlanetModel.relative_velocity``
-    and ``.altitude``)."""
+    """Local up, planet-relative velocity [m/s], height above the site [m], relative
+    speed [m/s] and distance from the planet's centre [m] of an inertial state (as
+    :func:`gnc.guidance.local_frame`, ``PlanetModel.relative_velocity``, ``.altitude`` and
+    the norms)."""
     return _kinematics(r_m, v_mps, float(rotation_radps), float(site_radius_m))
 
 

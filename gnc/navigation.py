@@ -9,7 +9,7 @@ fly on this state, so IMU errors reach the touchdown conditions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -17,8 +17,7 @@ from gnc import fastmath as quat
 from gnc.planet import PlanetModel
 
 
-@dataclass(frozen=True)
-class NavState:
+class NavState(NamedTuple):
     """Navigated state of the centre of mass.
 
     Attributes

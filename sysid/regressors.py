@@ -40,7 +40,7 @@ is exact for held thrust: both sides of the equation-error model see the same fi
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -72,8 +72,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[0] * b[1] - a[1] * b[0]))
 
 
-@dataclass(frozen=True)
-class AlignedSample:
+class AlignedSample(NamedTuple):
     """One IMU interval with everything referred to its midpoint."""
 
     accel_mps2: np.ndarray

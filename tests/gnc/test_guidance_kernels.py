@@ -1,6 +1,7 @@
 """The compiled gravity-turn predictor against its numpy reference (gnc.guidance)."""
 
 import numpy as np
+import pytest
 
 from gnc.guidance import predict_gate_miss
 from gnc.guidance_kernels import predict_gate_miss as fast
@@ -54,12 +55,15 @@ def test_the_turns_kinematics_and_direction_equal_the_reference():
         r += n_t * rng.normal(0.0, 1.0) * 10 ** rng.uniform(-1.0, 3.0)  # off the plane
         v = rng.normal(size=3) * rng.uniform(1.0, 300.0)
         v -= n_t * float(v @ n_t) * rng.uniform(0.99, 1.0)  # mostly in it
-        up, v_rel, h = kinematics(r, v, planet.rotation_radps, planet.site_radius_m)
+        up, v_rel, h, speed, rn = kinematics(r, v, planet.rotation_radps,
+                                             planet.site_radius_m)
+        assert speed == pytest.approx(np.linalg.norm(planet.relative_velocity(r, v)),
+                                      rel=1e-15)
+        assert rn == pytest.approx(np.linalg.norm(r), rel=1e-15)
         np.testing.assert_allclose(up, local_frame(r), rtol=0, atol=1e-15)
         np.testing.assert_allclose(v_rel, planet.relative_velocity(r, v), rtol=1e-15,
                                    atol=1e-12)
         assert h == planet.altitude(r)
-        speed = float(np.linalg.norm(v_rel))
         want = ref._turn_direction(r, v_rel, speed, t, a_t)
         got = turn_direction(r, v_rel, speed, ref.normal0, planet.rotation_radps * t,
                              cfg.crossrange_pos_gain, cfg.crossrange_vel_gain, a_t,

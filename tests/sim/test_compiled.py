@@ -92,3 +92,26 @@ def test_the_compiled_engines_step_as_the_reference(case):
         assert b.mdot_kgps == pytest.approx(a.mdot_kgps, rel=1e-13)
         np.testing.assert_array_equal(b.clipped, a.clipped)
         np.testing.assert_allclose(fast.state, ref.state, rtol=1e-13, atol=1e-15)
+
+
+def test_the_imu_study_prints_the_same_tables_on_either_path(tmp_path):
+    """Issue 18's condition for the speed: the IMU Monte Carlo's tables (correlation,
+    min / mean / max) the same text on the compiled path as on the plain reference code
+    for the same seed (four cases with the default failure, maneuver and OSQP), and
+    every outcome the same to 1e-9."""
+    import pandas as pd
+
+    from sim.studies.imu import run_imu_study
+
+    paths = {}
+    for compiled in ("true", "false"):
+        _, paths[compiled] = run_imu_study(
+            4, out_dir=tmp_path / compiled, workers=1, plots=False, progress=False,
+            overrides=(f"sim.compiled={compiled}",))
+    for table in ("correlation", "ranges"):
+        assert paths["true"][table].read_text() == paths["false"][table].read_text(), table
+    a, b = (pd.read_parquet(paths[c]["results"]) for c in ("true", "false"))
+    assert (a.error == "").all() and a.landed.all()
+    for col in ("touchdown_vertical_speed_mps", "touchdown_pitch_deg", "fit_error",
+                "nav_position_error_m"):
+        np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-12, err_msg=col)

@@ -222,3 +222,66 @@ def engine_step(command, lit, params, dt, state, memory, queue, delay_steps, rat
             wrench[a] += t * params[i, _FORCE + a]
             wrench[3 + a] += t * params[i, _MOMENT + a]
         wrench[6] += t * params[i, _FLOW]
+
+
+# -- one physics step ----------------------------------------------------------------------
+@njit(cache=True)
+def _physics(s, dt, command, lit, params, state, memory, queue, delay_steps, rate, failures,
+             n_failed, propellant, body, gain, bias_dt, sigma, noise, out, clipped, wrench,
+             extra):
+    engine_step(command, lit, params, dt, state, memory, queue, delay_steps, rate, failures,
+                n_failed, out, clipped, wrench)
+    burn = wrench[6] * dt
+    if not burn <= propellant:  # the last drop: a fraction of the step's thrust
+        f = max(propellant, 0.0) / burn
+        for i in range(out.shape[1]):
+            out[0, i] *= f
+            out[1, i] *= f
+        for a in range(7):
+            wrench[a] *= f
+    s_new = _rk4(s, dt, wrench[0:3], wrench[3:6], wrench[6], body)
+    finite = True
+    for i in range(s_new.shape[0]):
+        if not math.isfinite(s_new[i]):
+            finite = False
+    for i in range(6):  # (1 + sf) x + b dt + N sqrt(dt) n, as sim.imu.Imu.measure
+        extra[i] = gain[i] * s_new[14 + i] + bias_dt[i] + sigma[i] * noise[i]
+    extra[6] = 1.0 if finite else 0.0
+    extra[7] = math.sqrt(s_new[0] * s_new[0] + s_new[1] * s_new[1] + s_new[2] * s_new[2])
+    return s_new
+
+
+class FusedPhysics:
+    """The engines, the rigid body and the IMU of one physics step in one compiled call:
+    :meth:`sim.engines.Engines.step` (the tanks' last drop included),
+    :func:`rk4_step` and :meth:`sim.imu.Imu.measure`, the same arithmetic in the same order
+    (the plain loop of ``sim.run`` is the reference; tests/sim/test_compiled.py holds
+    whole flights together).
+
+    Parameters
+    ----------
+    engines : sim.engines.Engines, built with ``compiled=True``
+    imu : sim.imu.Imu
+    packed : (N_PARAMS,) from :func:`pack_params`
+    """
+
+    def __init__(self, engines, imu, packed: np.ndarray):
+        self.engines, self.imu, self.packed = engines, imu, packed
+        self._state = engines.kernel_state()
+
+    def step(self, s, command, lit, time_s: float, dt_s: float, propellant_kg: float):
+        """``(engine output, new state, dv, dtheta, finite, |r| [m])`` of the step that
+        starts at ``time_s`` from state ``s``."""
+        from sim.engines import output_of
+
+        n = len(command)
+        out, clipped, wrench, extra = (np.empty((3, n)), np.empty(n, np.bool_), np.empty(7),
+                                       np.empty(8))
+        gain, bias_dt, sigma, noise = self.imu.error_terms(dt_s)
+        params, state, memory, queue, delay, rate, failures = self._state
+        s_new = _physics(s, float(dt_s), np.asarray(command, float),
+                         np.asarray(lit, np.bool_), params, state, memory, queue, delay, rate,
+                         failures, self.engines.failed(time_s), float(propellant_kg),
+                         self.packed, gain, bias_dt, sigma, noise, out, clipped, wrench, extra)
+        return (output_of(out, clipped, wrench), s_new, extra[0:3], extra[3:6],
+                extra[6] == 1.0, float(extra[7]))

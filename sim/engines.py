@@ -167,14 +167,21 @@ class Engines:
                             thrust @ self._moment_per_n, float(thrust @ self._flow_per_n),
                             clipped, amount)
 
+    def kernel_state(self) -> tuple:
+        """What :func:`sim.compiled.engine_step` takes after the command, lit set and step:
+        ``(params, state, memory, queue, delay_steps, rate, failures)`` (compiled only)."""
+        k = self._kernel
+        return (k["params"], k["state"], k["memory"], k["queue"], self.delay_steps, self.rate,
+                k["failures"])
+
     def _step_compiled(self, command, lit, failed: int, dt_s: float) -> EngineOutput:
-        k, n = self._kernel, self.geom.n
+        n = self.geom.n
         out, clipped, wrench = np.empty((3, n)), np.empty(n, np.bool_), np.empty(7)
-        k["step"](np.asarray(command, float), np.asarray(lit, np.bool_), k["params"],
-                  float(dt_s), k["state"], k["memory"], k["queue"], self.delay_steps,
-                  self.rate, k["failures"], failed, out, clipped, wrench)
-        return EngineOutput(out[0], out[1], wrench[0:3], wrench[3:6], float(wrench[6]),
-                            clipped, out[2])
+        params, state, memory, queue, delay, rate, failures = self.kernel_state()
+        self._kernel["step"](np.asarray(command, float), np.asarray(lit, np.bool_), params,
+                             float(dt_s), state, memory, queue, delay, rate, failures, failed,
+                             out, clipped, wrench)
+        return output_of(out, clipped, wrench)
 
     def _dynamics(self, target: np.ndarray, dt_s: float) -> np.ndarray:
         """Dead time, slew limit, lag; returns the throttle flown over this step (its exact
@@ -205,3 +212,9 @@ class Engines:
             mean_gain = np.where(self.lags > 0, self.lags / dt_s * (1.0 - decay), 0.0)
         self.state = target + (x0 - target) * decay
         return target + (x0 - target) * mean_gain
+
+
+def output_of(out: np.ndarray, clipped: np.ndarray, wrench: np.ndarray) -> EngineOutput:
+    """The :class:`EngineOutput` of :func:`sim.compiled.engine_step`'s arrays (views)."""
+    return EngineOutput(out[0], out[1], wrench[0:3], wrench[3:6], float(wrench[6]), clipped,
+                        out[2])

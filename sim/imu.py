@@ -49,6 +49,18 @@ class Imu:
         """Measured (dv [m/s], dtheta [rad]) for the true increments over ``dt_s``."""
         if self.perfect:
             return dv_true.copy(), dtheta_true.copy()
+        gain, bias_dt, sigma, noise = self.error_terms(dt_s)
+        # (1 + sf) x + b dt + N sqrt(dt) n, in that order.
+        out = gain * np.concatenate((dv_true, dtheta_true)) + bias_dt + sigma * noise
+        return out[:3], out[3:]
+
+    def error_terms(self, dt_s: float):
+        """The next sample's error terms, accelerometer then gyro axes: ``(1 + sf, b dt,
+        N sqrt(dt), n)``, each (6,), the sample's normals drawn (none for a perfect unit,
+        whose terms leave the truth as it is). :meth:`measure` applies them; a compiled
+        step (:class:`sim.compiled.FusedPhysics`) applies them in the same order."""
+        if self.perfect:
+            return _PERFECT
         if dt_s != self._dt:
             self._dt = dt_s
             self._bias_dt = self._bias * dt_s
@@ -58,10 +70,8 @@ class Imu:
             self._next = 0
         noise = self._block[self._next]
         self._next += 1
-        # (1 + sf) x + b dt + N sqrt(dt) n, in that order.
-        out = self._gain * np.concatenate((dv_true, dtheta_true)) + self._bias_dt \
-            + self._sigma * noise
-        return out[:3], out[3:]
+        return self._gain, self._bias_dt, self._sigma, noise
 
 
+_PERFECT = (np.ones(6), np.zeros(6), np.zeros(6), np.zeros(6))
 NOISE_BLOCK = 1024  # IMU samples of noise drawn at a time (about 10 s at 100 Hz)

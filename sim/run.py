@@ -180,12 +180,12 @@ class Simulation:
         params = BodyParams(scn.planet.mu_m3ps2, scn.planet.radius_m, scn.planet.j2,
                             tuple(np.asarray(veh.inertia_full_kgm2) / veh.mass_kg),
                             tuple(veh.imu_position_m), scn.sim.roll_rcs_gain_radps)
+        physics = None  # the compiled physics step, or the plain parts one after another
         if scn.sim.compiled:
             from sim import compiled
 
-            step, body = compiled.rk4_step, compiled.pack_params(params)
-        else:
-            step, body = rk4_step, params
+            physics = compiled.FusedPhysics(engines, imu, compiled.pack_params(params))
+        step, body = rk4_step, params
         maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
         detector = make_detector(scn, geom)
         est = initial_estimate(scn, init.r_m, init.v_mps, init.q, init.omega_radps)
@@ -235,7 +235,16 @@ class Simulation:
                             **conditions(s, omega_p, planet.site_radius_m))
                 if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
-            eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
+            if physics is not None:
+                eng, s_new, dv, dth, finite, r_new = physics.step(s, out.throttle, out.lit, t, dt,
+                                                                  s[13] - dry_kg)
+            else:
+                eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
+                s_new = step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, body)
+                finite = bool(np.isfinite(s_new).all())
+                if finite:
+                    dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
+                r_new = norm(s_new[0:3])
             if exhausted_s is None and s[13] - dry_kg <= 1e-6:
                 exhausted_s = t
             if k % ratio == 0:
@@ -244,18 +253,16 @@ class Simulation:
                 clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
                 log.add(t, s, out, eng, omega_p, planet.site_radius_m,
                         fsw.controller.last_error, fsw.detector.statistic)
-            s_new = step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, body)
-            if not np.isfinite(s_new).all():
+            if not finite:
                 # h <= 0 is false for NaN: without this the run went on to max_time_s
                 # and wrote a summary that looked valid.
                 end_reason = "non_finite_state"
                 break
-            dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
             fsw.on_imu(dv, dth, dt)
             if radar is not None:
                 for m in radar.samples(k + 1, t + dt, s_new):
                     fsw.on_radar(m)
-            h_new = norm(s_new[0:3]) - planet.site_radius_m
+            h_new = r_new - planet.site_radius_m
             if h_new <= 0.0:
                 h_old = norm(s[0:3]) - planet.site_radius_m
                 f = h_old / max(h_old - h_new, 1e-12)

@@ -115,3 +115,46 @@ def test_the_imu_study_prints_the_same_tables_on_either_path(tmp_path):
     for col in ("touchdown_vertical_speed_mps", "touchdown_pitch_deg", "fit_error",
                 "nav_position_error_m"):
         np.testing.assert_allclose(a[col], b[col], rtol=1e-9, atol=1e-12, err_msg=col)
+
+
+@pytest.mark.parametrize("propellant_kg", [1e9, 0.05, 0.0])
+def test_the_fused_physics_step_is_the_plain_parts_one_after_another(propellant_kg):
+    """Engines (a failure, a lag), the rigid body and an IMU with errors in one compiled
+    call against the plain engine model, RK4 and IMU: the engine output, the new state and
+    the increments the same to rounding, with full tanks, the last drop (a fraction of the
+    step's thrust) and empty tanks."""
+    from gnc.config import FailureConfig, VehicleConfig
+    from gnc.vehicle import engine_geometry
+    from sim.compiled import FusedPhysics
+    from sim.config import imu_errors
+    from sim.engines import Engines
+    from sim.imu import Imu
+
+    geom = engine_geometry(VehicleConfig())
+    fail = FailureConfig(engine=4, mode="stuck", time_s=0.02, can_shut_down=False)
+    e_ref, e_fast = (Engines(geom, 0.05, failure=fail, compiled=c) for c in (False, True))
+    errors = imu_errors(load_scenario(None, ["imu.preset=mimu"]).imu)
+    i_ref, i_fast = Imu(errors, seed=4), Imu(errors, seed=4)
+    fused = FusedPhysics(e_fast, i_fast, pack_params(PARAMS))
+    rng = np.random.default_rng(9)
+    s = np.zeros(20)
+    s[0:3], s[3:6] = (3.3962e6 + 2000.0, 0.0, 0.0), (-80.0, 10.0, 5.0)
+    s[6:10], s[13] = (0.0, 0.0, 0.0, 1.0), 4.0e4
+    for k in range(6):
+        command, lit = rng.uniform(0.3, 1.0, 8), rng.random(8) > 0.1
+        eng = e_ref.step(command, lit, k * 0.01, 0.01, propellant_kg=propellant_kg)
+        s_ref = rk4_reference(s, 0.01, eng.force_b, eng.moment_b, eng.mdot_kgps, PARAMS)
+        dv, dth = i_ref.measure(s_ref[14:17], s_ref[17:20], 0.01)
+        got, s_new, dv_f, dth_f, finite, r = fused.step(s, command, lit, k * 0.01, 0.01,
+                                                         propellant_kg)
+        for name in ("throttle", "thrust_n", "force_b", "moment_b"):
+            np.testing.assert_allclose(getattr(got, name), getattr(eng, name), rtol=1e-12,
+                                       atol=1e-9, err_msg=name)
+        assert got.mdot_kgps == pytest.approx(eng.mdot_kgps, rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(s_new, s_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.r_[dv_f, dth_f], np.r_[dv, dth], rtol=1e-12,
+                                   atol=1e-15)
+        assert finite and r == pytest.approx(np.linalg.norm(s_ref[0:3]), rel=1e-15)
+        if propellant_kg == 0.0:
+            assert not got.thrust_n.any()
+        s = s_new

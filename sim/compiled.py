@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from sim.dynamics import BodyParams, gravity
+from sim.engines import output_of
 
 _gravity = njit(cache=True)(gravity)  # the reference function itself, compiled
 
@@ -272,8 +273,6 @@ class FusedPhysics:
     def step(self, s, command, lit, time_s: float, dt_s: float, propellant_kg: float):
         """``(engine output, new state, dv, dtheta, finite, |r| [m])`` of the step that
         starts at ``time_s`` from state ``s``."""
-        from sim.engines import output_of
-
         n = len(command)
         out, clipped, wrench, extra = (np.empty((3, n)), np.empty(n, np.bool_), np.empty(7),
                                        np.empty(8))

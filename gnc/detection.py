@@ -342,9 +342,7 @@ class ResidualDetector:
             r = r.copy()
             r[1:] -= self._baseline
             self._baseline += self._baseline_gain * r[1:]  # b += a (r_raw - b)
-        self.buffer.append((self.count, r, thr))  # isolation reads it, offset removed
-        if len(self.buffer) > 200:
-            self.buffer.pop(0)
+        self._keep(r, thr)
         if self._time_s < self._armed_at_s:
             self.g[:] = 0.0
             self.start[:] = self.count
@@ -353,10 +351,7 @@ class ResidualDetector:
         cov = _NO_COV if self.model_cov is None else self.model_cov
         sig_f, sig_m = self._widen(self.cols, thr, cov, sig_f, sig_m, jump)
         if self._alarm is not None:  # collecting samples to isolate
-            side, engine, since = self._alarm
-            if self.count - since >= self.cfg.isolation_samples + 2:
-                self._pending = self._isolate(since + 2, sig_f, sig_m, eff)
-                self._alarm = None
+            self._isolate_when_collected(sig_f, sig_m, eff)
             return
         self.statistic = self._cusum(self.cols, thr, eff, self._slow, r, sig_m,
                                      self.cfg.min_thrust_change, self.tmax, self.g,
@@ -382,20 +377,28 @@ class ResidualDetector:
         if code == FILTERED:
             return
         self.count = count
-        self.buffer.append((count, r, thr))
-        if len(self.buffer) > 200:
-            self.buffer.pop(0)
+        self._keep(r, thr)
         if code == NOT_ARMED:
             self.statistic = 0.0
             return
         if code == WIDENED:
-            _, _, since = self._alarm
-            if count - since >= self.cfg.isolation_samples + 2:
-                self._pending = self._isolate(since + 2, float(out[0]), out[1:3].copy(), eff)
-                self._alarm = None
+            self._isolate_when_collected(float(out[0]), out[1:3].copy(), eff)
             return
         self.statistic = float(out[3])
         self._after_test()
+
+    def _keep(self, r, thr) -> None:
+        """Keep the sample's residual (offset removed) and throttles for the isolation."""
+        self.buffer.append((self.count, r, thr))
+        if len(self.buffer) > 200:
+            self.buffer.pop(0)
+
+    def _isolate_when_collected(self, sig_f: float, sig_m, eff) -> None:
+        """An alarm is collecting samples: name the engine once there are enough."""
+        since = self._alarm[2]
+        if self.count - since >= self.cfg.isolation_samples + 2:
+            self._pending = self._isolate(since + 2, sig_f, sig_m, eff)
+            self._alarm = None
 
     def _after_test(self) -> None:
         """The levels crossed and the alarm, after a CUSUM update."""

@@ -95,22 +95,26 @@ class Engines:
         self._force_per_n = geom.direction
         self._moment_per_n = np.cross(geom.position_m, geom.direction)
         self._flow_per_n = 1.0 / (geom.isp_s * g0_mps2)
-        self._kernel = self._compiled_state() if compiled else None
+        # The compiled step's arguments after the command, lit set and step (its state
+        # lives in them), or None for the plain model.
+        self._kernel = self._compiled_arguments() if compiled else None
         if self._kernel is not None:
-            self.state = self._kernel["state"][0]  # the kernel's lagged throttle, a view
+            from sim.compiled import engine_step
 
-    def _compiled_state(self) -> dict:
-        """The arrays :func:`sim.compiled.engine_step` reads and keeps its state in."""
+            self._engine_step = engine_step
+            self.state = self._kernel[1][0]  # the kernel's lagged throttle, a view
+
+    def _compiled_arguments(self) -> tuple:
+        """``(params, state, memory, queue, delay_steps, rate, failures)``: what
+        :func:`sim.compiled.engine_step` reads and keeps its state in."""
         from sim import compiled
 
         g, n = self.geom, self.geom.n
-        return dict(step=compiled.engine_step,
-                    params=compiled.pack_engines(g.throttle_min, g.throttle_max, self.lags,
-                                                 g.max_thrust_n, self._flow_per_n,
-                                                 self._force_per_n, self._moment_per_n),
-                    failures=compiled.pack_failures(self.failures),
-                    state=np.zeros((2, n)), memory=np.zeros(3),
-                    queue=np.zeros((self.delay_steps + 1, n)))
+        return (compiled.pack_engines(g.throttle_min, g.throttle_max, self.lags,
+                                      g.max_thrust_n, self._flow_per_n, self._force_per_n,
+                                      self._moment_per_n),
+                np.zeros((2, n)), np.zeros(3), np.zeros((self.delay_steps + 1, n)),
+                self.delay_steps, self.rate, compiled.pack_failures(self.failures))
 
     def failed(self, time_s: float) -> int:
         """How many of the failures have begun by ``time_s``."""
@@ -170,17 +174,15 @@ class Engines:
     def kernel_state(self) -> tuple:
         """What :func:`sim.compiled.engine_step` takes after the command, lit set and step:
         ``(params, state, memory, queue, delay_steps, rate, failures)`` (compiled only)."""
-        k = self._kernel
-        return (k["params"], k["state"], k["memory"], k["queue"], self.delay_steps, self.rate,
-                k["failures"])
+        return self._kernel
 
     def _step_compiled(self, command, lit, failed: int, dt_s: float) -> EngineOutput:
         n = self.geom.n
         out, clipped, wrench = np.empty((3, n)), np.empty(n, np.bool_), np.empty(7)
-        params, state, memory, queue, delay, rate, failures = self.kernel_state()
-        self._kernel["step"](np.asarray(command, float), np.asarray(lit, np.bool_), params,
-                             float(dt_s), state, memory, queue, delay, rate, failures, failed,
-                             out, clipped, wrench)
+        params, state, memory, queue, delay, rate, failures = self._kernel
+        self._engine_step(np.asarray(command, float), np.asarray(lit, np.bool_), params,
+                          float(dt_s), state, memory, queue, delay, rate, failures, failed,
+                          out, clipped, wrench)
         return output_of(out, clipped, wrench)
 
     def _dynamics(self, target: np.ndarray, dt_s: float) -> np.ndarray:

@@ -60,6 +60,16 @@ class AdaptationConfig:
                   "stencil does to a thrust held over each IMU interval, as the measured "
                   "angular acceleration is (exact for held thrust); false: the paper's "
                   "regressors as they are, which read every efficiency 1-2 % low at 100 Hz")
+    repeat_std_err: float = param(
+        0.04, lo=0.0, hi=1.0,
+        doc="fly the maneuver again, over up to repeat_periods periods, when an "
+            "identified efficiency's standard error is above this (0: only for an "
+            "implausible estimate); the longer window's estimate replaces the first")
+    repeat_periods: int = param(
+        3, lo=1, hi=10,
+        doc="most periods a repeated maneuver flies back to back, as many as fit before "
+            "the gate (an imprecise estimate is repeated only over more periods than it "
+            "came from; 1: the one-period window again)")
     checkout_at_s: float | None = param(
         None, lo=0.0, hi=1e4, unit="s",
         doc="fly the maneuver once at this time on a healthy vehicle (a check-out, as in "
@@ -126,33 +136,53 @@ class Adaptation:
         self.result = None
         self.status = "idle"
         self._est = None
+        self.periods = 1
         self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
+        self._lit_seen = np.zeros(self.n, bool)
 
     @property
     def active(self) -> bool:
         return self.start_s is not None and not self.done
 
-    def start(self, time_s: float, interval: int = 0, current_efficiency=None) -> None:
+    def start(self, time_s: float, interval: int = 0, current_efficiency=None,
+              periods: int = 1) -> None:
         """Failure detected: begin the maneuver and the estimator (once).
 
         ``interval`` is the first IMU interval of the maneuver; the estimator takes the
         aligned samples from two intervals later (the five-point stencil needs two flown
         intervals on either side of a sample). ``current_efficiency`` (n,) is the model
         flown now: engines not lit over the window keep these values (no data).
+        ``periods``: the multisine flown that many times back to back and the window as
+        long (the estimate's standard errors fall as one over its square root; the
+        harmonics stay those of one period, orthogonal over whole periods).
         """
         if not self.cfg.enabled or self.active:
             return  # one maneuver at a time; a later failure starts another
-        self._begin(time_s, interval, current_efficiency)
+        if int(periods) < 1:
+            raise ValueError(f"periods = {periods!r}: must be an integer >= 1")
+        self._begin(time_s, interval, current_efficiency, int(periods))
         self.maneuvers += 1
 
     def restart(self, time_s: float, interval: int, current_efficiency=None) -> None:
         """Fly the maneuver again from ``time_s`` (the lit set changed under it)."""
         if not self.active:
             return
-        self._begin(time_s, interval, current_efficiency)
+        self._begin(time_s, interval, current_efficiency, self.periods)
         self.restarts += 1
 
-    def _begin(self, time_s: float, interval: int, current_efficiency) -> None:
+    @property
+    def lit_over_window(self) -> np.ndarray:
+        """(n,) bool: engines commanded lit during the current (or last) window."""
+        return self._lit_seen.copy()
+
+    @property
+    def window_s(self) -> float:
+        """Length of the maneuver being flown (or last flown) [s]."""
+        return self.periods * self.cfg.maneuver_T_s
+
+    def _begin(self, time_s: float, interval: int, current_efficiency, periods: int) -> None:
+        self.periods = periods
+        self._n_samples = int(round(periods * self.cfg.maneuver_T_s / self.dt))
         self.current_eff = (np.ones(self.n) if current_efficiency is None
                             else np.asarray(current_efficiency, float).copy())
         self._lit_seen = np.zeros(self.n, bool)
@@ -171,7 +201,12 @@ class Adaptation:
         """Throttle deviations to add now (zeros outside the maneuver)."""
         if not self.active:
             return np.zeros(self.n)
-        return self.design.value(time_s - self.start_s)
+        t = time_s - self.start_s
+        if t >= self.window_s:
+            return np.zeros(self.n)
+        # One period's multisine, flown again each period (value is zero outside one).
+        return self.design.value(t - self.cfg.maneuver_T_s * min(
+            math.floor(t / self.cfg.maneuver_T_s), self.periods - 1))
 
     def on_sample(self, s, interval: int, mass_kg: float, ahead=()):
         """Feed one aligned sample (of IMU interval ``interval``); returns the SLSFD

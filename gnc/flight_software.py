@@ -183,7 +183,7 @@ class FlightSoftware:
         self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
-        self._lit_set_cache = None  # (q_eff, efficiency, lit bytes, values): _lit_set_values
+        self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -338,10 +338,25 @@ class FlightSoftware:
             not np.isfinite(det.efficiency) else float(det.efficiency)
         return eff
 
+    def _axial_bias_n(self) -> float:
+        """The model's axial force bias [N]: what it says acts along the thrust axis
+        whatever the throttles (the allocation takes it from the command)."""
+        return float(self.plant.bias[0]) * float(self.scales[0])
+
     def _lit_thrust(self, q_eff, efficiency, lit) -> tuple[float, float, np.ndarray]:
         """Full thrust [N] and effective specific impulse [s] of the lit engines, and each
-        engine's full-throttle thrust over its specific impulse [N/s] (the mass flow times g0)."""
-        thrust_full = float((q_eff[0] * self.geom.throttle_max)[lit].sum())
+        engine's full-throttle thrust over its specific impulse [N/s] (the mass flow times g0).
+
+        The full thrust is the model's axial force at full throttle: the engines' columns
+        and the axial bias, as the allocation delivers it. Why: fitted in noise, the bias
+        absorbs most of the efficiencies' error at the maneuver's throttles (the two are
+        strongly anti-correlated there), so the engines' sum alone reads the thrust low;
+        guidance's throttle is then the engines' share less than it says, and a turn at its
+        ceiling loses that thrust (six engines, one lost, LN-200: an efficiency sum 2 % low
+        against a bias 2 % high cost 9 kN and a 45 m/s touchdown). The specific impulse is
+        scaled with it, so the mass flow at full throttle is the engines' own."""
+        engines = float((q_eff[0] * self.geom.throttle_max)[lit].sum())
+        thrust_full = max(engines + self._axial_bias_n(), 0.0) if engines > 0.0 else 0.0
         flow = self.geom.max_thrust_n * efficiency / self.geom.isp_s
         return thrust_full, thrust_full / max(float(flow[lit].sum()), 1e-9), flow
 
@@ -351,14 +366,14 @@ class FlightSoftware:
         were a fifth of the step). The model's arrays are replaced, never written in
         place, so holding them and comparing identities is the check; the values are
         read, never written, by the step."""
-        q_eff, eff, key = self._q_eff, self.plant.efficiency, lit.tobytes()
+        q_eff, plant, key = self._q_eff, self.plant, lit.tobytes()
         c = self._lit_set_cache
-        if c is not None and c[0] is q_eff and c[1] is eff and c[2] == key:
+        if c is not None and c[0] is q_eff and c[1] is plant and c[2] == key:
             return c[3]
-        values = (*self._lit_thrust(q_eff, eff, lit),
+        values = (*self._lit_thrust(q_eff, plant.efficiency, lit),
                   np.where(lit, self.geom.throttle_min, 0.0),
                   np.where(lit, self.geom.throttle_max, 0.0))
-        self._lit_set_cache = (q_eff, eff, key, values)
+        self._lit_set_cache = (q_eff, plant, key, values)
         return values
 
     def _turn_short_for_maneuver(self, det) -> bool:
@@ -428,14 +443,16 @@ class FlightSoftware:
         if not np.isfinite(leg_min_n) or leg_min_n > (1.0 - HOVER_MARGIN) * weight:
             lit = [k for k in range(self.geom.n) if not self.locked_out[k] and k != i]
             now, _ = subset_thrust_range(self.geom, i + 1, lit)
-            full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum())
+            # Shares of the model's full axial force, bias included, as guidance's throttle.
+            b = self._axial_bias_n()
+            full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum()) + b
             # The last leg flies on the stuck engine and the leg's set against it (see
             # terminal_leg_set: both ways about both axes); until then on every engine lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
             self.terminal_set[[i] + [k - 1 for k in leg_lit]] = True
             self._steering_front = steering_sets(self.geom, i + 1)
             self.guidance.terminal_burn(
-                now / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
+                (now + b) / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
                 leg_min_n if np.isfinite(leg_min_n) else full)
         self.detector.rearm(self.plant)
 
@@ -477,28 +494,48 @@ class FlightSoftware:
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
-        self._repeat_if_implausible(result)
+        self._repeat_if_poor(result)
 
-    def _repeat_if_implausible(self, result) -> None:
-        """Fly the maneuver again when the estimate cannot be the plant: an engine's
-        efficiency more than IMPLAUSIBLE_SIGMAS standard errors (and IMPLAUSIBLE_MARGIN)
-        below 0 or above 1. The estimate is flown meanwhile (it holds the failure), the new
-        one replaces it. Why: with an LN-200 and lagging engines an early fit read the lost
-        engine at -0.35 and its neighbours at 1.25 (4 standard errors out) and the vehicle
-        crashed on it; a second window gave a model it landed on."""
+    def _repeat_if_poor(self, result) -> None:
+        """Fly the maneuver again when the estimate cannot be the plant, or is too poor to
+        fly a turn with little to spare on.
+
+        Implausible: an engine's efficiency more than IMPLAUSIBLE_SIGMAS standard errors
+        (and IMPLAUSIBLE_MARGIN) below 0 or above 1. Why: with an LN-200 and lagging
+        engines an early fit read the lost engine at -0.35 and its neighbours at 1.25 (4
+        standard errors out) and the vehicle crashed on it; a second window gave a model it
+        landed on. Imprecise: the standard error of an engine's efficiency above
+        ``adaptation.repeat_std_err``, of an engine still lit (not one the estimate has
+        just locked out). Why: six engines less one fly the turn within 2 %
+        of their balanced thrust, and an LN-200's one-period estimate (standard errors
+        0.02-0.09) read the thrust low by more than that in a quarter of the losses.
+
+        The repeat flies the multisine back to back as many periods as fit before the
+        gate, up to ``adaptation.repeat_periods`` (its standard errors those of one period
+        over the square root of the count; an imprecise estimate is repeated only over
+        more periods than it came from); the estimate is flown meanwhile (it holds the
+        failure), the new one replaces it."""
         theta = np.asarray(result.theta, float)[:self.geom.n]
         se = np.asarray(result.std_err, float)[:self.geom.n]
         out = np.maximum(IMPLAUSIBLE_SIGMAS * se, IMPLAUSIBLE_MARGIN)
         # Engines not estimated (fixed: no standard error) aside.
-        wrong = (se > 0.0) & ((theta < -out) | (theta > 1.0 + out))
-        if not wrong.any() or self.repeated_maneuvers >= MAX_REPEATS:
+        wrong = bool(((se > 0.0) & ((theta < -out) | (theta > 1.0 + out))).any())
+        limit = self.adaptation.cfg.repeat_std_err
+        # Engines now locked out are shut: how well they were read no longer matters.
+        imprecise = limit > 0.0 and bool((se > limit)[~self.locked_out].any())
+        if not (wrong or imprecise) or self.repeated_maneuvers >= MAX_REPEATS:
             return
-        room = self.adaptation.cfg.maneuver_T_s + MANEUVER_MARGIN_S
-        if self._phase != Phase.GRAVITY_TURN or self._time_to_gate_s() < room:
+        if self._phase != Phase.GRAVITY_TURN:
+            return
+        cfg = self.adaptation.cfg
+        periods = min(cfg.repeat_periods, math.floor(
+            (self._time_to_gate_s() - MANEUVER_MARGIN_S) / cfg.maneuver_T_s))
+        if periods < (1 if wrong else self.adaptation.periods + 1):
             return
         self.repeated_maneuvers += 1
         self.detector.suspended = True
-        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
+        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency,
+                              periods=periods)
 
     def _choose_leg_set(self, nav) -> None:
         """The engines a terminal burn's last leg flies on, chosen where it begins: the
@@ -645,18 +682,21 @@ class FlightSoftware:
         """Tell guidance the share of the lit engines' full thrust they give with zero
         pitch and yaw moment (a linear program, solved again only when the lit set or the
         model changes): an unbalanced set cannot be flown at its sum."""
-        key = (lit.tobytes(), q_eff.tobytes(), self.unshuttable.tobytes())
+        key = (lit.tobytes(), q_eff.tobytes(), self.unshuttable.tobytes(),
+               self._axial_bias_n())
         if key == self._balanced_key:
             return
         self._balanced_key = key
         self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
 
     def _balanced_share(self, lit, q_eff, thrust_full: float) -> float:
-        """The largest share of ``thrust_full`` the lit engines give with zero pitch and
-        yaw moment (1 where no set balances: the allocation then says so)."""
+        """The largest share of ``thrust_full`` (the model's axial force at full throttle,
+        bias included: :meth:`_lit_thrust`) the lit engines give with zero pitch and yaw
+        moment (1 where no set balances: the allocation then says so)."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
         _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max)
-        share = hi / thrust_full if np.isfinite(hi) and thrust_full > 0 else 1.0
+        share = (hi + self._axial_bias_n()) / thrust_full \
+            if np.isfinite(hi) and thrust_full > 0 else 1.0
         return float(min(max(share, 0.0), 1.0))
 
     def _slew_bounds(self, lit, lower, upper):

@@ -291,17 +291,20 @@ class Simulation:
         return RunResult(summary, history)
 
 
-def theta_true(scn: Scenario, geom) -> np.ndarray:
+def theta_true(scn: Scenario, geom, shut=None) -> np.ndarray:
     """The paper's 11 (n + 3) true parameters of the failed vehicle (Eq. 23c).
 
     A stuck engine does not respond to its command (efficiency 0) and its full thrust
-    shows up in the biases, as the model form of Eq. 10 implies.
+    shows up in the biases, as the model form of Eq. 10 implies, unless it was shut
+    (``shut`` (n,) bool: engines off over the estimate's window) and can be: a maneuver
+    flown again after the shut-down sees no stuck thrust (measured against the stuck
+    plant, such estimates read a fit error of 0.8).
     """
     from gnc.vehicle import PlantModel, reference_scales
 
     # The design knowledge of the failure mode, held to the simulated wrench by a test.
-    return PlantModel.after_failures(scn.all_failures, geom, reference_scales(scn.vehicle)
-                                     ).theta_all()
+    return PlantModel.after_failures(scn.all_failures, geom, reference_scales(scn.vehicle),
+                                     shut).theta_all()
 
 
 def _identification(scn: Scenario, fsw, geom) -> dict:
@@ -329,7 +332,7 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                else list(fit.lags_s),
                control_compensated_lag_s=float(fsw.controller.engine_lag_s))
     if ad.result is not None:
-        truth = theta_true(scn, geom)
+        truth = theta_true(scn, geom, shut=~ad.lit_over_window)
         out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),
                    theta_std_err=np.concatenate([ad.result.std_err,
                                                  ad.result.bias_std_err]).tolist(),

@@ -25,7 +25,9 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 # engines; ours detects the failure on board, identifies the lag and sees the throttles
 # through the stencil the angular acceleration is measured with ("ours+oracle" is ours told
 # by the oracle, to show what detection costs); the crossings keep the paper's assumptions,
-# so that they isolate allocation and maneuver.
+# so that they isolate allocation and maneuver. The methods with the paper's regressors
+# also fly the paper's one window: no repeat for an imprecise estimate, and an implausible
+# one repeated over one period (as before ours flew longer ones).
 METHODS = {
     "none": ("pinv", False, "simplex", "oracle", "0.0", False),
     "paper": ("pinv", True, "simplex", "oracle", "0.0", False),
@@ -67,7 +69,8 @@ def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
             f"detection.method={detection}", f"adaptation.engine_model_lag_s={lag_model}",
             f"adaptation.stencil_matched={str(matched).lower()}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
-            f"adaptation.maneuver_amp={maneuver_amp}"]
+            f"adaptation.maneuver_amp={maneuver_amp}",
+            *(() if matched else ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1"))]
 
 
 def _row(engine, mode, method, summary) -> dict:

@@ -193,6 +193,42 @@ def test_guidance_is_told_what_the_lit_engines_give_balanced():
         assert fsw.guidance.balanced_share == pytest.approx(share, abs=1e-3)
 
 
+@pytest.mark.parametrize("bias_fx", [0.12, -0.08])
+def test_guidance_flies_the_models_axial_force_with_its_bias(bias_fx):
+    """The model's axial force bias counts in the full thrust guidance throttles against
+    and in the balanced share (the allocation takes the bias from the command): an
+    estimate in noise reads the efficiencies low and the bias high, and the engines' sum
+    alone left a turn at its ceiling short of thrust. The mass flow stays the engines'."""
+    from gnc.feasibility import balanced_range
+    from gnc.flight_software import build_flight_software
+    from gnc.vehicle import PlantModel
+    from sim.config import load_scenario
+    from sim.maneuvers import maneuver_for
+    from sim.run import initial_state, planet_model
+
+    scn = load_scenario()
+    init = initial_state(scn)
+    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
+                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
+                                init.q, init.omega_radps, init.plane_normal,
+                                maneuver=maneuver_for(scn))
+    eff = np.array([1.0, 0.0, 0.97, 1.02, 0.95, 1.0, 1.01, 0.98])
+    fsw.locked_out[1] = True
+    fsw.plant = PlantModel(eff, np.array([bias_fx, 0.01, -0.02]))
+    fsw._q_eff = fsw.plant.effectiveness(fsw.geom)
+    out = fsw.step()
+    lit = np.flatnonzero(~fsw.locked_out)
+    engines = float(fsw._q_eff[0, lit].sum())
+    b = bias_fx * fsw.scales[0]
+    # Guidance's throttle is its thrust over the full thrust it was handed.
+    assert out.guidance.thrust_n / out.guidance.throttle == pytest.approx(engines + b,
+                                                                          rel=1e-12)
+    _, hi = balanced_range(fsw._q_eff, lit, fsw.geom.throttle_min, fsw.geom.throttle_max)
+    assert fsw.guidance.balanced_share == pytest.approx((hi + b) / (engines + b), rel=1e-12)
+    thrust_full, isp, flow = fsw._lit_thrust(fsw._q_eff, eff, ~fsw.locked_out)
+    assert thrust_full / (isp * 1.0) == pytest.approx(float(flow[lit].sum()), rel=1e-12)
+
+
 def _bvls_miss(geom, stuck, lit, thrust_n, moment_nm):
     """Smallest residual [N, N m, relative to 100 kN] of thrust and moment the engines
     ``lit`` (0-based) can give with ``stuck`` at full: scipy's bounded least squares."""

@@ -181,6 +181,65 @@ def test_an_implausible_estimate_is_flown_again():
     assert s["landed"] and s["locked_out_engines"] == [6]
 
 
+LN200_ESKF = ("imu.preset=ln200", "navigation.filter=eskf")
+
+
+def _six_engines(engine: int, time_s: float, *sets):
+    from pathlib import Path
+
+    from sim.config import load_scenario
+    from sim.run import Simulation
+    from sim.studies.compare import _method_overrides
+
+    cfg = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
+    scn = load_scenario(cfg, [*_method_overrides(engine, "loss", "ours"),
+                              f"failure.time_s={time_s}", *LN200_ESKF, *sets])
+    return Simulation(scn, history=False).run().summary
+
+
+def test_a_turn_at_its_ceiling_flies_the_estimated_bias_as_thrust():
+    """Six engines, engine 3 lost at 10 s, an LN-200 and the ESKF, one maneuver (the
+    repeat off): the fit reads the five efficiencies' sum 0.11 low and the axial bias
+    0.11 high (together right at the maneuver's throttles). The turn needs all but 1.3 %
+    of the five's balanced thrust (a ceiling of 0.74 crashes it noise-free at 23 m/s);
+    guidance throttling against the engines' sum alone gave 9 kN less and a 45 m/s
+    touchdown."""
+    s = _six_engines(3, 10.0, "adaptation.repeat_std_err=0")
+    assert s["repeated_maneuvers"] == 0 and s["locked_out_engines"] == [3]
+    theta = np.array(s["theta_hat"])
+    assert theta[[0, 1, 3, 4, 5]].sum() < 4.95 and theta[6] > 0.05  # the case it is
+    assert s["landed"] and s["touchdown_speed_mps"] < 3.0
+
+
+def test_an_imprecise_estimate_is_flown_again_over_more_periods():
+    """Six engines, engine 4 lost at 31 s, an LN-200 (IMU seed 1): the first window's
+    standard errors reach 0.05-0.09, above ``adaptation.repeat_std_err``; the maneuver is
+    flown again over three periods, whose estimate (error 0.02) the vehicle lands on (on
+    the first one's alone, 0.076, it met the ground at 6.9 m/s)."""
+    s = _six_engines(4, 31.0, "imu.seed=1")
+    assert s["repeated_maneuvers"] == 1 and s["maneuvers"] == 2
+    assert s["landed"] and s["fit_error"] < 0.03
+    off = _six_engines(4, 31.0, "imu.seed=1", "adaptation.repeat_std_err=0")
+    assert off["repeated_maneuvers"] == 0 and off["fit_error"] > 2 * s["fit_error"]
+
+
+def test_a_stuck_engine_read_again_after_its_shut_down_is_scored_on_the_shut_plant():
+    """Eight engines, engine 1 stuck at 2.5 s, an LN-200: the first estimate locks it out
+    and a healthy engine's standard error (0.04) flies the maneuver again, on the plant
+    with engine 1 shut. That estimate is scored against the shut plant (no stuck thrust in
+    the biases): against the stuck one it read a fit error of 0.80."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+    from sim.studies.compare import _method_overrides
+
+    scn = load_scenario(None, [*_method_overrides(1, "stuck", "ours"), "failure.time_s=2.5",
+                               *LN200_ESKF])
+    s = Simulation(scn, history=False).run().summary
+    assert s["repeated_maneuvers"] == 1 and s["locked_out_engines"] == [1] and s["landed"]
+    assert s["theta_true"] == [0.0] + [1.0] * 7 + [0.0, 0.0, 0.0]
+    assert s["fit_error"] < 0.05
+
+
 def test_a_good_fit_a_little_over_one_is_not_flown_again():
     """Engine 6 stuck on engines with a 0.1 s lag spread 15 % and a 30 ms dead time: the
     fit reads healthy engine 8 at 1.016 with a standard error of 0.004 (model-form error,

@@ -202,7 +202,9 @@ class Adaptation:
         if not self.active:
             return np.zeros(self.n)
         t = time_s - self.start_s
-        if t >= self.window_s:
+        if not 0.0 <= t < self.window_s:
+            # Before the window (a maneuver flown on an isolation starts after the engines
+            # settle) and after it: nothing.
             return np.zeros(self.n)
         # One period's multisine, flown again each period (value is zero outside one).
         return self.design.value(t - self.cfg.maneuver_T_s * min(

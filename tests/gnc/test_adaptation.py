@@ -29,13 +29,15 @@ def test_a_maneuver_of_several_periods_is_the_multisine_again_each_period(adapta
     ad.start(10.0, 0, periods=periods)
     assert ad.window_s == pytest.approx(periods * T)
     assert ad._n_samples == round(periods * T / dt)
-    tau = np.arange(0.0, periods * T + 0.5, 0.01)
+    # From before the window starts (a maneuver on an isolation is started 0.3 s ahead)
+    # to after it ends.
+    tau = np.arange(-0.5, periods * T + 0.5, 0.01)
     flown = np.array([ad.excitation(10.0 + t) for t in tau])
-    one = np.array([ad.design.value(t % T) if t < periods * T - 1e-12 else
+    one = np.array([ad.design.value(t % T) if 0.0 <= t < periods * T - 1e-12 else
                     np.zeros(ad.n) for t in tau])
     np.testing.assert_allclose(flown, one, atol=1e-12)
     # Whole periods of a zero-mean multisine, then nothing.
-    inside = tau < periods * T - 1e-9
+    inside = (tau >= 0.0) & (tau < periods * T - 1e-9)
     assert np.abs(flown[inside]).max() == pytest.approx(ad.cfg.maneuver_amp, rel=1e-6)
     assert not flown[~inside].any()
     ad.done = True

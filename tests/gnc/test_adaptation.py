@@ -4,20 +4,9 @@ import numpy as np
 import pytest
 
 
-@pytest.fixture(scope="module")
-def adaptation():
-    from gnc.flight_software import build_flight_software
-    from sim.config import load_scenario
-    from sim.maneuvers import maneuver_for
-    from sim.run import initial_state, planet_model
-
-    scn = load_scenario()
-    init = initial_state(scn)
-    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
-                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
-                                init.q, init.omega_radps, init.plane_normal,
-                                maneuver=maneuver_for(scn))
-    return fsw.adaptation
+@pytest.fixture
+def adaptation(nominal_fsw):
+    return nominal_fsw.adaptation
 
 
 @pytest.mark.parametrize("periods", [1, 2, 3])

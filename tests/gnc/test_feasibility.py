@@ -164,22 +164,13 @@ def test_balanced_range_of_the_ring():
     assert 0.8 * hi7 < best <= hi7 * (1 + 1e-9)
 
 
-def test_guidance_is_told_what_the_lit_engines_give_balanced():
+def test_guidance_is_told_what_the_lit_engines_give_balanced(nominal_fsw):
     """Two adjacent engines locked out: the six give about 57 % of their full thrust with
     zero moment, and the gravity turn's throttle is capped there; one engine out leaves
     about 85 %, above the turn's own 0.8 cap, so single failures fly as before."""
     from gnc.feasibility import balanced_range
-    from gnc.flight_software import build_flight_software
-    from sim.config import load_scenario
-    from sim.maneuvers import maneuver_for
-    from sim.run import initial_state, planet_model
 
-    scn = load_scenario()
-    init = initial_state(scn)
-    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
-                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
-                                init.q, init.omega_radps, init.plane_normal,
-                                maneuver=maneuver_for(scn))
+    fsw = nominal_fsw
     fsw.step()
     assert fsw.guidance.balanced_share == pytest.approx(1.0)
     q = fsw._q_eff
@@ -194,24 +185,15 @@ def test_guidance_is_told_what_the_lit_engines_give_balanced():
 
 
 @pytest.mark.parametrize("bias_fx", [0.12, -0.08])
-def test_guidance_flies_the_models_axial_force_with_its_bias(bias_fx):
+def test_guidance_flies_the_models_axial_force_with_its_bias(bias_fx, nominal_fsw):
     """The model's axial force bias counts in the full thrust guidance throttles against
     and in the balanced share (the allocation takes the bias from the command): an
     estimate in noise reads the efficiencies low and the bias high, and the engines' sum
     alone left a turn at its ceiling short of thrust. The mass flow stays the engines'."""
     from gnc.feasibility import balanced_range
-    from gnc.flight_software import build_flight_software
     from gnc.vehicle import PlantModel
-    from sim.config import load_scenario
-    from sim.maneuvers import maneuver_for
-    from sim.run import initial_state, planet_model
 
-    scn = load_scenario()
-    init = initial_state(scn)
-    fsw = build_flight_software(scn.vehicle, scn.guidance, scn.control, scn.allocation,
-                                scn.adaptation, planet_model(scn), init.r_m, init.v_mps,
-                                init.q, init.omega_radps, init.plane_normal,
-                                maneuver=maneuver_for(scn))
+    fsw = nominal_fsw
     eff = np.array([1.0, 0.0, 0.97, 1.02, 0.95, 1.0, 1.01, 0.98])
     fsw.locked_out[1] = True
     fsw.plant = PlantModel(eff, np.array([bias_fx, 0.01, -0.02]))

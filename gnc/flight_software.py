@@ -191,7 +191,7 @@ class FlightSoftware:
         self.unshuttable = np.zeros(n, bool)
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
         self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
-        self._balanced_key = None  # (lit, model) the guidance's balanced share is for
+        self._balanced_key = None  # (q_eff, plant, lit + stuck bytes) the balanced share is for
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
@@ -445,7 +445,7 @@ class FlightSoftware:
             now, _ = subset_thrust_range(self.geom, i + 1, lit)
             # Shares of the model's full axial force, bias included, as guidance's throttle.
             b = self._axial_bias_n()
-            full = float((self._q_eff[0] * self.geom.throttle_max)[~self.locked_out].sum()) + b
+            full, _, _ = self._lit_thrust(self._q_eff, self.plant.efficiency, ~self.locked_out)
             # The last leg flies on the stuck engine and the leg's set against it (see
             # terminal_leg_set: both ways about both axes); until then on every engine lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
@@ -506,8 +506,8 @@ class FlightSoftware:
         standard errors out) and the vehicle crashed on it; a second window gave a model it
         landed on. Imprecise: the standard error of an engine's efficiency above
         ``adaptation.repeat_std_err``, of an engine still lit (not one the estimate has
-        just locked out). Why: six engines less one fly the turn within 2 %
-        of their balanced thrust, and an LN-200's one-period estimate (standard errors
+        just locked out). Why: six engines less one fly the turn with about 1 %
+        of their thrust to spare, and an LN-200's one-period estimate (standard errors
         0.02-0.09) read the thrust low by more than that in a quarter of the losses.
 
         The repeat flies the multisine back to back as many periods as fit before the
@@ -682,11 +682,13 @@ class FlightSoftware:
         """Tell guidance the share of the lit engines' full thrust they give with zero
         pitch and yaw moment (a linear program, solved again only when the lit set or the
         model changes): an unbalanced set cannot be flown at its sum."""
-        key = (lit.tobytes(), q_eff.tobytes(), self.unshuttable.tobytes(),
-               self._axial_bias_n())
-        if key == self._balanced_key:
+        # The model's arrays are replaced, never written in place (see _lit_set_values):
+        # its identity stands for its values and bias.
+        sets = lit.tobytes() + self.unshuttable.tobytes()
+        k = self._balanced_key
+        if k is not None and k[0] is q_eff and k[1] is self.plant and k[2] == sets:
             return
-        self._balanced_key = key
+        self._balanced_key = (q_eff, self.plant, sets)
         self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
 
     def _balanced_share(self, lit, q_eff, thrust_full: float) -> float:

@@ -74,6 +74,26 @@ CONFIRM_WINDOW_S = 0.35
 CONFIRM_HOLD_WITHIN_S = 1.0
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, no longer writable: an array held across steps and handed out each step."""
+    a.flags.writeable = False
+    return a
+
+
+_NO_PIN: dict[int, np.ndarray] = {}  # engines -> no engine pinned (shared, read-only)
+_SATURATIONS: dict[tuple, np.ndarray] = {}  # unmet axes -> the controller's flags
+
+
+def _saturation(unmet_axes: tuple) -> np.ndarray:
+    """The controller's saturated-axis flags [x, pitch, yaw] for the allocation's unmet
+    axes (one shared read-only array per combination, not one built every step)."""
+    flags = _SATURATIONS.get(unmet_axes)
+    if flags is None:
+        flags = _SATURATIONS[unmet_axes] = _read_only(np.array(
+            [False, "My" in unmet_axes, "Mz" in unmet_axes]))
+    return flags
+
+
 class FswOutput(NamedTuple):
     """One flight-software step.
 
@@ -184,6 +204,7 @@ class FlightSoftware:
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
+        self._bias_key, self._bias_n = None, None  # the model and its biases [N, N m]
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -223,10 +244,9 @@ class FlightSoftware:
         if sample is None:
             return
         k = self._interval - 2  # the aligned sample is of interval k (five-point stencil)
-        self.detector.on_sample(sample, k, self.plant, self.mass_kg,
-                                ahead=self._recent_held[1:])
-        result = self.adaptation.on_sample(sample, k, self.mass_kg,
-                                           ahead=self._recent_held[1:])
+        ahead = self._recent_held[1:]
+        self.detector.on_sample(sample, k, self.plant, self.mass_kg, ahead=ahead)
+        result = self.adaptation.on_sample(sample, k, self.mass_kg, ahead=ahead)
         if result is not None:
             self._adopt(result)
 
@@ -631,17 +651,21 @@ class FlightSoftware:
             else None
         room = self.adaptation.cfg.maneuver_amp if active else 0.0
         command = np.array([cmd.thrust_n, moment[1], moment[2]])
-        bias = self.plant.bias_vector(self.scales)
+        bias = self._bias_of_model()
         ramp = None
         if self.slew_per_step > 0.0 and self._started:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
         stuck = self.unshuttable & lit
-        any_stuck = bool(stuck.any())
+        # A count, not .any(): numpy's reductions cost a microsecond each on 8 engines.
+        any_stuck = np.count_nonzero(stuck) > 0
         if self._pin is not None and not self.adaptation.active:
             self._pin = None  # the maneuver is over: every engine allocated again
-        pinned = np.zeros(self.geom.n, bool)
+        pinned = _NO_PIN.get(self.geom.n)
+        if pinned is None:
+            pinned = _NO_PIN[self.geom.n] = _read_only(np.zeros(self.geom.n, bool))
         if self._pin is not None:
+            pinned = np.zeros(self.geom.n, bool)
             pinned[self._pin[0]] = lit[self._pin[0]]
         any_pinned = bool(pinned[self._pin[0]]) if self._pin is not None else False
         engine_lower, engine_upper = lower, upper
@@ -655,8 +679,7 @@ class FlightSoftware:
             lower = np.where(held, 0.0, lower)
             upper = np.where(held, 0.0, upper)
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
-        self.controller.saturated = np.array([False, "My" in res.unmet_axes,
-                                              "Mz" in res.unmet_axes])
+        self.controller.saturated = _saturation(res.unmet_axes)
         self.guidance.allocation_unmet = bool(res.unmet_axes)
         throttle = np.where(lit, res.throttle if excite is None else res.throttle + excite,
                             0.0)
@@ -677,6 +700,14 @@ class FlightSoftware:
         self._held = flown
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+    def _bias_of_model(self) -> np.ndarray:
+        """The model's biases in N and N m (worked out again only when the model is
+        replaced: its arrays are never written in place)."""
+        if self._bias_key is not self.plant:
+            self._bias_key = self.plant
+            self._bias_n = _read_only(self.plant.bias_vector(self.scales))
+        return self._bias_n
 
     def _update_balanced_share(self, lit, q_eff, thrust_full: float) -> None:
         """Tell guidance the share of the lit engines' full thrust they give with zero

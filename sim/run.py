@@ -228,11 +228,13 @@ class Simulation:
             if k % ratio == 0:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
-                for i in np.flatnonzero(fsw.unshuttable):
-                    if int(i) + 1 not in known_states:
-                        known_states[int(i) + 1] = dict(
-                            time_s=t, mass_kg=float(s[13]),
-                            **conditions(s, omega_p, planet.site_radius_m))
+                # numpy's reductions cost a microsecond each on 8 engines; a count does not.
+                if np.count_nonzero(fsw.unshuttable):
+                    for i in np.flatnonzero(fsw.unshuttable):
+                        if int(i) + 1 not in known_states:
+                            known_states[int(i) + 1] = dict(
+                                time_s=t, mass_kg=float(s[13]),
+                                **conditions(s, omega_p, planet.site_radius_m))
                 if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
             if physics is not None:
@@ -248,9 +250,9 @@ class Simulation:
             if exhausted_s is None and s[13] - dry_kg <= 1e-6:
                 exhausted_s = t
             if k % ratio == 0:
-                clip_count += int(eng.clipped.sum())
-                lit_count += int(out.lit.sum())
-                clip_max = max(clip_max, float(eng.clip_amount.max(initial=0.0)))
+                clip_count += np.count_nonzero(eng.clipped)
+                lit_count += np.count_nonzero(out.lit)
+                clip_max = max(clip_max, *eng.clip_amount.tolist())
                 log.add(t, s, out, eng, omega_p, planet.site_radius_m,
                         fsw.controller.last_error, fsw.detector.statistic)
             if not finite:
@@ -274,8 +276,8 @@ class Simulation:
                 break
             s = s_new
         history = log.arrays()
-        summary = _summary(scn, gate, touchdown, s, history, clip_count, lit_count, clip_max,
-                           fallbacks, t + dt)
+        summary = _summary(scn, gate, touchdown, s, history, log.last_nav_errors(),
+                           clip_count, lit_count, clip_max, fallbacks, t + dt)
         summary["end_reason"] = end_reason
         summary["end_time_s"] = float(t + dt)
         summary["propellant_exhausted"] = exhausted_s is not None
@@ -439,7 +441,8 @@ def _detection(scn: Scenario, fsw) -> dict:
     return out
 
 
-def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks, t_end):
+def _summary(scn, gate, td, s, hist, nav_errors, clip_count, lit_count, clip_max, fallbacks,
+             t_end):
     env = scn.touchdown
     nan = float("nan")
     out = dict(touched_down=td is not None)
@@ -476,32 +479,52 @@ def _summary(scn, gate, td, s, hist, clip_count, lit_count, clip_max, fallbacks,
     if gt.any():
         out["gt_guidance_throttle_min"] = float(hist["guidance_throttle"][gt].min())
         out["gt_guidance_throttle_max"] = float(hist["guidance_throttle"][gt].max())
-    out["nav_position_error_m"] = float(hist["nav_position_error_m"][-1])
-    out["nav_velocity_error_mps"] = float(hist["nav_velocity_error_mps"][-1])
-    out["nav_altitude_error_m"] = float(hist["nav_altitude_error_m"][-1])
+    out.update(nav_errors)
     return {k: (float(v) if isinstance(v, (np.floating,)) else v) for k, v in out.items()}
 
 
 class _Log:
-    """Time histories at the flight-software rate, kept in lists until the end."""
+    """Time histories at the flight-software rate, kept in lists until the end.
+
+    Without ``full`` (studies) only what the summary reads is kept: time, the guidance
+    throttle and the phase at every step, and the navigation errors of the last step
+    (worked out once at the end, the same arithmetic as a full log's last row).
+    """
 
     def __init__(self, full: bool = True):
         self.rows: dict[str, list] = {}
         self.full = full
+        self._time, self._throttle, self._phase = [], [], []
+        self._last = None  # (truth state, flight-software output) of the last step
 
     def _put(self, key, value):
         self.rows.setdefault(key, []).append(value)
 
+    @staticmethod
+    def _nav_errors(s, out) -> tuple[float, float, float]:
+        return (norm(out.nav.r_m - s[0:3]), norm(out.nav.v_mps - s[3:6]),
+                norm(out.nav.r_m) - norm(s[0:3]))
+
+    def last_nav_errors(self) -> dict:
+        """Position [m], velocity [m/s] and altitude [m] errors of the navigated state
+        at the last logged step (NaN if none was)."""
+        keys = ("nav_position_error_m", "nav_velocity_error_mps", "nav_altitude_error_m")
+        if self._last is None:
+            return dict.fromkeys(keys, float("nan"))
+        return dict(zip(keys, (float(e) for e in self._nav_errors(*self._last)), strict=True))
+
     def add(self, t, s, out, eng, omega_p, site_radius, pointing_error,
             detection_statistic=0.0):
-        self._put("time_s", t)
-        self._put("guidance_throttle", out.guidance.throttle)
-        self._put("phase", int(out.guidance.phase))
-        self._put("nav_position_error_m", norm(out.nav.r_m - s[0:3]))
-        self._put("nav_velocity_error_mps", norm(out.nav.v_mps - s[3:6]))
-        self._put("nav_altitude_error_m", norm(out.nav.r_m) - norm(s[0:3]))
+        self._time.append(t)
+        self._throttle.append(out.guidance.throttle)
+        self._phase.append(int(out.guidance.phase))
+        self._last = (s, out)
         if not self.full:
             return
+        pos, vel, alt = self._nav_errors(s, out)
+        self._put("nav_position_error_m", pos)
+        self._put("nav_velocity_error_mps", vel)
+        self._put("nav_altitude_error_m", alt)
         c = conditions(s, omega_p, site_radius)
         for key, v in c.items():
             self._put(key, v)
@@ -522,4 +545,6 @@ class _Log:
         self._put("detection_statistic", float(detection_statistic))
 
     def arrays(self) -> dict:
-        return {k: np.array(v) for k, v in self.rows.items()}
+        base = dict(time_s=np.array(self._time), guidance_throttle=np.array(self._throttle),
+                    phase=np.array(self._phase))
+        return base | {k: np.array(v) for k, v in self.rows.items()}

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 from scipy.optimize import minimize
 
 from sysid.regressors import stencil_matched
@@ -38,16 +39,30 @@ def lag_filter(u, tau_s: float, dt_s: float) -> np.ndarray:
     u = np.asarray(u, float)
     if tau_s <= 0.0 or len(u) == 0:
         return u.copy()
-    from scipy.signal import lfilter  # here: importing scipy.signal costs every start-up
-
     decay = math.exp(-dt_s / tau_s)
     gain = tau_s / dt_s * (1.0 - decay)
     # x_{k+1} = decay x_k + (1 - decay) u_k from x_0 = u_0; the interval mean is
     # u_k + (x_k - u_k) gain.
-    x_next, _ = lfilter([1.0 - decay], [1.0, -decay], u, axis=0,
-                        zi=(decay * u[0])[None, ...])
-    x = np.concatenate([u[:1], x_next[:-1]])
-    return u + (x - u) * gain
+    flat = u.reshape(len(u), -1)
+    x = np.empty_like(flat)
+    _lag_states(flat, decay, x)
+    return u + (x.reshape(u.shape) - u) * gain
+
+
+@njit(cache=True)
+def _lag_states(u, decay, x):
+    """The states ``x_k`` of ``x_{k+1} = (1 - decay) u_k + decay x_k`` from ``x_0 = u_0``,
+    each column of ``u`` (N, m). scipy.signal.lfilter's recursion in its order of
+    operations (the same numbers to the bit, tests/sysid/test_slsfd_fidelity.py), without
+    importing scipy.signal, which cost half a second of every process that fitted a lag."""
+    b = 1.0 - decay
+    for j in range(u.shape[1]):
+        z = decay * u[0, j]
+        x[0, j] = u[0, j]
+        for k in range(u.shape[0] - 1):
+            y = b * u[k, j] + z
+            z = decay * y
+            x[k + 1, j] = y
 
 
 def lag_filter_each(u, taus_s, dt_s: float) -> np.ndarray:
@@ -133,30 +148,43 @@ class LagFit:
 TRANSIENT_MIN_S = 0.02
 
 
-def _regressors(regressor, u) -> np.ndarray:
+def _regressors(regressor, u, broadcasts: bool | None = None) -> np.ndarray:
     """``regressor`` over every row of ``u`` (N, n) -> (N, n_out, n_par): one broadcast
-    call when the callable broadcasts (checked on two rows against per-row calls), else
-    row by row."""
+    call when the callable broadcasts (``broadcasts``: known, or None to check it on two
+    rows against per-row calls, :func:`_check_broadcast`), else row by row."""
+    if broadcasts is None:
+        broadcasts, batch = _check_broadcast(regressor, u)
+        if broadcasts:
+            return batch
+    elif broadcasts:
+        return np.asarray(regressor(u[:, None, :]), float)
+    return np.array([np.asarray(regressor(uk), float) for uk in u])
+
+
+def _check_broadcast(regressor, u) -> tuple[bool, np.ndarray | None]:
+    """Whether ``regressor`` broadcasts over rows of ``u`` (its batch call gives what
+    per-row calls give on the first two), and that batch."""
     first = [np.asarray(regressor(uk), float) for uk in u[:2]]
     try:
         batch = np.asarray(regressor(u[:, None, :]), float)
     except (ValueError, TypeError, IndexError):
-        batch = None
-    if batch is not None and batch.shape == (len(u),) + first[0].shape and \
-            all(np.array_equal(batch[k], first[k]) for k in range(len(first))):
-        return batch
-    return np.array(first + [regressor(uk) for uk in u[2:]])
+        return False, None
+    ok = bool(first) and batch.shape == (len(u),) + first[0].shape and \
+        all(np.array_equal(batch[k], first[k]) for k in range(len(first)))
+    return ok, batch
 
 
-def window_regressors(regressor, response, pre: int, count: int, rows=()) -> np.ndarray:
+def window_regressors(regressor, response, pre: int, count: int, rows=(),
+                      broadcasts: bool | None = None) -> np.ndarray:
     """The window's regressors (count, n_out, n_par) from ``regressor`` over the engines'
     response (N, n): ``pre`` intervals before the window, the window and any after it; the
     outputs ``rows`` through the rate stencil (:func:`sysid.regressors.stencil_matched`,
-    which reaches two intervals either side)."""
+    which reaches two intervals either side). ``broadcasts``: whether ``regressor``
+    takes every row in one call, if known (None: checked)."""
     if not rows:
-        return _regressors(regressor, response[pre:pre + count])
+        return _regressors(regressor, response[pre:pre + count], broadcasts)
     lo = max(pre - 2, 0)
-    xs = _regressors(regressor, response[lo:pre + count + 2])
+    xs = _regressors(regressor, response[lo:pre + count + 2], broadcasts)
     return stencil_matched(xs, pre - lo, count, rows)
 
 
@@ -211,6 +239,8 @@ class _SearchResidual:
         self.dt, self.u, self.regressor, self.pre = dt_s, u, regressor, pre
         self.rows, self.count = tuple(rows), len(z)
         self.fixed, self.transient = dict(fixed or {}), transient
+        # Checked once here, not on each of the search's calls.
+        self.broadcasts = _check_broadcast(regressor, u)[0]
         n = len(z)
         omega = 2.0 * np.pi * np.atleast_1d(np.asarray(freqs_hz, float))
         # exp(-j w t) as two real matrices: real products are several times faster than
@@ -223,7 +253,7 @@ class _SearchResidual:
     def __call__(self, tau, delay) -> float:
         xs = window_regressors(self.regressor,
                                engine_response(self.u, tau, self.dt, delay),
-                               self.pre, self.count, self.rows)
+                               self.pre, self.count, self.rows, self.broadcasts)
         if self.transient:
             xs = _with_transient(xs, tau, self.dt)
         if not np.isfinite(xs).all():  # the estimator refuses such samples: solve in full

@@ -43,6 +43,7 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 
 def force_moment(accel_mps2, omega_radps, omega_dot_radps2, mass_kg: float, inertia_kgm2,
@@ -94,18 +95,22 @@ class ImuAligner:
         self._buf: deque = deque(maxlen=5)
 
     def push(self, dv_mps, dtheta_rad, throttle) -> AlignedSample | None:
-        w = np.asarray(dtheta_rad, float) / self.dt
-        # The rates also as floats: the stencil on three components is cheaper in plain
-        # float arithmetic than in five numpy calls (the same operations, the same result).
-        self._buf.append((np.asarray(dv_mps, float) / self.dt, w, np.asarray(throttle, float),
-                          w.tolist()))
+        # Plain floats until a sample is returned: three components are cheaper in float
+        # arithmetic than in numpy calls (the same divisions, the same numbers), and only
+        # the middle interval's arrays are ever built.
+        dt = self.dt
+        dv0, dv1, dv2 = np.asarray(dv_mps, float).tolist()
+        w0, w1, w2 = np.asarray(dtheta_rad, float).tolist()
+        self._buf.append(((dv0 / dt, dv1 / dt, dv2 / dt), (w0 / dt, w1 / dt, w2 / dt),
+                          np.asarray(throttle, float)))
         if len(self._buf) < 5:
             return None
-        (_, _, _, m2), (_, _, _, m1), (a0, w0, t0, _), (_, _, _, p1), (_, _, _, p2) = \
-            self._buf
-        k = 12.0 * self.dt
-        return AlignedSample(a0, w0, np.array([(m2[j] - 8.0 * m1[j] + 8.0 * p1[j] - p2[j]) / k
-                                               for j in range(3)]), t0)
+        (_, m2, _), (_, m1, _), (a0, w0, t0), (_, p1, _), (_, p2, _) = self._buf
+        k = 12.0 * dt
+        return AlignedSample(np.array(a0), np.array(w0), np.array((
+            (m2[0] - 8.0 * m1[0] + 8.0 * p1[0] - p2[0]) / k,
+            (m2[1] - 8.0 * m1[1] + 8.0 * p1[1] - p2[1]) / k,
+            (m2[2] - 8.0 * m1[2] + 8.0 * p1[2] - p2[2]) / k)), t0)
 
 
 def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_position_m,
@@ -141,10 +146,28 @@ def stencil_matched(xs, first: int, count: int, rows=MOMENT_ROWS) -> np.ndarray:
     out = xs[first:first + count].copy()
     rows = list(rows)
     if rows and count > 0:
-        idx = np.clip(np.arange(first - 2, first + count + 2), 0, len(xs) - 1)
-        ext = xs[idx][:, rows]
-        out[:, rows] = sum(w * ext[j:j + count] for j, w in enumerate(STENCIL_ON_HELD))
+        # Compiled: the lag search calls this some 150 times a fit, and the fancy indexing
+        # of the numpy form cost a quarter of each call.
+        _stencil_rows(np.ascontiguousarray(xs).reshape(len(xs), xs.shape[1], -1), first,
+                      count, np.asarray(rows, np.int64), STENCIL_ON_HELD,
+                      out.reshape(count, xs.shape[1], -1))
     return out
+
+
+@njit(cache=True)
+def _stencil_rows(xs, first, count, rows, weights, out):
+    """``out[k, r] = sum_j weights[j] xs[first - 2 + k + j, r]`` for the rows ``r``, the
+    sample index held inside ``xs``; summed in j's order from zero, as the numpy form
+    ``sum(w * ext[j:j + count] for j, w in ...)`` did (the same numbers to the bit)."""
+    last = xs.shape[0] - 1
+    for k in range(count):
+        for r in rows:
+            for p in range(xs.shape[2]):
+                acc = 0.0
+                for j in range(weights.shape[0]):
+                    i = min(max(first - 2 + k + j, 0), last)
+                    acc = acc + weights[j] * xs[i, r, p]
+                out[k, r, p] = acc
 
 
 def regressor(throttle, nominal_effectiveness, scales) -> np.ndarray:

@@ -72,3 +72,16 @@ def test_cli_run_writes_summary_history_and_plot(tmp_path, capsys):
 def test_backend_is_one_config_line(backend):
     res = Simulation(load_scenario(None, [f"allocation.backend={backend}"])).run()
     assert res.summary["allocation_backend"] == backend and res.summary["landed"]
+
+
+def test_a_study_flights_light_log_gives_the_full_logs_summary(nominal_run):
+    """Studies fly without the full history (the navigation errors kept only for the last
+    step): the summary must be the one the full log gives, to the bit."""
+    light = Simulation(load_scenario(), history=False).run()
+    full = nominal_run.summary
+    assert light.summary.keys() == full.keys()
+    for k, v in full.items():
+        w = light.summary[k]
+        assert w == v or (isinstance(v, float) and np.isnan(v) and np.isnan(w)), k
+    assert set(light.history) == {"time_s", "guidance_throttle", "phase"}
+    np.testing.assert_array_equal(light.history["time_s"], nominal_run.history["time_s"])

@@ -1,6 +1,7 @@
 """SLSFD fidelity: no bias leak with refused samples or a partial window, and standard
 errors that hold under white and coloured (AR(1), phi = 0.9) residuals."""
 
+import math
 import warnings
 
 import numpy as np
@@ -219,6 +220,24 @@ def test_lag_filter_is_the_recursion():
         expect.append(uk + (x - uk) * gain)
         x = uk + (x - uk) * decay
     np.testing.assert_allclose(lag_filter(u, tau, DT), expect, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("shape", [(300, 8), (57,), (1, 8), (2, 3)])
+@pytest.mark.parametrize("tau", [0.001, 0.05, 3.0])
+def test_lag_filter_is_scipys_lfilter_to_the_bit(shape, tau):
+    """The compiled recursion against the formulation it replaced (scipy.signal.lfilter
+    with the settled initial state): the same numbers, not merely close ones, so that
+    every lag fit flown before reads the same."""
+    from scipy.signal import lfilter
+
+    from sysid import lag_filter
+
+    u = np.random.default_rng(11).uniform(0.0, 1.0, shape)
+    decay = math.exp(-DT / tau)
+    x_next, _ = lfilter([1.0 - decay], [1.0, -decay], u, axis=0,
+                        zi=(decay * u[0])[None, ...])
+    x = np.concatenate([u[:1], x_next[:-1]])
+    np.testing.assert_array_equal(lag_filter(u, tau, DT), u + (x - u) * (tau / DT * (1 - decay)))
 
 
 @pytest.mark.parametrize("tau, delay", [(0.05, 0.02), (0.0, 0.02), (0.08, 0.013),

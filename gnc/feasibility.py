@@ -64,12 +64,28 @@ def balanced_range(q: np.ndarray, lit, lower, upper) -> tuple[float, float]:
     idx = list(lit)
     if not idx:
         return float("nan"), float("nan")
+    q_lit = np.asarray(q, float)[:, idx]
+    lo_lit, hi_lit = np.asarray(lower, float)[idx], np.asarray(upper, float)[idx]
+    # Solved once per problem: a flight asks again for the same model (every flight of a
+    # study starts on the nominal one), and each LP costs milliseconds.
+    key = (q_lit.tobytes(), lo_lit.tobytes(), hi_lit.tobytes())
+    known = _BALANCED.get(key)
+    if known is not None:
+        return known
     out = []
     for sign in (1.0, -1.0):
-        res = linprog(sign * q[0, idx], A_eq=q[1:, idx], b_eq=np.zeros(2),
-                      bounds=[(lower[k], upper[k]) for k in idx], method="highs")
-        out.append(float(q[0, idx] @ res.x) if res.status == 0 else float("nan"))
-    return out[0], out[1]
+        res = linprog(sign * q_lit[0], A_eq=q_lit[1:], b_eq=np.zeros(2),
+                      bounds=list(zip(lo_lit.tolist(), hi_lit.tolist(), strict=True)),
+                      method="highs")
+        out.append(float(q_lit[0] @ res.x) if res.status == 0 else float("nan"))
+    if len(_BALANCED) >= _BALANCED_MAX:
+        _BALANCED.clear()
+    _BALANCED[key] = known = (out[0], out[1])
+    return known
+
+
+_BALANCED: dict[tuple, tuple[float, float]] = {}  # balanced_range's answers by problem
+_BALANCED_MAX = 4096
 
 
 def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, float]:

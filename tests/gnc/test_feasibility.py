@@ -164,6 +164,37 @@ def test_balanced_range_of_the_ring():
     assert 0.8 * hi7 < best <= hi7 * (1 + 1e-9)
 
 
+def test_balanced_range_answers_a_changed_problem_afresh():
+    """The LPs' answers are kept per problem: asked again, the same numbers; with one
+    efficiency, one bound or the lit set changed, the answer of a fresh LP (scipy's
+    linprog on the problem as posed), never the one kept for the other problem."""
+    from scipy.optimize import linprog
+
+    from gnc.feasibility import balanced_range
+
+    geom = engine_geometry(VehicleConfig())
+    q = geom.arms * geom.max_thrust_n
+    lo, hi = np.array(geom.throttle_min, float), np.array(geom.throttle_max, float)
+
+    def fresh(q, lit, lower, upper):
+        out = [float(q[0, lit] @ linprog(s * q[0, lit], A_eq=q[1:, lit], b_eq=np.zeros(2),
+                                         bounds=list(zip(lower[lit], upper[lit], strict=True)),
+                                         method="highs").x) for s in (1.0, -1.0)]
+        return tuple(out)
+
+    lit = [1, 2, 3, 4, 5, 6, 7]
+    first = balanced_range(q, lit, lo, hi)
+    assert balanced_range(q, lit, lo, hi) == first == pytest.approx(fresh(q, lit, lo, hi))
+    weak = q.copy()
+    weak[:, 4] *= 0.6
+    lo_up = lo.copy()
+    lo_up[3] = 0.5
+    for args in ((weak, lit, lo, hi), (q, lit, lo_up, hi), (q, lit[1:], lo, hi)):
+        got = balanced_range(*args)
+        assert got == pytest.approx(fresh(*args), rel=1e-9)
+        assert got != pytest.approx(first, rel=1e-6)
+
+
 def test_guidance_is_told_what_the_lit_engines_give_balanced(nominal_fsw):
     """Two adjacent engines locked out: the six give about 57 % of their full thrust with
     zero moment, and the gravity turn's throttle is capped there; one engine out leaves

@@ -80,7 +80,6 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return a
 
 
-_NO_PIN: dict[int, np.ndarray] = {}  # engines -> no engine pinned (shared, read-only)
 _SATURATIONS: dict[tuple, np.ndarray] = {}  # unmet axes -> the controller's flags
 
 
@@ -205,6 +204,7 @@ class FlightSoftware:
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
         self._bias_key, self._bias_n = None, None  # the model and its biases [N, N m]
+        self._no_pin = _read_only(np.zeros(self.geom.n, bool))  # no engine pinned
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
@@ -661,9 +661,7 @@ class FlightSoftware:
         any_stuck = np.count_nonzero(stuck) > 0
         if self._pin is not None and not self.adaptation.active:
             self._pin = None  # the maneuver is over: every engine allocated again
-        pinned = _NO_PIN.get(self.geom.n)
-        if pinned is None:
-            pinned = _NO_PIN[self.geom.n] = _read_only(np.zeros(self.geom.n, bool))
+        pinned = self._no_pin
         if self._pin is not None:
             pinned = np.zeros(self.geom.n, bool)
             pinned[self._pin[0]] = lit[self._pin[0]]

@@ -22,7 +22,8 @@ from design.multisine import (
 )
 from gnc.vehicle import PlantModel, engine_geometry
 
-__all__ = ["DesignStore", "ManeuverSpec", "StoreError", "maneuver_for", "spec_for"]
+__all__ = ["DeferredManeuver", "DesignStore", "ManeuverSpec", "StoreError", "carried_maneuver",
+           "maneuver_for", "spec_for"]
 
 
 class StoreError(ValueError):
@@ -61,6 +62,45 @@ def maneuver_for(scn) -> MultisineDesign | None:
     if not scn.adaptation.enabled:
         return None
     return _designed(spec_for(scn))
+
+
+class DeferredManeuver:
+    """The scenario's maneuver, designed when the flight first flies it.
+
+    A flight that never flies a maneuver (no failure, no check-out) never pays for the
+    design (the CasADi multistart: about 1.7 s of a 6 s ``python -m sim run``). The design
+    is the one :func:`maneuver_for` gives (the same process-wide cache), so a flight that
+    does fly it flies the same numbers. Satisfies ``gnc.adaptation.Maneuver``.
+
+    Parameters
+    ----------
+    spec : ManeuverSpec
+    """
+
+    def __init__(self, spec: ManeuverSpec):
+        self.spec = spec
+        self.T_s = spec.T_s
+        self.amp = spec.amp
+        self._design: MultisineDesign | None = None
+
+    @property
+    def designed(self) -> bool:
+        """Whether the design has been made (the flight asked for the maneuver)."""
+        return self._design is not None
+
+    def value(self, t_s: float):
+        """Throttle deviations (n,) at ``t_s`` since the maneuver began."""
+        if self._design is None:
+            self._design = _designed(self.spec)
+        return self._design.value(t_s)
+
+
+def carried_maneuver(scn) -> DeferredManeuver | None:
+    """What a flight of ``scn`` carries when it is handed no design: the scenario's
+    maneuver, designed on first use (None without adaptation)."""
+    if not scn.adaptation.enabled:
+        return None
+    return DeferredManeuver(spec_for(scn))
 
 
 class DesignStore:

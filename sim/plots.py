@@ -38,7 +38,8 @@ def plot_trajectory(history: dict, label: str = "", axes=None,
     -------
     matplotlib.figure.Figure
     """
-    if axes is None:
+    own = axes is None
+    if own:
         fig, axes = plt.subplots(4, 2, figsize=(11, 11), sharex=True)
     else:
         fig = np.ravel(axes)[0].figure
@@ -79,7 +80,13 @@ def plot_trajectory(history: dict, label: str = "", axes=None,
         a.set_xlabel("time [s]")
     if label:
         fig.suptitle(label)
-    fig.tight_layout()
+    if own:
+        # Margins fixed for this figure's 11 x 11 in grid: tight_layout measures every
+        # text's extent, 0.65 s of a 4 s ``python -m sim run``.
+        fig.subplots_adjust(left=0.075, right=0.985, bottom=0.05, top=0.955 if label else 0.985,
+                            wspace=0.22, hspace=0.1)
+    else:
+        fig.tight_layout()
     return fig
 
 

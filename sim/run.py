@@ -23,7 +23,7 @@ from sim.config import Scenario, imu_errors
 from sim.dynamics import N_STATE, BodyParams, rk4_step
 from sim.engines import Engines
 from sim.imu import Imu
-from sim.maneuvers import maneuver_for
+from sim.maneuvers import carried_maneuver
 from sim.navigation import initial_estimate, make_navigator
 from sim.radar import Radar
 
@@ -152,8 +152,9 @@ class Simulation:
         Test input ``t [s] -> rotation vector [rad]`` (body axes) added to the guidance
         direction, e.g. an attitude step.
     maneuver : MultisineDesign, optional
-        The maneuver the lander carries; default: designed from ``[adaptation]``
-        (:func:`sim.maneuvers.maneuver_for`). A study hands over its stored designs.
+        The maneuver the lander carries; default: the one designed from ``[adaptation]``
+        (:func:`sim.maneuvers.maneuver_for`), designed when the flight first flies it
+        (:func:`sim.maneuvers.carried_maneuver`). A study hands over its stored designs.
     """
 
     def __init__(self, scenario: Scenario, history: bool = True, pointing_offset=None,
@@ -186,7 +187,7 @@ class Simulation:
 
             physics = compiled.FusedPhysics(engines, imu, compiled.pack_params(params))
         step, body = rk4_step, params
-        maneuver = self.maneuver if self.maneuver is not None else maneuver_for(scn)
+        maneuver = self.maneuver if self.maneuver is not None else carried_maneuver(scn)
         detector = make_detector(scn, geom)
         est = initial_estimate(scn, init.r_m, init.v_mps, init.q, init.omega_radps)
         fsw = build_flight_software(veh, scn.guidance, scn.control, scn.allocation,

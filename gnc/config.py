@@ -327,6 +327,18 @@ class GuidanceConfig:
             "the vertical acceleration asked and the one navigated (a thrust-model or mass "
             "error) is filtered and added to the command, so the proportional velocity "
             "loop does not carry it as a steady speed error (0 = off)")
+    gt_ceiling_trim_time_s: float = param(
+        1.0, lo=0.0, hi=30.0, unit="s",
+        doc="time constant of the gravity turn's ceiling trim: near its ceiling the turn's "
+            "balanced thrust is worked out with the pitch and yaw moment the attitude loop "
+            "holds (filtered over this time) instead of zero, the model's error as the "
+            "loop finds it (gnc.held_moment; 0 = off)")
+    gt_thrust_trim_time_s: float = param(
+        1.0, lo=0.0, hi=30.0, unit="s",
+        doc="time constant of the gravity turn's thrust trim: the axial acceleration the "
+            "accelerometer reads over the one the model gives for the throttles flown, "
+            "filtered, scales the model's thrust in the turn's predictor (gnc.thrust_trim; "
+            "0 = off)")
 
     def validate(self, section: str) -> None:
         if self.gt_throttle_min > self.gt_throttle_max:

@@ -45,9 +45,9 @@ class BalancedThrust:
         return self.min_thrust_n / gravity_mps2
 
 
-def balanced_range(q: np.ndarray, lit, lower, upper) -> tuple[float, float]:
+def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None) -> tuple[float, float]:
     """Smallest and largest total thrust [N] of the engines ``lit`` (0-based indices)
-    with zero pitch and yaw moment, each throttle in ``[lower, upper]``.
+    with zero pitch and yaw moment (or ``moment_nm``), each throttle in ``[lower, upper]``.
 
     Parameters
     ----------
@@ -56,6 +56,8 @@ def balanced_range(q: np.ndarray, lit, lower, upper) -> tuple[float, float]:
     lit : sequence of int
     lower, upper : (n,)
         Throttle bounds (a stuck engine: both at its throttle).
+    moment_nm : (2,), optional
+        Pitch and yaw moment [N m] the engines give instead of zero.
 
     Returns
     -------
@@ -68,19 +70,24 @@ def balanced_range(q: np.ndarray, lit, lower, upper) -> tuple[float, float]:
     lo_lit, hi_lit = np.asarray(lower, float)[idx], np.asarray(upper, float)[idx]
     # Solved once per problem: a flight asks again for the same model (every flight of a
     # study starts on the nominal one), and each LP costs milliseconds.
-    key = (q_lit.tobytes(), lo_lit.tobytes(), hi_lit.tobytes())
-    known = _BALANCED.get(key)
+    # A given moment (the attitude loop's, which moves each time) is not kept.
+    b_eq = np.zeros(2) if moment_nm is None else np.asarray(moment_nm, float)
+    key = None if moment_nm is not None else (q_lit.tobytes(), lo_lit.tobytes(),
+                                              hi_lit.tobytes())
+    known = _BALANCED.get(key) if key is not None else None
     if known is not None:
         return known
     out = []
     for sign in (1.0, -1.0):
-        res = linprog(sign * q_lit[0], A_eq=q_lit[1:], b_eq=np.zeros(2),
+        res = linprog(sign * q_lit[0], A_eq=q_lit[1:], b_eq=b_eq,
                       bounds=list(zip(lo_lit.tolist(), hi_lit.tolist(), strict=True)),
                       method="highs")
         out.append(float(q_lit[0] @ res.x) if res.status == 0 else float("nan"))
-    if len(_BALANCED) >= _BALANCED_MAX:
-        _BALANCED.clear()
-    _BALANCED[key] = known = (out[0], out[1])
+    known = (out[0], out[1])
+    if key is not None:
+        if len(_BALANCED) >= _BALANCED_MAX:
+            _BALANCED.clear()
+        _BALANCED[key] = known
     return known
 
 

@@ -32,8 +32,10 @@ from gnc.feasibility import (
     terminal_leg_set,
 )
 from gnc.guidance import Guidance, GuidanceCommand, Phase
+from gnc.held_moment import HeldMoment
 from gnc.navigation import NavState, StrapdownNavigator
 from gnc.planet import PlanetModel
+from gnc.thrust_trim import TurnThrustTrim
 from gnc.vehicle import PlantModel, engine_geometry, reference_scales
 from sysid.regressors import ImuAligner
 
@@ -44,6 +46,10 @@ MANEUVER_MARGIN_S = 3.0
 # apart, is read into the efficiencies (a 40 % engine read at 5 %; 0.1 s of settling was
 # enough for lags of 0.05-0.11 s behind a 20 ms dead time).
 ISOLATION_SETTLE_S = 0.3
+# The turn's ceiling is worked out with the moment the attitude loop holds (HeldMoment)
+# when its throttle is this close to it [-]: the linear program then runs at guidance's
+# update rate, where it matters only.
+CEILING_TRIM_NEAR = 0.03
 # The maneuver is flown on the isolation when the turn's spare throttle is less than this
 # many times what making up the maneuver's lost thrust before the gate takes.
 MAKEUP_FACTOR = 2.0
@@ -204,6 +210,10 @@ class FlightSoftware:
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
         self._bias_key, self._bias_n = None, None  # the model and its biases [N, N m]
+        self.held_moment = HeldMoment(self.guidance.cfg.gt_ceiling_trim_time_s)
+        self.thrust_trim = TurnThrustTrim(self.guidance.cfg.gt_thrust_trim_time_s)
+        self._ceiling_trim_next_s = -math.inf  # when the trimmed ceiling is worked out next
+        self.ceiling_trims = 0  # turn ceilings worked out on the held moment
         self._no_pin = _read_only(np.zeros(self.geom.n, bool))  # no engine pinned
         self.mass_kg = vehicle.mass_kg
         n = self.geom.n
@@ -236,6 +246,8 @@ class FlightSoftware:
             # The detector and the identification take the IMU data with the navigation
             # filter's bias estimates removed (the paper smoothed the raw data instead).
             dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
+        if self.thrust_trim.tau > 0.0:
+            self.thrust_trim.on_imu(float(dv_mps[0]), dt_s)
         self._interval += 1
         self._recent_held.append(self._held)  # replaced each step, never written in place
         if len(self._recent_held) > 3:
@@ -606,6 +618,10 @@ class FlightSoftware:
         q_eff = self._q_eff
         thrust_full, isp, flow, _, _ = self._lit_set_values(lit)
         self._update_balanced_share(lit, q_eff, thrust_full)
+        if self.thrust_trim.tau > 0.0:
+            # The set's cached values stand for the model and the lit set (replaced, never
+            # written, when either changes).
+            self.guidance.thrust_scale = self.thrust_trim.update(self._lit_set_cache)
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
                 cmd.phase == Phase.GRAVITY_TURN:
@@ -696,6 +712,12 @@ class FlightSoftware:
             flown = flown + ramp
         self._started = True
         self._held = flown
+        turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
+        self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
+                                self.dt, turn)
+        if self.thrust_trim.tau > 0.0:
+            self.thrust_trim.flown((float(q_eff[0] @ flown) + float(self._bias_of_model()[0]))
+                                   / self.mass_kg if turn and not active else None)
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
 
@@ -715,19 +737,36 @@ class FlightSoftware:
         # its identity stands for its values and bias.
         sets = lit.tobytes() + self.unshuttable.tobytes()
         k = self._balanced_key
-        if k is not None and k[0] is q_eff and k[1] is self.plant and k[2] == sets:
-            return
-        self._balanced_key = (q_eff, self.plant, sets)
-        self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
+        if k is None or k[0] is not q_eff or k[1] is not self.plant or k[2] != sets:
+            self._balanced_key = (q_eff, self.plant, sets)
+            self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
+            self._ceiling_trim_next_s = -math.inf
+        if self.held_moment.ready_for(self._lit_set_cache) and not self._terminal_leg and \
+                self.nav.time_s >= self._ceiling_trim_next_s and \
+                self.guidance.near_ceiling(CEILING_TRIM_NEAR):
+            # Near the ceiling: the balance the real engines need is the one the attitude
+            # loop holds (gnc.held_moment), not the model's zero.
+            self._ceiling_trim_next_s = self.nav.time_s + 1.0 / self.guidance.cfg.update_hz
+            held = np.array([self.held_moment.pitch_nm, self.held_moment.yaw_nm])
+            share = self._balanced_share(lit, q_eff, thrust_full,
+                                         moment_nm=held - self._bias_of_model()[1:])
+            if share is not None:
+                self.guidance.balanced_share = share
+                self.ceiling_trims += 1
 
-    def _balanced_share(self, lit, q_eff, thrust_full: float) -> float:
+    def _balanced_share(self, lit, q_eff, thrust_full: float, moment_nm=None):
         """The largest share of ``thrust_full`` (the model's axial force at full throttle,
         bias included: :meth:`_lit_thrust`) the lit engines give with zero pitch and yaw
-        moment (1 where no set balances: the allocation then says so)."""
+        moment (1 where no set balances: the allocation then says so).
+
+        ``moment_nm`` (2,): the engines' pitch and yaw moment to balance to instead of
+        zero [N m]; None is returned where none of their throttles give it."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
-        _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max)
-        share = (hi + self._axial_bias_n()) / thrust_full \
-            if np.isfinite(hi) and thrust_full > 0 else 1.0
+        _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
+                               moment_nm)
+        if not (np.isfinite(hi) and thrust_full > 0):
+            return None if moment_nm is not None else 1.0
+        share = (hi + self._axial_bias_n()) / thrust_full
         return float(min(max(share, 0.0), 1.0))
 
     def _slew_bounds(self, lit, lower, upper):

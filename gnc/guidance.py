@@ -230,7 +230,8 @@ class Guidance:
         self._min_throttle = cfg.gt_throttle_min
         self._leg_min_thrust_n = 0.0
         # Largest share of the lit engines' full thrust they give with zero moment (1: all
-        # of it); the flight software sets it from the plant model.
+        # of it); the flight software sets it from the plant model and, near the ceiling,
+        # from the moment the attitude loop holds (gnc.held_moment).
         self.balanced_share = 1.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
         self.vd_trim_mps2 = 0.0  # vertical acceleration error the descent adds back [m/s^2]
@@ -238,6 +239,10 @@ class Guidance:
         # is then the allocation's, not the model's, and the trim does not learn from it.
         self.allocation_unmet = False
         self._vd_last = None  # (time, relative velocity, acceleration expected) one step ago
+        # What the accelerometer reads over what the model gives (gnc.thrust_trim), set by
+        # the flight software each step: the turn's predictor flies the model's thrust
+        # times this.
+        self.thrust_scale = 1.0
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -329,7 +334,8 @@ class Guidance:
                   else cfg.gate_speed_mps)
         if nav.time_s >= self._next_update_s and h - gate_h > 1.0:
             self._next_update_s = nav.time_s + 1.0 / cfg.update_hz
-            miss = self._turn_miss(nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v)
+            miss = self._turn_miss(nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v,
+                                   self.thrust_scale)
             lo = self._min_throttle
             if self.terminal and miss(np.array([lo]))[0] < 0.0:
                 # Even the least thrust of every engine lit slows the vehicle to the gate
@@ -362,9 +368,11 @@ class Guidance:
         d = d0 + (a_lat / a_t - float(d0 @ n)) * n
         return d / norm(d)
 
-    def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v):
+    def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v,
+                   thrust_scale: float = 1.0):
         """The gate miss of constant-throttle turns from the navigated state, as a
-        function of the throttle (see :func:`predict_gate_miss`)."""
+        function of the throttle (see :func:`predict_gate_miss`); the thrust is the
+        model's times ``thrust_scale`` (the accelerometer's trim), the flow the model's."""
         r = norm(nav.r_m)
         g = self.planet.mu_m3ps2 / (r * r)
         speed = norm(v_rel)
@@ -372,10 +380,18 @@ class Guidance:
         mdot_full = thrust_full_n / (isp_s * self.g0)
         height = h - self.cfg.gate_altitude_m
 
+        thrust = thrust_full_n * thrust_scale
+
         def miss(thr):
-            return self._predict(thr, speed, fpa_down, height, mass_kg, thrust_full_n,
+            return self._predict(thr, speed, fpa_down, height, mass_kg, thrust,
                                  mdot_full, g, r, gate_v)
         return miss
+
+    def near_ceiling(self, margin: float) -> bool:
+        """Whether the turn's last throttle is within ``margin`` of its ceiling (the
+        gravity turn only)."""
+        return self.phase == Phase.GRAVITY_TURN and self._throttle is not None and \
+            self._throttle >= self._turn_ceiling(self.balanced_share) - margin
 
     def _turn_ceiling(self, balanced_share: float) -> float:
         """The turn's highest throttle: no more than the lit engines give balanced (two

@@ -27,7 +27,9 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 # by the oracle, to show what detection costs); the crossings keep the paper's assumptions,
 # so that they isolate allocation and maneuver. The methods with the paper's regressors
 # also fly the paper's one window: no repeat for an imprecise estimate, and an implausible
-# one repeated over one period (as before ours flew longer ones).
+# one repeated over one period (as before ours flew longer ones); and the paper's guidance,
+# on the model alone: no ceiling or thrust trim (with the thrust trim a vehicle that never
+# adapts carries engine 8 at 50 % to the ground, which is not the paper's finding).
 METHODS = {
     "none": ("pinv", False, "simplex", "oracle", "0.0", False),
     "paper": ("pinv", True, "simplex", "oracle", "0.0", False),
@@ -36,13 +38,16 @@ METHODS = {
     "qp+simplex": ("osqp", True, "simplex", "oracle", "0.0", False),
     "pinv+casadi": ("pinv", True, "casadi", "oracle", "0.0", False),
 }
+# What the methods with the paper's regressors fly besides (see METHODS).
+PAPER_ASSUMPTIONS = ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1",
+                     "guidance.gt_ceiling_trim_time_s=0", "guidance.gt_thrust_trim_time_s=0")
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
            "touchdown_pitch_deg", "touchdown_fpa_deg", "vd_start_time_s", "vd_start_altitude_m",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
-           "detected_mode", "false_alarm", "detections", "repeated_maneuvers",
+           "detected_mode", "false_alarm", "detections", "repeated_maneuvers", "ceiling_trims",
            "engine_lag_estimate_s", "engine_delay_estimate_s", "fuel_used_kg",
            "throttle_clip_fraction",
            "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
@@ -70,7 +75,7 @@ def _method_overrides(engine: int, mode: str, method: str, maneuver_T_s=1.5,
             f"adaptation.stencil_matched={str(matched).lower()}",
             f"adaptation.method={ms}", f"adaptation.maneuver_T_s={maneuver_T_s}",
             f"adaptation.maneuver_amp={maneuver_amp}",
-            *(() if matched else ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1"))]
+            *(() if matched else PAPER_ASSUMPTIONS)]
 
 
 def _row(engine, mode, method, summary) -> dict:

@@ -400,3 +400,61 @@ def test_a_late_stuck_engine_that_shuts_still_lands_after_the_held_braking():
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert not s["terminal_burn"] and s["unshuttable_engines"] == []
     assert s["landed"], s
+
+
+@pytest.mark.parametrize("pitch_nm, yaw_nm", [(0.3, 0.0), (-0.25, 0.4), (0.0, 0.0)])
+def test_balanced_range_to_a_given_moment_on_a_cross(pitch_nm, yaw_nm):
+    """Four unit engines on a cross (arm 1 m): balanced to pitch m_p and yaw m_y, each pair
+    gives its moment by the difference of its throttles, so the most is 4 - |m_p| - |m_y|
+    (the far engine of each pair at full) and the least 4 x 0.2 + |m_p| + |m_y|."""
+    from gnc.feasibility import balanced_range
+
+    q = np.array([[1.0, 1.0, 1.0, 1.0],
+                  [1.0, -1.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, -1.0]])
+    m = abs(pitch_nm) + abs(yaw_nm)
+    lo, hi = balanced_range(q, range(4), np.full(4, 0.2), np.ones(4), (pitch_nm, yaw_nm))
+    assert hi == pytest.approx(4.0 - m, abs=1e-9)
+    assert lo == pytest.approx(0.8 + m, abs=1e-9)
+    # Zero given is the zero-moment answer.
+    if m == 0.0:
+        assert (lo, hi) == balanced_range(q, range(4), np.full(4, 0.2), np.ones(4))
+
+
+def test_balanced_range_to_a_given_moment_beats_no_random_balanced_throttles():
+    """One engine of the ring lost, balanced to a moment of 20 kN m in pitch: no throttles
+    among 20 000 random ones balanced to it (two engines solved for the moment) give more
+    thrust than the LP's maximum, and the best come within 20 % of it."""
+    from gnc.feasibility import balanced_range
+
+    geom = engine_geometry(VehicleConfig())
+    q = geom.arms * geom.max_thrust_n
+    lit = list(range(1, 8))
+    target = np.array([2e4, 0.0])
+    _, hi = balanced_range(q, lit, geom.throttle_min, geom.throttle_max, target)
+    _, hi0 = balanced_range(q, lit, geom.throttle_min, geom.throttle_max)
+    assert hi != pytest.approx(hi0, rel=1e-4)
+    rng = np.random.default_rng(11)
+    m = q[1:, lit]
+    best = 0.0
+    for _ in range(20000):
+        t = rng.uniform(0.2, 1.0, 7)
+        a, b = rng.choice(7, 2, replace=False)
+        rest = [k for k in range(7) if k not in (a, b)]
+        try:
+            x = np.linalg.solve(m[:, [a, b]], target - m[:, rest] @ t[rest])
+        except np.linalg.LinAlgError:
+            continue
+        if (x >= 0.2).all() and (x <= 1.0).all():
+            t[[a, b]] = x
+            assert np.allclose(m @ t, target, atol=1e-6)
+            best = max(best, float(q[0, lit] @ t))
+    assert 0.8 * hi < best <= hi * (1 + 1e-9)
+
+
+def test_an_unreachable_moment_has_no_balanced_range():
+    from gnc.feasibility import balanced_range
+
+    q = np.array([[1.0, 1.0], [1.0, -1.0], [0.0, 0.0]])
+    lo, hi = balanced_range(q, range(2), np.full(2, 0.2), np.ones(2), (0.9, 0.0))
+    assert np.isnan(lo) and np.isnan(hi)

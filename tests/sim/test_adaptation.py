@@ -184,7 +184,7 @@ def test_an_implausible_estimate_is_flown_again():
 LN200_ESKF = ("imu.preset=ln200", "navigation.filter=eskf")
 
 
-def _six_engines(engine: int, time_s: float, *sets):
+def _six_engines(engine: int, time_s: float, *sets, mode: str = "loss"):
     from pathlib import Path
 
     from sim.config import load_scenario
@@ -192,7 +192,7 @@ def _six_engines(engine: int, time_s: float, *sets):
     from sim.studies.compare import _method_overrides
 
     cfg = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
-    scn = load_scenario(cfg, [*_method_overrides(engine, "loss", "ours"),
+    scn = load_scenario(cfg, [*_method_overrides(engine, mode, "ours"),
                               f"failure.time_s={time_s}", *LN200_ESKF, *sets])
     return Simulation(scn, history=False).run().summary
 
@@ -209,6 +209,40 @@ def test_a_turn_at_its_ceiling_flies_the_estimated_bias_as_thrust():
     theta = np.array(s["theta_hat"])
     assert theta[[0, 1, 3, 4, 5]].sum() < 4.95 and theta[6] > 0.05  # the case it is
     assert s["landed"] and s["touchdown_speed_mps"] < 3.0
+
+
+@pytest.mark.parametrize("engine, time_s", [(5, 25.0), (1, 20.0)])
+def test_a_turn_at_its_ceiling_balances_to_the_moment_the_loop_holds(engine, time_s):
+    """Six engines, an LN-200 and the ESKF, one of the five left read a per cent or two
+    low: the model's balanced thrust (zero moment) is 0.74 of full where the engines give
+    about 0.75, and the turn at that ceiling passed the gate at 19-23 m/s and met the
+    ground at 12-17 m/s. Balanced instead to the moment the attitude loop holds against
+    the model's error (``guidance.gt_ceiling_trim_time_s``), the same estimate reaches the
+    gate at its speed and lands; with the trim off it misses as before."""
+    s = _six_engines(engine, time_s)
+    assert s["ceiling_trims"] > 0
+    assert s["landed"] and s["vd_start_speed_mps"] < 4.0 and s["touchdown_speed_mps"] < 3.0
+    off = _six_engines(engine, time_s, "guidance.gt_ceiling_trim_time_s=0")
+    # Much the same estimate (the trims move the turn a little before the window).
+    assert off["ceiling_trims"] == 0
+    assert off["fit_error"] == pytest.approx(s["fit_error"], rel=0.05)
+    assert not off["landed"] and off["vd_start_speed_mps"] > 15.0
+
+
+def test_a_turn_on_a_model_short_of_thrust_flies_what_the_accelerometer_reads():
+    """Six engines, engine 2 stuck at 11.3 s, an LN-200 (seed 7), engines lagging 0.05 s
+    behind a 0.01 s dead time: from 14 s to the gate the engines give 0.98 of the model's
+    axial force. Re-planning on the model alone found that out as the speed fell behind
+    (the gate at 12 m/s, the ground at 4.0 m/s); the thrust trim
+    (``guidance.gt_thrust_trim_time_s``) scales the predictor's thrust to what the
+    accelerometer reads and the turn reaches the gate at its speed."""
+    sets = ("imu.seed=7", "engine_dynamics.lag_s=0.05", "engine_dynamics.delay_s=0.01")
+    s = _six_engines(2, 11.3, *sets, mode="stuck")
+    assert s["landed"] and s["vd_start_speed_mps"] < 4.0
+    off = _six_engines(2, 11.3, *sets, "guidance.gt_thrust_trim_time_s=0", mode="stuck")
+    # Much the same estimate, flown without the trim.
+    assert off["fit_error"] == pytest.approx(s["fit_error"], rel=0.05)
+    assert not off["landed"] and off["vd_start_speed_mps"] > 10.0
 
 
 def test_an_imprecise_estimate_is_flown_again_over_more_periods():

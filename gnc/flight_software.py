@@ -197,6 +197,7 @@ class FlightSoftware:
         self.leg_weights = self.vd_weights if leg_weights is None else \
             np.asarray(leg_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
+        self._nominal_plant = self.plant  # the design model, before any estimate
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
         if not (math.isfinite(rate_limit_per_s) and rate_limit_per_s >= 0.0):
             raise ValueError(f"rate_limit_per_s = {rate_limit_per_s!r}: must be finite and "
@@ -716,8 +717,11 @@ class FlightSoftware:
         self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
                                 self.dt, turn)
         if self.thrust_trim.tau > 0.0:
+            # On an estimate only: the design model is the engines' own until a failure,
+            # and a healthy flight flies as it always did.
+            learn = turn and not active and self.plant is not self._nominal_plant
             self.thrust_trim.flown((float(q_eff[0] @ flown) + float(self._bias_of_model()[0]))
-                                   / self.mass_kg if turn and not active else None)
+                                   / self.mass_kg if learn else None)
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
 

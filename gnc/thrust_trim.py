@@ -13,10 +13,14 @@ model's thrust in the predictor; the command stays in the model's units, so the 
 is unchanged. (Apollo's descent guidance flew on the measured acceleration for the same
 reason.)
 
-The trim learns only on steps the model can be held to: in the gravity turn, no maneuver
-flying (its throttles excite the engines' lag), every axis of the allocation met, and the
-model and the lit set as they were when the throttles were chosen. A new model or lit set
-starts it again from 1 (what it learned was the old model's error).
+The trim learns only on steps the model can be held to: in the gravity turn, on a model the
+flight software has changed since launch (``FlightSoftware`` holds the design model to be
+the engines' own until a failure, so that a healthy flight flies as it always did; a
+thrust-trimmed nominal turn moved six-engine flights with lagging engines onto other
+outcomes at failures 20 s later), no maneuver flying (its throttles excite the engines'
+lag), every axis of the allocation met, and the model and the lit set as they were when
+the throttles were chosen. A new model or lit set starts it again from 1 (what it learned
+was the old model's error).
 """
 
 from __future__ import annotations

@@ -3,7 +3,9 @@
 The flight software never designs its maneuver (``gnc`` imports neither ``design`` nor
 ``sim``); the harness turns the scenario's ``[adaptation]`` into a
 :class:`design.multisine.ManeuverSpec`, designs it with ``design/`` (once per process and
-spec) or takes it from a :class:`DesignStore`, and hands it to the flight software.
+spec) or takes it from a :class:`DesignStore`, and hands it to the flight software. A
+single flight hands over a :class:`DeferredManeuver`, the same design made when the flight
+first flies it (a flight that never does pays nothing for it).
 """
 
 from __future__ import annotations

@@ -79,3 +79,21 @@ def test_guidance_predicts_with_the_scaled_thrust(nominal_fsw):
     b = g2.command(nav, mass, full, isp)
     assert a.throttle > b.throttle
     assert a.thrust_n == pytest.approx(a.throttle * full, rel=1e-12)
+
+
+def test_a_healthy_flight_flies_as_it_did_without_the_trims():
+    """No failure, an LN-200 (whose accelerometer reads the design model's thrust a little
+    off): the trims learn only on an estimate and near the ceiling, so the flight is the
+    one flown with both off, to the bit."""
+    import json
+
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    base = ["imu.preset=ln200", "imu.seed=3"]
+    off = ["guidance.gt_thrust_trim_time_s=0", "guidance.gt_ceiling_trim_time_s=0"]
+    on = Simulation(load_scenario(None, base), history=False).run().summary
+    ref = Simulation(load_scenario(None, base + off), history=False).run().summary
+    assert on["landed"] and on["ceiling_trims"] == 0
+    assert json.dumps(on, sort_keys=True, default=str) == json.dumps(ref, sort_keys=True,
+                                                                     default=str)

@@ -45,7 +45,8 @@ class BalancedThrust:
         return self.min_thrust_n / gravity_mps2
 
 
-def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None) -> tuple[float, float]:
+def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None,
+                   lowest: bool = True) -> tuple[float, float]:
     """Smallest and largest total thrust [N] of the engines ``lit`` (0-based indices)
     with zero pitch and yaw moment (or ``moment_nm``), each throttle in ``[lower, upper]``.
 
@@ -58,6 +59,8 @@ def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None) -> tuple[fl
         Throttle bounds (a stuck engine: both at its throttle).
     moment_nm : (2,), optional
         Pitch and yaw moment [N m] the engines give instead of zero.
+    lowest : bool
+        Solve for the smallest thrust too (False: NaN in its place, one LP fewer).
 
     Returns
     -------
@@ -77,14 +80,15 @@ def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None) -> tuple[fl
     known = _BALANCED.get(key) if key is not None else None
     if known is not None:
         return known
-    out = []
-    for sign in (1.0, -1.0):
+    # linprog minimises: +1 gives the least thrust, -1 the most.
+    out = [float("nan"), float("nan")]
+    for k, sign in ((0, 1.0), (1, -1.0)) if lowest else ((1, -1.0),):
         res = linprog(sign * q_lit[0], A_eq=q_lit[1:], b_eq=b_eq,
                       bounds=list(zip(lo_lit.tolist(), hi_lit.tolist(), strict=True)),
                       method="highs")
-        out.append(float(q_lit[0] @ res.x) if res.status == 0 else float("nan"))
+        out[k] = float(q_lit[0] @ res.x) if res.status == 0 else float("nan")
     known = (out[0], out[1])
-    if key is not None:
+    if key is not None and lowest:
         if len(_BALANCED) >= _BALANCED_MAX:
             _BALANCED.clear()
         _BALANCED[key] = known

@@ -247,7 +247,7 @@ class FlightSoftware:
             # The detector and the identification take the IMU data with the navigation
             # filter's bias estimates removed (the paper smoothed the raw data instead).
             dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
-        if self.thrust_trim.tau > 0.0:
+        if self._trimming_thrust():
             self.thrust_trim.on_imu(float(dv_mps[0]), dt_s)
         self._interval += 1
         self._recent_held.append(self._held)  # replaced each step, never written in place
@@ -619,7 +619,7 @@ class FlightSoftware:
         q_eff = self._q_eff
         thrust_full, isp, flow, _, _ = self._lit_set_values(lit)
         self._update_balanced_share(lit, q_eff, thrust_full)
-        if self.thrust_trim.tau > 0.0:
+        if self._trimming_thrust():
             # The set's cached values stand for the model and the lit set (replaced, never
             # written, when either changes).
             self.guidance.thrust_scale = self.thrust_trim.update(self._lit_set_cache)
@@ -716,14 +716,17 @@ class FlightSoftware:
         turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
         self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
                                 self.dt, turn)
-        if self.thrust_trim.tau > 0.0:
-            # On an estimate only: the design model is the engines' own until a failure,
-            # and a healthy flight flies as it always did.
-            learn = turn and not active and self.plant is not self._nominal_plant
-            self.thrust_trim.flown((float(q_eff[0] @ flown) + float(self._bias_of_model()[0]))
-                                   / self.mass_kg if learn else None)
+        if self._trimming_thrust():
+            self.thrust_trim.flown((float(q_eff[0] @ flown) + self._axial_bias_n())
+                                   / self.mass_kg if turn and not active else None)
         self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
         return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+    def _trimming_thrust(self) -> bool:
+        """Whether the thrust trim (gnc.thrust_trim) is on and the model an estimate: the
+        design model is the engines' own until a failure, and a healthy flight flies as it
+        always did (no trim work at the IMU rate either)."""
+        return self.thrust_trim.tau > 0.0 and self.plant is not self._nominal_plant
 
     def _bias_of_model(self) -> np.ndarray:
         """The model's biases in N and N m (worked out again only when the model is
@@ -767,7 +770,7 @@ class FlightSoftware:
         zero [N m]; None is returned where none of their throttles give it."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
         _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
-                               moment_nm)
+                               moment_nm, lowest=moment_nm is None)
         if not (np.isfinite(hi) and thrust_full > 0):
             return None if moment_nm is not None else 1.0
         share = (hi + self._axial_bias_n()) / thrust_full

@@ -416,6 +416,10 @@ def test_balanced_range_to_a_given_moment_on_a_cross(pitch_nm, yaw_nm):
     lo, hi = balanced_range(q, range(4), np.full(4, 0.2), np.ones(4), (pitch_nm, yaw_nm))
     assert hi == pytest.approx(4.0 - m, abs=1e-9)
     assert lo == pytest.approx(0.8 + m, abs=1e-9)
+    # The largest alone is the same LP's answer, and says it did not solve for the least.
+    lo1, hi1 = balanced_range(q, range(4), np.full(4, 0.2), np.ones(4), (pitch_nm, yaw_nm),
+                              lowest=False)
+    assert np.isnan(lo1) and hi1 == hi
     # Zero given is the zero-moment answer.
     if m == 0.0:
         assert (lo, hi) == balanced_range(q, range(4), np.full(4, 0.2), np.ones(4))

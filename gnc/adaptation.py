@@ -76,10 +76,20 @@ class AdaptationConfig:
             "flight test): the efficiencies, biases and engine lag are identified before "
             "any failure, and the loops compensate the lag from then on (None: only at a "
             "failure)")
+    closed_loop_lag: bool = param(
+        True, doc="with the lag estimated and none identified after a failure (one flown on "
+                  "the detector's isolation, without a maneuver), identify it in the "
+                  "vertical descent from the loop's own throttles and IMU data: windows of "
+                  "maneuver_T_s, nothing added to the throttles, the efficiencies held at "
+                  "the model's; the attitude loop and the detector take a lag the data tell")
 
 
 # Throttles kept from before the maneuver's window for the engine model [s] (>= 3 lags).
 PRE_HISTORY_S = 1.0
+# A lag identified from the closed loop's own data (no maneuver) is taken only at a
+# standard error below this fraction of it: the loop's throttles are what its feedback
+# made of the vehicle's motion, and a window of a calm descent tells little.
+CLOSED_LOOP_LAG_REL_SE = 0.2
 
 
 class Maneuver(Protocol):
@@ -128,6 +138,9 @@ class Adaptation:
                              f"{cfg.maneuver_T_s:g} s, amp {cfg.maneuver_amp:g})")
         self.design = maneuver
         self.lag_fit = None  # the lag identified with the plant ("estimate")
+        self.new_lag = None  # a lag just identified from the closed loop, not yet taken
+        self.closed_loop_windows = 0  # closed-loop lag windows fitted
+        self.passive = False  # the window is the closed loop's own (no maneuver)
         self.restarts = 0
         self.maneuvers = 0  # maneuvers flown (one per detected failure)
         self._history: deque = deque(maxlen=int(round(PRE_HISTORY_S / imu_dt_s)))
@@ -141,8 +154,34 @@ class Adaptation:
         self._lit_seen = np.zeros(self.n, bool)
 
     @property
-    def active(self) -> bool:
+    def _running(self) -> bool:
         return self.start_s is not None and not self.done
+
+    @property
+    def active(self) -> bool:
+        """A maneuver is being flown (its window open)."""
+        return self._running and not self.passive
+
+    @property
+    def listening(self) -> bool:
+        """A closed-loop lag window is open (nothing added to the throttles)."""
+        return self._running and self.passive
+
+    def listen_for_lag(self, time_s: float, interval: int, current_efficiency) -> None:
+        """Open a window of the closed loop's own data to identify the engine lag from
+        (``adaptation.closed_loop_lag``): nothing is added to the throttles, every
+        efficiency is held at ``current_efficiency`` and the biases are fitted with the
+        lag. A failure detected meanwhile starts its maneuver over it. When the window is
+        complete a lag the data tell (estimated inside the range, standard error below
+        CLOSED_LOOP_LAG_REL_SE of it) is left in ``new_lag`` (and ``lag_fit``); the plant
+        model is not touched."""
+        if not (self.cfg.enabled and self.cfg.closed_loop_lag and self.estimate_lag) or \
+                self._running:
+            return
+        status = self.status  # the last maneuver's, which a lag window does not change
+        self._begin(time_s, interval, current_efficiency, 1)
+        self.passive = True
+        self.status = status
 
     def start(self, time_s: float, interval: int = 0, current_efficiency=None,
               periods: int = 1) -> None:
@@ -181,6 +220,7 @@ class Adaptation:
         return self.periods * self.cfg.maneuver_T_s
 
     def _begin(self, time_s: float, interval: int, current_efficiency, periods: int) -> None:
+        self.passive = False
         self.periods = periods
         self._n_samples = int(round(periods * self.cfg.maneuver_T_s / self.dt))
         self.current_eff = (np.ones(self.n) if current_efficiency is None
@@ -215,7 +255,7 @@ class Adaptation:
         estimate when the maneuver's window is complete, else None. ``ahead``: the
         throttles held over the two intervals after this sample's (the rate stencil
         reaches them; needed with ``stencil_matched``)."""
-        if not self.active or interval < self._first:
+        if not self._running or interval < self._first:
             # The throttles flown before the window: the engine model runs through them,
             # so that the window does not start on engines assumed settled.
             self._history.append(np.asarray(s.throttle, float).copy())
@@ -286,8 +326,10 @@ class Adaptation:
         return self._solve()
 
     def _fixed(self) -> dict:
-        """Engines not lit over the window: no data, they keep the current model's value."""
-        return {int(i): float(self.current_eff[i]) for i in np.nonzero(~self._lit_seen)[0]}
+        """Engines not lit over the window: no data, they keep the current model's value
+        (every engine in a closed-loop lag window)."""
+        held = np.ones(self.n, bool) if self.passive else ~self._lit_seen
+        return {int(i): float(self.current_eff[i]) for i in np.nonzero(held)[0]}
 
     @property
     def estimate_lag(self) -> bool:
@@ -312,7 +354,13 @@ class Adaptation:
             fit = fit_with_lag(freqs, self.dt, u, z, reg, lag_range,
                                delay_range_s=(0.0, self.cfg.engine_delay_max_s), **shared)
         except NoEstimate as exc:
+            if self.passive:
+                self.closed_loop_windows += 1
+                return None
             self.status = f"no estimate: {exc}"
+            return None
+        if self.passive:
+            self._take_closed_loop_lag(fit)
             return None
         if self.cfg.engine_lag_per_engine and fit.status != "not identifiable":
             taus, delay, res, accepted = per_engine_lags(
@@ -325,3 +373,13 @@ class Adaptation:
         self.result = fit.result
         self.status = "identified"
         return self.result
+
+    def _take_closed_loop_lag(self, fit) -> None:
+        """A closed-loop window's fit: its lag kept only if the data tell it (the
+        efficiencies were held; the fit's biases and efficiencies are not an estimate)."""
+        self.closed_loop_windows += 1
+        told = fit.status == "estimated" and math.isfinite(fit.lag_std_err_s) and \
+            fit.lag_std_err_s <= CLOSED_LOOP_LAG_REL_SE * fit.lag_s
+        if not told:
+            return
+        self.lag_fit = self.new_lag = fit

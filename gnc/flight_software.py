@@ -262,6 +262,9 @@ class FlightSoftware:
         result = self.adaptation.on_sample(sample, k, self.mass_kg, ahead=ahead)
         if result is not None:
             self._adopt(result)
+        elif self.adaptation.new_lag is not None:
+            self._adopt_lag(self.adaptation.new_lag)
+            self.adaptation.new_lag = None
 
     def on_radar(self, measurement) -> None:
         """Take one radar sample (:class:`gnc.radar_model.RadarMeasurement`); a navigator
@@ -517,17 +520,35 @@ class FlightSoftware:
         self._choose_vertical_set()
         fit = getattr(self.adaptation, "lag_fit", None)
         if fit is not None and fit.status != "not identifiable":
-            # The identified lag goes where it matters next: the attitude loop compensates
-            # it, and the detector's engine model learns it.
-            self.controller.set_engine_lag(fit.lag_s)
-            if hasattr(self.detector, "lag"):
-                self.detector.lag = fit.lag_s if fit.lags_s is None else np.array(fit.lags_s)
-                self.detector.delay_s = fit.delay_s
+            self._adopt_lag(fit)
         cov = np.zeros((self.geom.n + 3, self.geom.n + 3))
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
         self._repeat_if_poor(result)
+
+    def _adopt_lag(self, fit) -> None:
+        """The identified lag goes where it matters next: the attitude loop compensates
+        it, and the detector's engine model learns it."""
+        self.controller.set_engine_lag(fit.lag_s)
+        if hasattr(self.detector, "lag"):
+            self.detector.lag = fit.lag_s if fit.lags_s is None else np.array(fit.lags_s)
+            self.detector.delay_s = fit.delay_s
+
+    def _listen_for_lag(self) -> None:
+        """In the vertical descent after a failure flown without a lag (on the detector's
+        isolation: no maneuver), open a window of the loop's own data to identify it from
+        (``adaptation.closed_loop_lag``). Why: four engines left of six hover near their
+        floor, and on an uncompensated 0.1 s lag the descent limit-cycled there, the pairs
+        taking turns at the floor for 20 s (engine 5 stuck at 33.8, 38.2 and 42.9 s, lag
+        0.08 s, spread 0.2, dead time 0.02 s); the cycle is itself the excitation that
+        tells the lag."""
+        ad = self.adaptation
+        if ad.lag_fit is not None or ad.active or ad.listening or \
+                self.plant is self._nominal_plant or \
+                self._time_to_go_s() < ad.cfg.maneuver_T_s:
+            return
+        ad.listen_for_lag(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _repeat_if_poor(self, result) -> None:
         """Fly the maneuver again when the estimate cannot be the plant, or is too poor to
@@ -614,6 +635,8 @@ class FlightSoftware:
         clock = self.nav.time_s if clock_s is None else clock_s
         self._checkout(clock)
         self._detect(clock)
+        if self._phase == Phase.VERTICAL_DESCENT and self.adaptation.estimate_lag:
+            self._listen_for_lag()
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff

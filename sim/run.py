@@ -333,7 +333,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                engine_delay_status=None if fit is None else fit.delay_status,
                engine_lags_estimate_s=None if fit is None or fit.lags_s is None
                else list(fit.lags_s),
-               control_compensated_lag_s=float(fsw.controller.engine_lag_s))
+               control_compensated_lag_s=float(fsw.controller.engine_lag_s),
+               closed_loop_lag_windows=ad.closed_loop_windows)
     if ad.result is not None:
         truth = theta_true(scn, geom, shut=~ad.lit_over_window)
         out.update(theta_hat=ad.result.theta_all.tolist(), theta_true=truth.tolist(),

@@ -16,7 +16,11 @@ the flight software knows the lag (given, or identified with the efficiencies), 
 commanded angular acceleration passes through the lead ``(tau s + 1) / (r tau s + 1)``
 (Tustin at the flight-software rate; ``r = control.lead_ratio``): its zero cancels the
 engine's pole, leaving a pole at ``1 / (r tau)``, four times faster at the default.
-``gnc.linear_analysis`` analyses the same compensated loop.
+``gnc.linear_analysis`` analyses the same compensated loop. The rate feed-forward of the
+guidance direction is added after the lead, outside the loop it compensates: measured,
+through the lead the LN-200's navigated velocity made the four-engine vertical descent's
+moment command flip sign each step (some 100 kN m), which the throttle floor turned into
+thrust, and the vehicle climbed until its propellant ran out.
 
 From the vertical-descent gate on, four engines near the bottom of their range fly the loop;
 their differential throttle saturates at the floor, and with slew-limited or lagging engines
@@ -184,7 +188,16 @@ class AttitudeController:
             step = np.where(self.saturated & (np.sign(err) == np.sign(self.integral)), 0.0, step)
         self.integral = np.clip(self.integral + step, -self.integral_limit_rad_s,
                                 self.integral_limit_rad_s)
-        alpha = self._lead(g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps))
+        # The lead acts on the feedback only: the feed-forward differentiates the guidance
+        # direction at the loop rate, and through the lead (four times the gain at the
+        # Nyquist rate, whatever the lag) a navigated velocity's jitter in the vertical
+        # descent's direction became moment commands that flipped sign each step; at the
+        # throttle floor every such moment is thrust, and the vehicle climbed.
+        if self.engine_lag_s > 0.0 and self.lead_ratio < 1.0:
+            alpha = self._lead(g.kp * err + g.ki * self.integral - g.kd * omega_radps) + \
+                g.kd * w_des
+        else:
+            alpha = self._lead(g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps))
         inertia = self.inertia_per_kg * mass_kg
         moment = inertia * alpha + cross(omega_radps, inertia * omega_radps)
         moment[0] = 0.0

@@ -56,15 +56,21 @@ def moment_command(direction, dcm, omega, mass, kp, ki, kd, dt, ff_limit, int_li
     st[HAS_PREV] = 1.0
     err = (e0, e1, e2)
     alpha = np.empty(3)
+    ff = np.zeros(3)
+    leading = tau > 0.0 and lead_ratio < 1.0
     for i in range(3):
         wd = dcm[0, i] * wi0 + dcm[1, i] * wi1 + dcm[2, i] * wi2
         step = err[i] * dt
         if has_saturated and saturated[i] and np.sign(err[i]) == np.sign(st[INTEGRAL + i]):
             step = 0.0
         st[INTEGRAL + i] = min(max(st[INTEGRAL + i] + step, -int_limit), int_limit)
-        alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] + kd * (wd - omega[i])
+        if leading:  # the lead on the feedback only, the feed-forward added after it
+            alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] - kd * omega[i]
+            ff[i] = kd * wd
+        else:
+            alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] + kd * (wd - omega[i])
     # The lead (tau s + 1) / (r tau s + 1), Tustin, started settled.
-    if tau <= 0.0 or lead_ratio >= 1.0:
+    if not leading:
         st[HAS_LEAD] = 0.0
     else:
         if st[HAS_LEAD] == 0.0:
@@ -79,7 +85,7 @@ def moment_command(direction, dcm, omega, mass, kp, ki, kd, dt, ff_limit, int_li
                    - (1.0 - b) * st[LEAD_OUT + i]) / (1.0 + b)
             st[LEAD_IN + i] = alpha[i]
             st[LEAD_OUT + i] = out
-            alpha[i] = out
+            alpha[i] = out + ff[i]
     i0, i1, i2 = (inertia_per_kg[0] * mass, inertia_per_kg[1] * mass,
                   inertia_per_kg[2] * mass)
     w0, w1, w2 = omega[0], omega[1], omega[2]

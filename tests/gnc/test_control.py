@@ -118,3 +118,28 @@ def test_compiled_controller_is_the_reference_step_by_step():
         np.testing.assert_allclose(fast.last_error, ref.last_error, rtol=1e-12,
                                    atol=1e-15)
     assert np.abs(ref.integral).max() > 1e-3  # the integral was exercised
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_lead_does_not_amplify_the_rate_feed_forward(compiled):
+    """A guidance direction that jitters by a hundredth of a degree each step (a navigated
+    velocity's noise in the vertical descent's direction) is differentiated by the
+    feed-forward; with a lag compensated the moment it commands is the uncompensated
+    loop's, not the lead's four times that at the Nyquist rate (measured: through the lead,
+    100 kN m flipping sign each step on the four-engine descent, which then climbed)."""
+    inertia, mass = np.array([2.9e5, 3.6e5, 3.6e5]), 46400.0
+    dcm, omega = np.eye(3), np.zeros(3)
+    jitter = []
+    for lag_s in (0.0, 0.1):
+        ctrl = AttitudeController(ControlConfig(), inertia, mass, compiled=compiled)
+        ctrl.use_vertical_descent_gains()
+        ctrl.set_engine_lag(lag_s)
+        out = []
+        for k in range(200):
+            tilt = math.radians(0.01) * (1 if k % 2 else -1)
+            out.append(ctrl.moment_command(np.array([math.cos(tilt), math.sin(tilt), 0.0]),
+                                           dcm, omega, mass)[2])
+        jitter.append(np.abs(np.diff(out[100:])).mean())
+    plain, compensated = jitter
+    assert plain > 1e3  # N m: the feed-forward's answer to the jitter is there at all
+    assert compensated == pytest.approx(plain, rel=0.1)

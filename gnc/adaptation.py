@@ -152,6 +152,7 @@ class Adaptation:
         self.periods = 1
         self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
         self._lit_seen = np.zeros(self.n, bool)
+        self._held: dict[int, float] = {}  # engines a re-fit holds (index -> efficiency)
 
     @property
     def _running(self) -> bool:
@@ -226,6 +227,7 @@ class Adaptation:
         self.current_eff = (np.ones(self.n) if current_efficiency is None
                             else np.asarray(current_efficiency, float).copy())
         self._lit_seen = np.zeros(self.n, bool)
+        self._held = {}
         self.done = False
         self.start_s = time_s
         self._first = int(interval) + 2
@@ -327,9 +329,25 @@ class Adaptation:
 
     def _fixed(self) -> dict:
         """Engines not lit over the window: no data, they keep the current model's value
-        (every engine in a closed-loop lag window)."""
+        (every engine in a closed-loop lag window); and those a re-fit holds."""
         held = np.ones(self.n, bool) if self.passive else ~self._lit_seen
-        return {int(i): float(self.current_eff[i]) for i in np.nonzero(held)[0]}
+        fixed = {int(i): float(self.current_eff[i]) for i in np.nonzero(held)[0]}
+        fixed.update(self._held)
+        return fixed
+
+    def refit(self, held: dict):
+        """The last maneuver's window solved again with the engines in ``held`` (index ->
+        efficiency) held at those values and the rest estimated with them (the lag too,
+        when it is estimated); the new estimate (None, with the reason in ``status``, if
+        there is none). Why: an estimate that puts an engine far outside [0, 1] with no
+        time to fly the maneuver again is better solved on what is known of it."""
+        if self.result is None or self._running:
+            raise RuntimeError("refit needs a completed maneuver's window")
+        self._held = {int(i): float(v) for i, v in held.items()}
+        try:
+            return self._finish_with_lag() if self.estimate_lag else self._solve()
+        finally:
+            self._held = {}
 
     @property
     def estimate_lag(self) -> bool:

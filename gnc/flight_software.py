@@ -231,6 +231,7 @@ class FlightSoftware:
         self._recent_held: list = []  # throttles held over the last three intervals
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
+        self.bounded_refits = 0  # estimates solved again with implausible engines held
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # (engine index, throttle) held while a maneuver flies on an isolation, or None.
@@ -499,6 +500,16 @@ class FlightSoftware:
         not believed (a fit gone wrong, e.g. in noise): the detector's isolation is flown
         instead, if it named one, else the model stays as it was.
         """
+        held = self._implausible(result)
+        if held and self._repeat_periods(True) == 0:
+            # No time to fly it again: the same window's estimate with those engines held
+            # at the end of [0, 1] they are beyond, the rest estimated with them (engine 5
+            # read at 1.83, standard error 0.24, beside engine 2 lost at 42.9 s with
+            # lagging engines: flown on, the gate at 11.8 m/s and the ground at 4.2).
+            again = self.adaptation.refit(held)
+            if again is not None:
+                result = again
+                self.bounded_refits += 1
         plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
                                       self.adaptation.lockout)
         if int((failed & ~self.locked_out).sum()) > 1:
@@ -569,27 +580,43 @@ class FlightSoftware:
         over the square root of the count; an imprecise estimate is repeated only over
         more periods than it came from); the estimate is flown meanwhile (it holds the
         failure), the new one replaces it."""
-        theta = np.asarray(result.theta, float)[:self.geom.n]
+        wrong = bool(self._implausible(result))
         se = np.asarray(result.std_err, float)[:self.geom.n]
-        out = np.maximum(IMPLAUSIBLE_SIGMAS * se, IMPLAUSIBLE_MARGIN)
-        # Engines not estimated (fixed: no standard error) aside.
-        wrong = bool(((se > 0.0) & ((theta < -out) | (theta > 1.0 + out))).any())
         limit = self.adaptation.cfg.repeat_std_err
         # Engines now locked out are shut: how well they were read no longer matters.
         imprecise = limit > 0.0 and bool((se > limit)[~self.locked_out].any())
-        if not (wrong or imprecise) or self.repeated_maneuvers >= MAX_REPEATS:
+        if not (wrong or imprecise):
             return
-        if self._phase != Phase.GRAVITY_TURN:
-            return
-        cfg = self.adaptation.cfg
-        periods = min(cfg.repeat_periods, math.floor(
-            (self._time_to_gate_s() - MANEUVER_MARGIN_S) / cfg.maneuver_T_s))
-        if periods < (1 if wrong else self.adaptation.periods + 1):
+        periods = self._repeat_periods(wrong)
+        if periods == 0:
             return
         self.repeated_maneuvers += 1
         self.detector.suspended = True
         self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency,
                               periods=periods)
+
+    def _implausible(self, result) -> dict[int, float]:
+        """Engines whose estimated efficiency cannot be the plant's (IMPLAUSIBLE_SIGMAS
+        standard errors, and IMPLAUSIBLE_MARGIN, outside [0, 1]), each with the end of
+        [0, 1] it is beyond (index -> 0 or 1). Engines not estimated (fixed: no standard
+        error) aside."""
+        theta = np.asarray(result.theta, float)[:self.geom.n]
+        se = np.asarray(result.std_err, float)[:self.geom.n]
+        out = np.maximum(IMPLAUSIBLE_SIGMAS * se, IMPLAUSIBLE_MARGIN)
+        bad = (se > 0.0) & ((theta < -out) | (theta > 1.0 + out))
+        return {int(i): (0.0 if theta[i] < 0.0 else 1.0) for i in np.flatnonzero(bad)}
+
+    def _repeat_periods(self, wrong: bool) -> int:
+        """Periods a repeated maneuver can fly before the gate (0: none can): as many as
+        fit, up to ``adaptation.repeat_periods``; an imprecise (not ``wrong``) estimate
+        only over more periods than it came from; none in the vertical descent or after
+        MAX_REPEATS repeats."""
+        if self.repeated_maneuvers >= MAX_REPEATS or self._phase != Phase.GRAVITY_TURN:
+            return 0
+        cfg = self.adaptation.cfg
+        periods = min(cfg.repeat_periods, math.floor(
+            (self._time_to_gate_s() - MANEUVER_MARGIN_S) / cfg.maneuver_T_s))
+        return periods if periods >= (1 if wrong else self.adaptation.periods + 1) else 0
 
     def _choose_leg_set(self, nav) -> None:
         """The engines a terminal burn's last leg flies on, chosen where it begins: the

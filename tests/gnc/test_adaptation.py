@@ -36,3 +36,52 @@ def test_a_maneuver_of_no_periods_is_refused(adaptation):
     adaptation.done = True
     with pytest.raises(ValueError, match="periods = 0"):
         adaptation.start(10.0, 0, periods=0)
+
+
+def test_a_lag_window_adds_nothing_and_gives_way_to_a_maneuver(adaptation):
+    ad = adaptation
+    ad.done, ad.start_s = True, None
+    ad.listen_for_lag(30.0, 0, np.ones(ad.n))
+    assert ad.listening and not ad.active
+    assert not ad.excitation(30.5).any()
+    assert ad._fixed() == {i: 1.0 for i in range(ad.n)}  # every efficiency held
+    ad.listen_for_lag(30.1, 5, np.ones(ad.n))  # one window at a time
+    assert ad.start_s == 30.0
+    ad.start(30.2, 10)  # a failure detected meanwhile flies its maneuver over it
+    assert ad.active and not ad.listening and ad.maneuvers == 1
+    assert ad.excitation(30.2 + 0.3).any()
+    ad.listen_for_lag(30.3, 15, np.ones(ad.n))  # not over a maneuver
+    assert ad.active and ad.start_s == 30.2
+    ad.done = True
+
+
+@pytest.mark.parametrize("sets", [dict(closed_loop_lag=False),
+                                  dict(engine_model_lag_s=0.05)])
+def test_no_lag_window_when_switched_off_or_the_lag_is_known(adaptation, sets):
+    from dataclasses import replace
+
+    ad = adaptation
+    ad.cfg = replace(ad.cfg, **sets)
+    ad.done, ad.start_s = True, None
+    ad.listen_for_lag(30.0, 0, np.ones(ad.n))
+    assert not ad.listening and not ad.active
+
+
+@pytest.mark.parametrize("status, lag_s, se_s, told", [
+    ("estimated", 0.08, 0.002, True),
+    ("estimated", 0.08, 0.015, True),
+    ("estimated", 0.08, 0.017, False),  # standard error over a fifth of the lag
+    ("estimated", 0.08, float("nan"), False),
+    ("at bound", 0.3, 0.001, False),
+    ("not identifiable", 0.0, float("nan"), False),
+])
+def test_a_closed_loop_lag_is_taken_only_when_the_data_tell_it(adaptation, status, lag_s,
+                                                                se_s, told):
+    from sysid import LagFit
+
+    ad = adaptation
+    ad.new_lag = ad.lag_fit = None
+    fit = LagFit(result=None, lag_s=lag_s, lag_std_err_s=se_s, status=status)
+    ad._take_closed_loop_lag(fit)
+    assert (ad.new_lag is fit) is told and (ad.lag_fit is fit) is told
+    assert ad.closed_loop_windows == 1

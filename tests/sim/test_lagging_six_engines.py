@@ -1,0 +1,98 @@
+"""Six engines lagging apart, failures late in the turn (the lagging six-engine sweep's
+misses): the engine lag identified from the closed loop's own data in the vertical descent
+(``adaptation.closed_loop_lag``) and the four-engine descent it lands (engine 5 stuck late,
+shut on the detector's isolation without a maneuver, the lag never identified: on four
+engines near their floor the descent limit-cycled); the rate feed-forward outside the
+lead; an implausible estimate with no time to fly again solved on its bounds."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.config import load_scenario
+from sim.run import Simulation
+from sim.studies.compare import _method_overrides
+
+SIX = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
+# Engines lagging apart behind a dead time (the lagging six-engine sweep's).
+LAGGING = ("engine_dynamics.lag_s=0.08", "engine_dynamics.lag_spread=0.2",
+           "engine_dynamics.delay_s=0.02", "engine_dynamics.seed=5")
+
+
+def _late_stuck(time_s: float, *sets) -> dict:
+    scn = load_scenario(SIX, [*_method_overrides(5, "stuck", "ours"),
+                              f"failure.time_s={time_s}", *sets])
+    return Simulation(scn, history=False).run().summary
+
+
+@pytest.mark.parametrize("time_s", [33.8, 42.9])
+def test_a_late_stuck_engine_lands_on_the_lag_its_descent_tells(time_s):
+    on = _late_stuck(time_s, *LAGGING)
+    assert on["maneuvers"] == 0 and on["adopted_from_isolation"] >= 1  # no maneuver flown
+    assert on["landed"], on["touchdown_vertical_speed_mps"]
+    assert on["closed_loop_lag_windows"] >= 1
+    # The engines' own lags are 0.08 s +- 20 % behind a 0.02 s dead time: a common lag
+    # that stands for both lies between the fastest engine's and the slowest's plus it.
+    assert 0.064 <= on["control_compensated_lag_s"] <= 0.116
+    off = _late_stuck(time_s, *LAGGING, "adaptation.closed_loop_lag=false")
+    assert off["closed_loop_lag_windows"] == 0 and off["control_compensated_lag_s"] == 0.0
+    assert not off["landed"]
+
+
+@pytest.mark.parametrize("lag_s", [0.05, 0.12])
+def test_the_closed_loop_reads_a_known_common_lag(lag_s):
+    """Noise-free IMU, every engine the same first-order lag, no dead time: the window of
+    the loop's own throttles and IMU data gives the lag to a part in a thousand."""
+    s = _late_stuck(42.9, f"engine_dynamics.lag_s={lag_s}")
+    assert s["closed_loop_lag_windows"] >= 1
+    assert s["control_compensated_lag_s"] == pytest.approx(lag_s, rel=1e-3)
+    assert s["landed"]
+
+
+def test_with_an_ln200_the_compensated_descent_does_not_climb():
+    """The same late stuck engine with an LN-200 and radar-aided navigation, the lag told:
+    with the rate feed-forward through the lead the descent's moment command flipped sign
+    each step, the floor turned it into thrust and the vehicle climbed until its
+    propellant ran out (13.3 m/s at touchdown)."""
+    s = _late_stuck(42.9, *LAGGING, "imu.preset=ln200", "navigation.filter=eskf",
+                    "adaptation.engine_model_lag_s=0.09")
+    assert s["landed"] and not s["propellant_exhausted"]
+    assert s["flight_time_s"] < 65.0
+
+
+def test_a_healthy_flight_listens_for_no_lag():
+    scn = load_scenario(None, [*LAGGING])
+    s = Simulation(scn, history=False).run().summary
+    assert s["closed_loop_lag_windows"] == 0 and s["control_compensated_lag_s"] == 0.0
+
+
+def _six(engine: int, mode: str, time_s: float, *sets) -> dict:
+    scn = load_scenario(SIX, [*_method_overrides(engine, mode, "ours"),
+                              f"failure.time_s={time_s}", *LAGGING, *sets])
+    return Simulation(scn, history=False).run().summary
+
+
+def test_an_implausible_estimate_with_no_time_to_fly_again_is_solved_on_its_bounds(
+        monkeypatch):
+    """Engine 2 of six lost at 42.9 s, lagging engines: the one maneuver before the gate
+    reads engine 5 at 1.83 (standard error 0.24), too late to fly it again. Solved again
+    with engine 5 held at 1 the vehicle lands; flown as read it misses (the gate at
+    11.8 m/s, 4.2 m/s at touchdown)."""
+    s = _six(2, "loss", 42.9)
+    assert s["bounded_refits"] == 1 and s["repeated_maneuvers"] == 0
+    theta, se = np.array(s["theta_hat"][:6]), np.array(s["theta_std_err"][:6])
+    held = se == 0.0
+    assert held[4] and theta[4] == 1.0  # engine 5, at the end of [0, 1] it was beyond
+    assert (theta[~held] > -0.3).all() and (theta[~held] < 1.3).all()
+    assert s["landed"], s["touchdown_vertical_speed_mps"]
+
+    from gnc.adaptation import Adaptation
+
+    monkeypatch.setattr(Adaptation, "refit", lambda self, held: None)
+    assert not _six(2, "loss", 42.9)["landed"]
+
+
+def test_a_refit_needs_a_completed_window(nominal_fsw):
+    with pytest.raises(RuntimeError, match="completed maneuver"):
+        nominal_fsw.adaptation.refit({0: 1.0})

@@ -60,6 +60,11 @@ MAKEUP_FACTOR = 2.0
 IMPLAUSIBLE_SIGMAS = 3.0
 IMPLAUSIBLE_MARGIN = 0.1
 MAX_REPEATS = 2
+# A closed-loop lag window opens no sooner than this after a detection [s]: the loop is
+# still settling onto the new model (and the model may be a wrong isolation the detector
+# is about to correct: engine 6 stuck in the descent, named engine 1, gave a lag of 0.042
+# s against the engines' 0.08-0.1 from the 0.56 s between the two detections).
+LISTEN_SETTLE_S = 1.0
 # A stuck engine detected less than this before the gate is shut at once, to learn early
 # whether it can be (a stuck engine that cannot shut needs a terminal burn) [s].
 LATE_STUCK_S = 12.0
@@ -558,6 +563,8 @@ class FlightSoftware:
         if ad.lag_fit is not None or ad.active or ad.listening or \
                 self.plant is self._nominal_plant or \
                 self._time_to_go_s() < ad.cfg.maneuver_T_s:
+            return
+        if self.detections and self.nav.time_s - self.detections[-1].time_s < LISTEN_SETTLE_S:
             return
         ad.listen_for_lag(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 

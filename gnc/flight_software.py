@@ -60,6 +60,12 @@ MAKEUP_FACTOR = 2.0
 IMPLAUSIBLE_SIGMAS = 3.0
 IMPLAUSIBLE_MARGIN = 0.1
 MAX_REPEATS = 2
+# In a terminal burn's last leg the set is changed for one that reaches lower when the
+# thrust the leg needs is this share below its least, and no later than this before the
+# ground [s] (a set changed in the last second, without the time to settle, tilted the
+# vehicle past the envelope).
+LEG_RESET_SHORT = 0.05
+LEG_RESET_MIN_S = 1.0
 # A closed-loop lag window opens no sooner than this after a detection [s]: the loop is
 # still settling onto the new model (and the model may be a wrong isolation the detector
 # is about to correct: engine 6 stuck in the descent, named engine 1, gave a lag of 0.042
@@ -211,6 +217,8 @@ class FlightSoftware:
         self._started = False  # the engines start settled on their first command
         self._checkout_flown = False
         self._terminal_leg = False
+        self._leg_row = None  # the terminal leg's set as (lit, least, largest thrust [N])
+        self.leg_set_changes = 0  # sets changed within the leg
         self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
@@ -636,13 +644,26 @@ class FlightSoftware:
         needs the planned set's top."""
         if not self._steering_front:
             return
-        decel = self.guidance.leg_deceleration_mps2(self._descent_rate_mps(nav),
-                                                    self.planet.altitude(nav.r_m))
+        v_down, h = self._descent_rate_mps(nav), self.planet.altitude(nav.r_m)
+        decel = self.guidance.leg_deceleration_mps2(v_down, h)
         need = self.mass_kg * (self.planet.surface_gravity_mps2 + decel)
-        lit, _, _ = leg_set_for(self._steering_front, need)
+        if self._leg_row is not None:
+            # Flying the leg: change sets only when the thrust it needs has fallen below
+            # the set's least (it would brake harder than the law asks, to the ground
+            # below the envelope's speed, the moment it cannot balance tilting the
+            # vehicle), with time left to settle on another.
+            t_go = 2.0 * max(h, 0.0) / max(v_down + self.guidance.cfg.descent_speed_mps, 0.1)
+            if need >= (1.0 - LEG_RESET_SHORT) * self._leg_row[1] or t_go < LEG_RESET_MIN_S:
+                return
+        row = leg_set_for(self._steering_front, need)
+        if self._leg_row is not None and row[1] >= self._leg_row[1]:
+            return  # no set reaches lower
+        if self._leg_row is not None:
+            self.leg_set_changes += 1
+        self._leg_row = row
         stuck = np.flatnonzero(self.unshuttable)
         self.terminal_set = np.zeros(self.geom.n, bool)
-        self.terminal_set[list(stuck) + [k - 1 for k in lit]] = True
+        self.terminal_set[list(stuck) + [k - 1 for k in row[0]]] = True
 
     def _choose_vertical_set(self) -> None:
         self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
@@ -712,6 +733,9 @@ class FlightSoftware:
                 # Fly it again from here, on the new set.
                 self.adaptation.restart(self.nav.time_s, self._interval + 1,
                                         self.plant.efficiency)
+            lit = self.lit_engines()
+        elif leg:
+            self._choose_leg_set(nav)  # a set that reaches lower, if the leg needs one
             lit = self.lit_engines()
         direction = cmd.direction
         if self.pointing_offset is not None:

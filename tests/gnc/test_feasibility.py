@@ -322,13 +322,14 @@ def test_stuck_1_to_2_s_before_the_gate_lands(engine, time_s):
 
 
 @pytest.mark.parametrize("engine,time_s", [(1, 50.6), (4, 50.45), (8, 50.5), (6, 50.65)])
-def test_the_last_leg_flies_thrust_first(engine, time_s):
+def test_the_last_leg_flies_thrust_first(engine, time_s, monkeypatch):
     """A second before the gate the leg's engines steer at their thrust floor: righting the
     turn's 16 deg tilt attitude-first took 250-280 kN where the leg asked 235, the vehicle
     fell below the floor-thrust braking curve and stopped above the ground (engine 1 at
     50.5 s climbed away) or touched at 0.6-1.3 m/s, under the envelope. Thrust first in the
     leg (``allocation.leg_weights``) lands these; with the vertical descent's weights they
     do not (checked here), and no flight without a leg sees the leg's weights."""
+    import gnc.flight_software as fsw_module
     from sim.config import load_scenario
     from sim.run import Simulation
 
@@ -336,9 +337,33 @@ def test_the_last_leg_flies_thrust_first(engine, time_s):
             f"failure.engine={engine}", f"failure.time_s={time_s}"]
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert s["terminal_burn"] and s["landed"], s
+    # On the set chosen at the leg's start (a set that reaches lower, taken later, lands
+    # some of these whatever the weights).
+    monkeypatch.setattr(fsw_module, "LEG_RESET_MIN_S", float("inf"))
     old = Simulation(load_scenario(None, sets + ["allocation.leg_weights=[10, 10, 10]"]),
                      history=False).run().summary
     assert not old["landed"]
+
+
+@pytest.mark.parametrize("engine,time_s", [(2, 50.5), (1, 50.5), (4, 50.5)])
+def test_the_last_leg_changes_to_a_set_that_reaches_lower(engine, time_s, monkeypatch):
+    """Found half a second before the gate, the leg's set is chosen for the braking the
+    state needs then; a second later the leg needs less than that set's least balanced
+    thrust (some 200 kN against a 146 kN weight): on it the vehicle braked to 1.0 m/s at
+    the ground and tilted 7.7 deg, the moment it could not balance at the floor. A set
+    that reaches lower, taken while there is a second to settle, lands; kept, it does not."""
+    import gnc.flight_software as fsw_module
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            f"failure.engine={engine}", f"failure.time_s={time_s}"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["terminal_burn"] and s["leg_set_changes"] >= 1
+    assert s["landed"], s
+    monkeypatch.setattr(fsw_module, "LEG_RESET_MIN_S", float("inf"))  # never change
+    kept = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert kept["leg_set_changes"] == 0 and not kept["landed"]
 
 
 def test_leg_weights_touch_only_a_terminal_leg():

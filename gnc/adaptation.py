@@ -77,9 +77,9 @@ class AdaptationConfig:
             "any failure, and the loops compensate the lag from then on (None: only at a "
             "failure)")
     closed_loop_lag: bool = param(
-        True, doc="with the lag estimated and none identified after a failure (one flown on "
-                  "the detector's isolation, without a maneuver), identify it in the "
-                  "vertical descent from the loop's own throttles and IMU data: windows of "
+        True, doc="with the lag estimated and none identified (no maneuver flown, or a "
+                  "failure flown on the detector's isolation), identify it in the vertical "
+                  "descent from the loop's own throttles and IMU data: windows of "
                   "maneuver_T_s, nothing added to the throttles, the efficiencies held at "
                   "the model's; the attitude loop and the detector take a lag the data tell")
 
@@ -90,6 +90,16 @@ PRE_HISTORY_S = 1.0
 # standard error below this fraction of it: the loop's throttles are what its feedback
 # made of the vehicle's motion, and a window of a calm descent tells little.
 CLOSED_LOOP_LAG_REL_SE = 0.2
+# ... and only a lag of at least this [s]: below the flight software's step it costs the
+# loop little phase, and the lead for it (Tustin) has a pole near -1 that rings at the
+# loop's Nyquist rate.
+CLOSED_LOOP_LAG_MIN_S = 0.02
+# A closed-loop window is fitted only when some engine's throttle moved by at least this
+# standard deviation over it [-]: a calm descent tells no lag, and its fit would cost a
+# healthy flight some 50 ms of its computer each window for nothing. Measured: the gate's
+# transient on engines that do not lag, 0.03-0.07 (eight engines, six with an LN-200);
+# the descents that limit-cycled on an uncompensated 0.1 s lag, 0.16-0.22.
+CLOSED_LOOP_MIN_MOTION = 0.1
 
 
 class Maneuver(Protocol):
@@ -221,6 +231,10 @@ class Adaptation:
         return self.periods * self.cfg.maneuver_T_s
 
     def _begin(self, time_s: float, interval: int, current_efficiency, periods: int) -> None:
+        if self.passive and self._running and self._samples:
+            # A maneuver over a closed-loop window: the throttles that window took are
+            # the history the engine model runs through first.
+            self._history.extend(t for t, _ in self._samples)
         self.passive = False
         self.periods = periods
         self._n_samples = int(round(periods * self.cfg.maneuver_T_s / self.dt))
@@ -368,17 +382,14 @@ class Adaptation:
         def reg(th):
             return regressor(th, self.q0, self.scales)
 
+        if self.passive:
+            self._closed_loop_window(freqs, u, z, reg, lag_range, shared)
+            return None
         try:
             fit = fit_with_lag(freqs, self.dt, u, z, reg, lag_range,
                                delay_range_s=(0.0, self.cfg.engine_delay_max_s), **shared)
         except NoEstimate as exc:
-            if self.passive:
-                self.closed_loop_windows += 1
-                return None
             self.status = f"no estimate: {exc}"
-            return None
-        if self.passive:
-            self._take_closed_loop_lag(fit)
             return None
         if self.cfg.engine_lag_per_engine and fit.status != "not identifiable":
             taus, delay, res, accepted = per_engine_lags(
@@ -392,12 +403,31 @@ class Adaptation:
         self.status = "identified"
         return self.result
 
+    def _closed_loop_window(self, freqs, u, z, reg, lag_range, shared) -> None:
+        """A closed-loop window is complete: fit it if its throttles moved enough to tell
+        a lag (a calm descent's do not, and its fit is skipped), then hand its throttles to
+        the engine model's history (a maneuver after it starts from them)."""
+        try:
+            if float(np.std(u, axis=0).max()) >= CLOSED_LOOP_MIN_MOTION:
+                try:
+                    fit = fit_with_lag(freqs, self.dt, u, z, reg, lag_range,
+                                       delay_range_s=(0.0, self.cfg.engine_delay_max_s),
+                                       **shared)
+                except NoEstimate:
+                    self.closed_loop_windows += 1
+                else:
+                    self._take_closed_loop_lag(fit)
+        finally:
+            self._history.extend(u)
+
     def _take_closed_loop_lag(self, fit) -> None:
         """A closed-loop window's fit: its lag kept only if the data tell it (the
-        efficiencies were held; the fit's biases and efficiencies are not an estimate)."""
+        efficiencies were held; the fit's biases and efficiencies are not an estimate) and
+        it is worth compensating (CLOSED_LOOP_LAG_MIN_S)."""
         self.closed_loop_windows += 1
         told = fit.status == "estimated" and math.isfinite(fit.lag_std_err_s) and \
-            fit.lag_std_err_s <= CLOSED_LOOP_LAG_REL_SE * fit.lag_s
+            fit.lag_std_err_s <= CLOSED_LOOP_LAG_REL_SE * fit.lag_s and \
+            fit.lag_s >= CLOSED_LOOP_LAG_MIN_S
         if not told:
             return
         self.lag_fit = self.new_lag = fit

@@ -560,16 +560,17 @@ class FlightSoftware:
             self.detector.delay_s = fit.delay_s
 
     def _listen_for_lag(self) -> None:
-        """In the vertical descent after a failure flown without a lag (on the detector's
-        isolation: no maneuver), open a window of the loop's own data to identify it from
-        (``adaptation.closed_loop_lag``). Why: four engines left of six hover near their
-        floor, and on an uncompensated 0.1 s lag the descent limit-cycled there, the pairs
-        taking turns at the floor for 20 s (engine 5 stuck at 33.8, 38.2 and 42.9 s, lag
-        0.08 s, spread 0.2, dead time 0.02 s); the cycle is itself the excitation that
-        tells the lag."""
+        """In the vertical descent with no lag identified (no maneuver flown, or a failure
+        flown on the detector's isolation), open a window of the loop's own data to
+        identify it from (``adaptation.closed_loop_lag``). Why: four engines of six hover
+        near their floor, and on an uncompensated 0.1 s lag the descent limit-cycled
+        there, the pairs taking turns at the floor for 20 s (engine 5 stuck at 33.8, 38.2
+        and 42.9 s, lag 0.08 s, spread 0.2, dead time 0.02 s); a healthy descent's did
+        too, and a failure in it was then named on the wrong engine (engine 6 stuck at
+        54.6 s named engine 1). The cycle is itself the excitation that tells the lag; a
+        calm descent's window is not fitted."""
         ad = self.adaptation
         if ad.lag_fit is not None or ad.active or ad.listening or \
-                self.plant is self._nominal_plant or \
                 self._time_to_go_s() < ad.cfg.maneuver_T_s:
             return
         if self.detections and self.nav.time_s - self.detections[-1].time_s < LISTEN_SETTLE_S:

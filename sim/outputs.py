@@ -140,6 +140,7 @@ SUMMARY_ROWS = [
     ("engine_lag_estimate_s", "engine lag identified", "s"),
     ("engine_lag_std_err_s", "  its standard error", "s"),
     ("engine_delay_estimate_s", "engine dead time identified", "s"),
+    ("closed_loop_lag_windows", "  closed-loop lag windows fitted", ""),
     ("detection_time_s", "failure detected at", "s"),
     ("detected_engine", "  engine named", ""),
     ("detected_mode", "  mode named", ""),
@@ -152,9 +153,14 @@ SUMMARY_ROWS = [
     ("radar_refused_beams", "  radar beams refused", ""),
     ("control_compensated_lag_s", "engine lag compensated", "s"),
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
+    ("leg_set_changes", "  terminal-leg set changes", ""),
+    ("bounded_refits", "estimates solved on their bounds", ""),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
+
+# Counts of events most flights never see: printed only when they happened.
+EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits"}
 
 
 def summary_table(summary: dict) -> str:
@@ -164,7 +170,7 @@ def summary_table(summary: dict) -> str:
         if key not in summary:
             continue
         v = summary[key]
-        if v is None or (isinstance(v, list) and not v):
+        if v is None or (isinstance(v, list) and not v) or (key in EVENT_COUNTS and v == 0):
             continue  # an event that did not happen (no failure detected, no lag fit)
         if isinstance(v, bool):
             text = "yes" if v else "NO"

@@ -61,10 +61,27 @@ def test_with_an_ln200_the_compensated_descent_does_not_climb():
     assert s["flight_time_s"] < 65.0
 
 
-def test_a_healthy_flight_listens_for_no_lag():
-    scn = load_scenario(None, [*LAGGING])
-    s = Simulation(scn, history=False).run().summary
-    assert s["closed_loop_lag_windows"] == 0 and s["control_compensated_lag_s"] == 0.0
+def test_a_calm_healthy_descent_fits_no_lag_window():
+    """Engines that do not lag: the gate's transient moves the throttles by a few hundredths
+    (standard deviation), below what a window is fitted at, and the flight is the one it
+    was; engines that lag 0.08 s apart: the healthy four-engine descent of six swings them
+    by 0.16 and a window reads the lag."""
+    calm = Simulation(load_scenario(SIX, []), history=False).run().summary
+    assert calm["closed_loop_lag_windows"] == 0 and calm["control_compensated_lag_s"] == 0.0
+    lagging = Simulation(load_scenario(SIX, list(LAGGING)), history=False).run().summary
+    assert lagging["closed_loop_lag_windows"] == 1 and lagging["landed"]
+    assert 0.064 <= lagging["control_compensated_lag_s"] <= 0.116
+
+
+def test_a_failure_in_a_lagging_healthy_descent_is_named_right():
+    """Engine 6 stuck 3 s into the descent: on the uncompensated lag the detector named
+    engine 1 (locked out with it, a 165 deg tumble); with the lag read from the descent's
+    first window, engine 6, and the vehicle lands."""
+    s = _six(6, "stuck", 54.6)
+    assert s["detected_engine"] == 6 and s["locked_out_engines"] == [6]
+    assert s["landed"]
+    off = _six(6, "stuck", 54.6, "adaptation.closed_loop_lag=false")
+    assert off["detected_engine"] == 1 and not off["landed"]
 
 
 def _six(engine: int, mode: str, time_s: float, *sets) -> dict:

@@ -62,10 +62,11 @@ IMPLAUSIBLE_MARGIN = 0.1
 MAX_REPEATS = 2
 # In a terminal burn's last leg the set is changed for one that reaches lower when the
 # thrust the leg needs is this share below its least, and no later than this before the
-# ground [s] (a set changed in the last second, without the time to settle, tilted the
-# vehicle past the envelope).
+# ground [s]: engines lit 1.5-2 s from the ground, lagging 0.08 s apart behind a 0.02 s
+# dead time, had not settled when it touched (5.1-7.4 deg; eight engines, stuck at 50.3
+# s); changed every step, the sets chattered and tilted grid cases past 5 deg.
 LEG_RESET_SHORT = 0.05
-LEG_RESET_MIN_S = 1.0
+LEG_RESET_MIN_S = 2.0
 # A closed-loop lag window opens no sooner than this after a detection [s]: the loop is
 # still settling onto the new model (and the model may be a wrong isolation the detector
 # is about to correct: engine 6 stuck in the descent, named engine 1, gave a lag of 0.042

@@ -487,3 +487,20 @@ def test_an_unreachable_moment_has_no_balanced_range():
     q = np.array([[1.0, 1.0], [1.0, -1.0], [0.0, 0.0]])
     lo, hi = balanced_range(q, range(2), np.full(2, 0.2), np.ones(2), (0.9, 0.0))
     assert np.isnan(lo) and np.isnan(hi)
+
+
+@pytest.mark.parametrize("engine", [6, 8])
+def test_no_leg_set_change_close_to_the_ground_on_lagging_engines(engine):
+    """Engines lagging 0.08 s apart behind a 0.02 s dead time, an engine that cannot shut
+    at 50.3 s: a set that reaches lower is wanted 1.5-2 s from the ground, where the newly
+    lit engines did not settle before touchdown (5.1 and 6.0 deg); kept, the set lands."""
+    from sim.config import load_scenario
+    from sim.run import Simulation
+
+    sets = ["failure.mode=stuck", "failure.can_shut_down=false", "allocation.backend=osqp",
+            f"failure.engine={engine}", "failure.time_s=50.3", "engine_dynamics.lag_s=0.08",
+            "engine_dynamics.lag_spread=0.2", "engine_dynamics.delay_s=0.02",
+            "engine_dynamics.seed=5"]
+    s = Simulation(load_scenario(None, sets), history=False).run().summary
+    assert s["terminal_burn"] and s["leg_set_changes"] == 0
+    assert s["landed"], s

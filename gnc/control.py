@@ -16,11 +16,15 @@ the flight software knows the lag (given, or identified with the efficiencies), 
 commanded angular acceleration passes through the lead ``(tau s + 1) / (r tau s + 1)``
 (Tustin at the flight-software rate; ``r = control.lead_ratio``): its zero cancels the
 engine's pole, leaving a pole at ``1 / (r tau)``, four times faster at the default.
-``gnc.linear_analysis`` analyses the same compensated loop. The rate feed-forward of the
-guidance direction is added after the lead, outside the loop it compensates: measured,
-through the lead the LN-200's navigated velocity made the four-engine vertical descent's
-moment command flip sign each step (some 100 kN m), which the throttle floor turned into
-thrust, and the vehicle climbed until its propellant ran out.
+``gnc.linear_analysis`` analyses the same compensated loop. With a lag compensated, the rate
+feed-forward of the guidance direction (outside the loop the lead compensates) passes a
+first-order low-pass of ``FEED_SMOOTH_S`` before the lead. Why: the feed-forward
+differentiates the guidance direction at the loop rate, and the lead's gain at the Nyquist
+rate is ``1 / lead_ratio`` whatever the lag; through it an LN-200's navigated velocity made
+the four-engine vertical descent's moment command flip sign each step (some 100 kN m),
+which the throttle floor turned into thrust, and the vehicle climbed until its propellant
+ran out. Added after the lead instead, the feed-forward lost the lead's phase on the gate's
+turn, and on 0.11-0.13 s lags the same descent sank at 1.2-1.4 m/s.
 
 From the vertical-descent gate on, four engines near the bottom of their range fly the loop;
 their differential throttle saturates at the floor, and with slew-limited or lagging engines
@@ -40,6 +44,11 @@ import numpy as np
 
 from gnc.config import ControlConfig
 from gnc.fastmath import cross, norm
+
+
+# With a lag compensated, the rate feed-forward passes a first-order low-pass of this time
+# constant [s] before the lead (see the module docstring).
+FEED_SMOOTH_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -97,6 +106,7 @@ class AttitudeController:
         self.engine_lag_s = 0.0  # the lag compensated for (0: none)
         self._lead_in: np.ndarray | None = None
         self._lead_out: np.ndarray | None = None
+        self._feed: np.ndarray | None = None  # the smoothed feed-forward, with a lead
         self.saturated = None  # (3,) bool: axes the last allocation could not meet
         self._kernel = None
         if compiled:
@@ -159,7 +169,8 @@ class AttitudeController:
                          np.asarray(omega_radps, float), float(mass_kg), g.kp, g.ki, g.kd,
                          self.dt, self.feedforward_limit_radps, self.integral_limit_rad_s,
                          self.inertia_per_kg, self._no_saturation if sat is None else sat,
-                         sat is not None, self.engine_lag_s, self.lead_ratio, self._state,
+                         sat is not None, self.engine_lag_s, self.lead_ratio, FEED_SMOOTH_S,
+                         self._state,
                          moment)
             return moment
         if not (np.isfinite(direction_inertial).all() and np.isfinite(omega_radps).all()):
@@ -188,14 +199,19 @@ class AttitudeController:
             step = np.where(self.saturated & (np.sign(err) == np.sign(self.integral)), 0.0, step)
         self.integral = np.clip(self.integral + step, -self.integral_limit_rad_s,
                                 self.integral_limit_rad_s)
-        # The lead acts on the feedback only: the feed-forward differentiates the guidance
+        # With a lead, the feed-forward is smoothed first: it differentiates the guidance
         # direction at the loop rate, and through the lead (four times the gain at the
         # Nyquist rate, whatever the lag) a navigated velocity's jitter in the vertical
         # descent's direction became moment commands that flipped sign each step; at the
         # throttle floor every such moment is thrust, and the vehicle climbed.
         if self.engine_lag_s > 0.0 and self.lead_ratio < 1.0:
-            alpha = self._lead(g.kp * err + g.ki * self.integral - g.kd * omega_radps) + \
-                g.kd * w_des
+            ff = g.kd * w_des
+            if self._lead_in is None:
+                self._feed = ff
+            else:
+                self._feed = self._feed + self.dt / (FEED_SMOOTH_S + self.dt) * (ff - self._feed)
+            alpha = self._lead(g.kp * err + g.ki * self.integral - g.kd * omega_radps
+                               + self._feed)
         else:
             alpha = self._lead(g.kp * err + g.ki * self.integral + g.kd * (w_des - omega_radps))
         inertia = self.inertia_per_kg * mass_kg

@@ -15,13 +15,15 @@ import numpy as np
 from numba import njit
 
 # Layout of the state array.
-INTEGRAL, PREV_DIR, HAS_PREV, LEAD_IN, LEAD_OUT, HAS_LEAD, LAST_ERROR = 0, 3, 6, 7, 10, 13, 14
-STATE = 17
+INTEGRAL, PREV_DIR, HAS_PREV, LEAD_IN, LEAD_OUT, HAS_LEAD, LAST_ERROR, FEED = (
+    0, 3, 6, 7, 10, 13, 14, 17)
+STATE = 20
 
 
 @njit(cache=True)
 def moment_command(direction, dcm, omega, mass, kp, ki, kd, dt, ff_limit, int_limit,
-                   inertia_per_kg, saturated, has_saturated, tau, lead_ratio, st, moment):
+                   inertia_per_kg, saturated, has_saturated, tau, lead_ratio, ff_time_s, st,
+                   moment):
     """One controller step into ``moment`` (body, x = 0) [N m]; ``st`` updated in place.
     Returns False (and NaN moment, state untouched) on a non-finite input."""
     for i in range(3):
@@ -56,17 +58,21 @@ def moment_command(direction, dcm, omega, mass, kp, ki, kd, dt, ff_limit, int_li
     st[HAS_PREV] = 1.0
     err = (e0, e1, e2)
     alpha = np.empty(3)
-    ff = np.zeros(3)
     leading = tau > 0.0 and lead_ratio < 1.0
+    smooth = dt / (ff_time_s + dt)
     for i in range(3):
         wd = dcm[0, i] * wi0 + dcm[1, i] * wi1 + dcm[2, i] * wi2
         step = err[i] * dt
         if has_saturated and saturated[i] and np.sign(err[i]) == np.sign(st[INTEGRAL + i]):
             step = 0.0
         st[INTEGRAL + i] = min(max(st[INTEGRAL + i] + step, -int_limit), int_limit)
-        if leading:  # the lead on the feedback only, the feed-forward added after it
-            alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] - kd * omega[i]
-            ff[i] = kd * wd
+        if leading:  # the feed-forward smoothed before the lead (started settled)
+            ff = kd * wd
+            if st[HAS_LEAD] == 0.0:
+                st[FEED + i] = ff
+            else:
+                st[FEED + i] = st[FEED + i] + smooth * (ff - st[FEED + i])
+            alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] - kd * omega[i] + st[FEED + i]
         else:
             alpha[i] = kp * err[i] + ki * st[INTEGRAL + i] + kd * (wd - omega[i])
     # The lead (tau s + 1) / (r tau s + 1), Tustin, started settled.
@@ -85,7 +91,7 @@ def moment_command(direction, dcm, omega, mass, kp, ki, kd, dt, ff_limit, int_li
                    - (1.0 - b) * st[LEAD_OUT + i]) / (1.0 + b)
             st[LEAD_IN + i] = alpha[i]
             st[LEAD_OUT + i] = out
-            alpha[i] = out + ff[i]
+            alpha[i] = out
     i0, i1, i2 = (inertia_per_kg[0] * mass, inertia_per_kg[1] * mass,
                   inertia_per_kg[2] * mass)
     w0, w1, w2 = omega[0], omega[1], omega[2]

@@ -124,9 +124,10 @@ def test_compiled_controller_is_the_reference_step_by_step():
 def test_the_lead_does_not_amplify_the_rate_feed_forward(compiled):
     """A guidance direction that jitters by a hundredth of a degree each step (a navigated
     velocity's noise in the vertical descent's direction) is differentiated by the
-    feed-forward; with a lag compensated the moment it commands is the uncompensated
-    loop's, not the lead's four times that at the Nyquist rate (measured: through the lead,
-    100 kN m flipping sign each step on the four-engine descent, which then climbed)."""
+    feed-forward; with a lag compensated the moment it commands is no more than the
+    uncompensated loop's (the feed-forward smoothed before the lead), not the lead's four
+    times that at the Nyquist rate (measured: through the lead, 100 kN m flipping sign each
+    step on the four-engine descent, which then climbed)."""
     inertia, mass = np.array([2.9e5, 3.6e5, 3.6e5]), 46400.0
     dcm, omega = np.eye(3), np.zeros(3)
     jitter = []
@@ -142,4 +143,4 @@ def test_the_lead_does_not_amplify_the_rate_feed_forward(compiled):
         jitter.append(np.abs(np.diff(out[100:])).mean())
     plain, compensated = jitter
     assert plain > 1e3  # N m: the feed-forward's answer to the jitter is there at all
-    assert compensated == pytest.approx(plain, rel=0.1)
+    assert 0.3 * plain < compensated <= plain

@@ -194,6 +194,12 @@ class Adaptation:
         self.passive = True
         self.status = status
 
+    def stop_listening(self) -> None:
+        """Close a closed-loop lag window unfitted (the vehicle it was reading changed)."""
+        if self.listening:
+            self._history.extend(t for t, _ in self._samples)
+            self.done = True
+
     def start(self, time_s: float, interval: int = 0, current_efficiency=None,
               periods: int = 1) -> None:
         """Failure detected: begin the maneuver and the estimator (once).

@@ -45,7 +45,6 @@ import numpy as np
 from gnc.config import ControlConfig
 from gnc.fastmath import cross, norm
 
-
 # With a lag compensated, the rate feed-forward passes a first-order low-pass of this time
 # constant [s] before the lead (see the module docstring).
 FEED_SMOOTH_S = 0.05

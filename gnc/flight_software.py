@@ -304,6 +304,10 @@ class FlightSoftware:
         if det is None:
             return
         self.detections.append(det)
+        # A closed-loop lag window open across the failure would read two plants as one
+        # (engine 1 stuck at 52.5 s, inside a healthy descent's window: 0.24 s read on
+        # engines that do not lag).
+        self.adaptation.stop_listening()
         if det.engine is not None and det.mode == "stuck" and self.locked_out[det.engine - 1]:
             # Shut, and still pushing at full thrust: it cannot be shut down.
             self._adopt_unshuttable(det.engine - 1)
@@ -485,6 +489,7 @@ class FlightSoftware:
         """
         self.unshuttable[i] = True
         self.locked_out[i] = False
+        self.adaptation.stop_listening()
         eff = np.array(self.plant.efficiency, float)
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
@@ -571,8 +576,10 @@ class FlightSoftware:
         54.6 s named engine 1). The cycle is itself the excitation that tells the lag; a
         calm descent's window is not fitted."""
         ad = self.adaptation
-        if ad.lag_fit is not None or ad.active or ad.listening or \
+        if ad.lag_fit is not None or ad.active or ad.listening or self.unshuttable.any() or \
                 self._time_to_go_s() < ad.cfg.maneuver_T_s:
+            # Not on a stuck engine that cannot shut either: its descent has no landing
+            # (or a terminal burn), and on engines that do not lag its windows read 0.24 s.
             return
         if self.detections and self.nav.time_s - self.detections[-1].time_s < LISTEN_SETTLE_S:
             return

@@ -2,8 +2,8 @@
 misses): the engine lag identified from the closed loop's own data in the vertical descent
 (``adaptation.closed_loop_lag``) and the four-engine descent it lands (engine 5 stuck late,
 shut on the detector's isolation without a maneuver, the lag never identified: on four
-engines near their floor the descent limit-cycled); the rate feed-forward outside the
-lead; an implausible estimate with no time to fly again solved on its bounds."""
+engines near their floor the descent limit-cycled); the rate feed-forward smoothed
+before the lead; an implausible estimate with no time to fly again solved on its bounds."""
 
 from pathlib import Path
 
@@ -52,9 +52,9 @@ def test_the_closed_loop_reads_a_known_common_lag(lag_s):
 
 def test_with_an_ln200_the_compensated_descent_does_not_climb():
     """The same late stuck engine with an LN-200 and radar-aided navigation, the lag told:
-    with the rate feed-forward through the lead the descent's moment command flipped sign
-    each step, the floor turned it into thrust and the vehicle climbed until its
-    propellant ran out (13.3 m/s at touchdown)."""
+    with the rate feed-forward through the lead unsmoothed the descent's moment command
+    flipped sign each step, the floor turned it into thrust and the vehicle climbed until
+    its propellant ran out (13.3 m/s at touchdown)."""
     s = _late_stuck(42.9, *LAGGING, "imu.preset=ln200", "navigation.filter=eskf",
                     "adaptation.engine_model_lag_s=0.09")
     assert s["landed"] and not s["propellant_exhausted"]
@@ -113,3 +113,36 @@ def test_an_implausible_estimate_with_no_time_to_fly_again_is_solved_on_its_boun
 def test_a_refit_needs_a_completed_window(nominal_fsw):
     with pytest.raises(RuntimeError, match="completed maneuver"):
         nominal_fsw.adaptation.refit({0: 1.0})
+
+
+def test_on_slower_engines_the_feed_forward_keeps_the_leads_phase():
+    """Engines lagging 0.11 s +- 20 % behind 0.02 s (another seed), engine 6 lost at 19.1 s,
+    the lag identified by the maneuver and compensated: with the feed-forward added after
+    the lead instead of smoothed before it, the gate's turn lagged and the four-engine
+    descent sank at 1.24 m/s, under the envelope."""
+    s = _six(6, "loss", 19.1, "engine_dynamics.lag_s=0.11", "engine_dynamics.seed=3")
+    assert s["control_compensated_lag_s"] > 0.09
+    assert s["landed"] and s["touchdown_vertical_speed_mps"] > 2.0
+
+
+def test_a_failure_closes_the_window_it_falls_in():
+    """Engine 1 of eight stuck at 52.5 s, inside the healthy descent's first window (opened
+    at 51.4 s; engines that do not lag, the gate's transient): the detection closes it
+    unfitted. Fitted across the failure, the window read 0.24 s (standard error 0.04) on
+    engines with no lag, and, the engine unable to shut, that lag was compensated."""
+    import gnc.adaptation as adaptation_module
+
+    opened = []
+    listen = adaptation_module.Adaptation.listen_for_lag
+
+    def spy(self, *args):
+        listen(self, *args)
+        opened.append(self.listening)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(adaptation_module.Adaptation, "listen_for_lag", spy)
+        s = Simulation(load_scenario(None, [*_method_overrides(1, "stuck", "ours"),
+                                            "failure.time_s=52.5"]), history=False).run()
+    assert any(opened) and s.summary["detection_times_s"][0] < 52.9
+    assert s.summary["closed_loop_lag_windows"] == 0
+    assert s.summary["control_compensated_lag_s"] == 0.0 and s.summary["landed"]

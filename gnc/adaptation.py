@@ -183,9 +183,10 @@ class Adaptation:
         (``adaptation.closed_loop_lag``): nothing is added to the throttles, every
         efficiency is held at ``current_efficiency`` and the biases are fitted with the
         lag. A failure detected meanwhile starts its maneuver over it. When the window is
-        complete a lag the data tell (estimated inside the range, standard error below
-        CLOSED_LOOP_LAG_REL_SE of it) is left in ``new_lag`` (and ``lag_fit``); the plant
-        model is not touched."""
+        complete it is fitted if its throttles moved (CLOSED_LOOP_MIN_MOTION), and a lag
+        the data tell (estimated inside the range, at least CLOSED_LOOP_LAG_MIN_S, its
+        standard error below CLOSED_LOOP_LAG_REL_SE of it) is left in ``new_lag`` (and
+        ``lag_fit``); the plant model is not touched."""
         if not (self.cfg.enabled and self.cfg.closed_loop_lag and self.estimate_lag) or \
                 self._running:
             return
@@ -361,7 +362,8 @@ class Adaptation:
         when it is estimated); the new estimate (None, with the reason in ``status``, if
         there is none). Why: an estimate that puts an engine far outside [0, 1] with no
         time to fly the maneuver again is better solved on what is known of it."""
-        if self.result is None or self._running:
+        if self.result is None or self._running or self.passive:
+            # (after a closed-loop window the samples kept are that window's)
             raise RuntimeError("refit needs a completed maneuver's window")
         self._held = {int(i): float(v) for i, v in held.items()}
         try:

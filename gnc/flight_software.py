@@ -578,8 +578,8 @@ class FlightSoftware:
         ad = self.adaptation
         if ad.lag_fit is not None or ad.active or ad.listening or self.unshuttable.any() or \
                 self._time_to_go_s() < ad.cfg.maneuver_T_s:
-            # Not on a stuck engine that cannot shut either: its descent has no landing
-            # (or a terminal burn), and on engines that do not lag its windows read 0.24 s.
+            # Nor with a stuck engine that cannot shut: the vehicle flies a terminal
+            # burn's schedule (or has no landing), not a descent to read the lag from.
             return
         if self.detections and self.nav.time_s - self.detections[-1].time_s < LISTEN_SETTLE_S:
             return
@@ -650,7 +650,9 @@ class FlightSoftware:
         (:func:`gnc.feasibility.leg_set_for`). A failure found near the gate leaves the
         vehicle slower than the burn was planned for, and the set planned (the most
         engines for its least thrust) then stops it above the ground; one found high up
-        needs the planned set's top."""
+        needs the planned set's top. Within the leg (called each step), the set changes for
+        one that reaches lower when the leg needs ``LEG_RESET_SHORT`` less than its set's
+        least, ``LEG_RESET_MIN_S`` or more from the ground (``leg_set_changes``)."""
         if not self._steering_front:
             return
         v_down, h = self._descent_rate_mps(nav), self.planet.altitude(nav.r_m)

@@ -198,11 +198,7 @@ class AttitudeController:
             step = np.where(self.saturated & (np.sign(err) == np.sign(self.integral)), 0.0, step)
         self.integral = np.clip(self.integral + step, -self.integral_limit_rad_s,
                                 self.integral_limit_rad_s)
-        # With a lead, the feed-forward is smoothed first: it differentiates the guidance
-        # direction at the loop rate, and through the lead (four times the gain at the
-        # Nyquist rate, whatever the lag) a navigated velocity's jitter in the vertical
-        # descent's direction became moment commands that flipped sign each step; at the
-        # throttle floor every such moment is thrust, and the vehicle climbed.
+        # With a lead, the feed-forward is smoothed first (why: the module docstring).
         if self.engine_lag_s > 0.0 and self.lead_ratio < 1.0:
             ff = g.kd * w_des
             if self._lead_in is None:

@@ -327,6 +327,12 @@ class GuidanceConfig:
             "the vertical acceleration asked and the one navigated (a thrust-model or mass "
             "error) is filtered and added to the command, so the proportional velocity "
             "loop does not carry it as a steady speed error (0 = off)")
+    vd_floor_ratio: float = param(
+        1.1, lo=0.0, hi=2.0,
+        doc="the vertical descent asks for no less thrust than this multiple of its lit "
+            "set's least balanced thrust (and never more than halfway from that to the "
+            "weight): below it every engine sits at its floor and no pitch or yaw moment "
+            "is left to steer with (0 = off)")
     gt_ceiling_trim_time_s: float = param(
         1.0, lo=0.0, hi=30.0, unit="s",
         doc="time constant of the gravity turn's ceiling trim: near its ceiling the turn's "

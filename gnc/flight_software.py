@@ -839,6 +839,7 @@ class FlightSoftware:
         if k is None or k[0] is not q_eff or k[1] is not self.plant or k[2] != sets:
             self._balanced_key = (q_eff, self.plant, sets)
             self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
+            self.guidance.balanced_floor_n = self._balanced_floor_n
             self._ceiling_trim_next_s = -math.inf
         if self.held_moment.ready_for(self._lit_set_cache) and not self._terminal_leg and \
                 self.nav.time_s >= self._ceiling_trim_next_s and \
@@ -861,8 +862,12 @@ class FlightSoftware:
         ``moment_nm`` (2,): the engines' pitch and yaw moment to balance to instead of
         zero [N m]; None is returned where none of their throttles give it."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
-        _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
-                               moment_nm, lowest=moment_nm is None)
+        lo, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
+                                moment_nm, lowest=moment_nm is None)
+        if moment_nm is None:
+            # The set's least balanced thrust, the vertical descent's floor (guidance).
+            self._balanced_floor_n = float(lo + self._axial_bias_n()) if np.isfinite(lo) \
+                else 0.0
         if not (np.isfinite(hi) and thrust_full > 0):
             return None if moment_nm is not None else 1.0
         share = (hi + self._axial_bias_n()) / thrust_full

@@ -233,6 +233,9 @@ class Guidance:
         # of it); the flight software sets it from the plant model and, near the ceiling,
         # from the moment the attitude loop holds (gnc.held_moment).
         self.balanced_share = 1.0
+        # The least thrust [N] the lit engines give with zero moment (0: not known), set
+        # by the flight software with balanced_share; the vertical descent's floor.
+        self.balanced_floor_n = 0.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
         self.vd_trim_mps2 = 0.0  # vertical acceleration error the descent adds back [m/s^2]
         # Set by the flight software when the last allocation left an axis unmet: the gap
@@ -490,6 +493,7 @@ class Guidance:
         v_ref = -cfg.descent_speed_mps * up
         a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
         a_up = float(a_cmd @ up) - self._accel_trim(nav.time_s, v_rel, up)
+        a_up = max(a_up, self._vd_floor_accel(mass_kg, norm(g_vec)))
         a_h = a_cmd - float(a_cmd @ up) * up
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
@@ -498,6 +502,24 @@ class Guidance:
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec
         self._vd_last = (nav.time_s, v_rel, expected, free)
         return cmd
+
+    def _vd_floor_accel(self, mass_kg: float, g_mps2: float) -> float:
+        """The least upward acceleration [m/s^2] the vertical descent asks for:
+        ``vd_floor_ratio`` times the lit set's least balanced thrust over the mass, at most
+        halfway from that to gravity (0 when switched off or the floor is unknown).
+
+        Why: a descent slower than its speed asks for less thrust than the set's floor;
+        every engine then sits at it, and the pitch and yaw moment, made only by throttling
+        some engines up, is gone. The attitude drifts until its error outweighs the thrust
+        error in the allocation, the moment then comes with a burst of thrust that stops
+        the descent again, and the cycle repeats: four of six engines lagging 0.11-0.13 s
+        sank at 0.5-1.3 m/s in a +-4 deg limit cycle and touched down under the envelope's
+        1.4 m/s. Asking a little above the floor keeps some moment at hand."""
+        ratio = self.cfg.vd_floor_ratio
+        floor = self.balanced_floor_n / mass_kg
+        if ratio <= 0.0 or not floor > 0.0:
+            return 0.0
+        return min(ratio * floor, floor + 0.5 * max(g_mps2 - floor, 0.0))
 
     def _accel_trim(self, time_s: float, v_rel, up) -> float:
         """The vertical acceleration error [m/s^2] (navigated minus expected), filtered

@@ -28,7 +28,7 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 # so that they isolate allocation and maneuver. The methods with the paper's regressors
 # also fly the paper's one window: no repeat for an imprecise estimate, and an implausible
 # one repeated over one period (as before ours flew longer ones); and the paper's guidance,
-# on the model alone: no ceiling or thrust trim (with the thrust trim a vehicle that never
+# on the model alone: no ceiling or thrust trim, no descent floor (with the thrust trim a vehicle that never
 # adapts carries engine 8 at 50 % to the ground, which is not the paper's finding).
 METHODS = {
     "none": ("pinv", False, "simplex", "oracle", "0.0", False),
@@ -40,7 +40,8 @@ METHODS = {
 }
 # What the methods with the paper's regressors fly besides (see METHODS).
 PAPER_ASSUMPTIONS = ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1",
-                     "guidance.gt_ceiling_trim_time_s=0", "guidance.gt_thrust_trim_time_s=0")
+                     "guidance.gt_ceiling_trim_time_s=0", "guidance.gt_thrust_trim_time_s=0",
+                     "guidance.vd_floor_ratio=0")
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",

@@ -23,7 +23,7 @@ from gnc.allocation import AllocationResult, Allocator
 from gnc.config import AllocationConfig, ControlConfig, GuidanceConfig, VehicleConfig
 from gnc.control import AttitudeController
 from gnc.detection import Detection, Detector, OracleDetector
-from gnc.fastmath import dcm, from_rotvec
+from gnc.fastmath import dcm, from_rotvec, norm
 from gnc.feasibility import (
     balanced_range,
     leg_set_for,
@@ -90,6 +90,10 @@ CONFIRM_WINDOW_S = 0.35
 # that shut, found 1.6-12 s before the gate, touched down at 3.5-6.6 m/s after it and at
 # 2.50-2.54 m/s without.
 CONFIRM_HOLD_WITHIN_S = 1.0
+# An engine locked out on the detector's word alone is relit when another engine is named
+# this soon after [s] and the engines left without both could not hold the weight balanced:
+# the first isolation named the wrong engine (see _relight_if_misnamed).
+MISNAMED_WITHIN_S = 1.0
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -246,6 +250,10 @@ class FlightSoftware:
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.bounded_refits = 0  # estimates solved again with implausible engines held
+        self.relit_engines = 0  # engines locked out on a misnaming and lit again
+        # (engine index, detection time, its efficiency before) of the last engine locked
+        # out on the detector's isolation alone, until an estimate replaces the model.
+        self._isolated_lockout: tuple[int, float, float] | None = None
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # (engine index, throttle) held while a maneuver flies on an isolation, or None.
@@ -308,6 +316,8 @@ class FlightSoftware:
         # (engine 1 stuck at 52.5 s, inside a healthy descent's window: 0.24 s read on
         # engines that do not lag).
         self.adaptation.stop_listening()
+        if det.engine is not None and det.mode in ("loss", "stuck"):
+            self._relight_if_misnamed(det)
         if det.engine is not None and det.mode == "stuck" and self.locked_out[det.engine - 1]:
             # Shut, and still pushing at full thrust: it cannot be shut down.
             self._adopt_unshuttable(det.engine - 1)
@@ -375,15 +385,52 @@ class FlightSoftware:
         thrust (a loss or a stuck engine is locked out). ``holdoff_s``: the detector's
         hold-off after it (default its own)."""
         i = det.engine - 1
+        before = float(self.plant.efficiency[i])
         eff = self._isolation_efficiency(det)
         self.plant = PlantModel(eff, np.array(self.plant.bias, float))
         if det.mode in ("loss", "stuck") or eff[i] < self.adaptation.lockout:
+            if not self.locked_out[i]:
+                self._isolated_lockout = (i, det.time_s, before)
             self.locked_out[i] = True
             self.plant = PlantModel(np.where(self.locked_out, 0.0, eff), self.plant.bias)
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant, holdoff_s=holdoff_s)
+
+    def _relight_if_misnamed(self, det) -> None:
+        """Light again the engine the last isolation locked out, if ``det`` names another
+        engine within ``MISNAMED_WITHIN_S`` of it, no estimate has replaced the model since,
+        and the engines left without both could not hold the weight with zero moment.
+
+        Why: on lagging engines the residual's first samples can point at a neighbour (six
+        engines, 0.11-0.13 s lags: engine 3 stuck in the vertical descent named engine 4;
+        the detector re-armed on that model then named engine 3, and with both shut the
+        four left could not balance: a 110 deg tumble). Two engines failing within a second
+        are far less likely than one named wrong; where the set without both still holds
+        the weight the first stays locked out, as before."""
+        rec = self._isolated_lockout
+        i = det.engine - 1
+        if rec is None or rec[0] == i or self.locked_out[i] or \
+                det.time_s - rec[1] > MISNAMED_WITHIN_S:
+            return
+        j, _, efficiency = rec
+        rest = ~self.locked_out
+        rest[i] = False
+        lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
+        _, hi = balanced_range(self._q_eff, np.flatnonzero(rest), lower,
+                               self.geom.throttle_max, lowest=False)
+        nav = self.nav.state()
+        weight = self.mass_kg * norm(self.planet.gravity(nav.r_m))
+        if np.isfinite(hi) and hi + self._axial_bias_n() >= weight * (1.0 + HOVER_MARGIN):
+            return
+        self._isolated_lockout = None
+        self.locked_out[j] = False
+        eff = np.array(self.plant.efficiency, float)
+        eff[j] = efficiency
+        self.plant = PlantModel(eff, np.array(self.plant.bias, float))
+        self._q_eff = self.plant.effectiveness(self.geom)
+        self.relit_engines += 1
 
     def _isolation_efficiency(self, det) -> np.ndarray:
         """The model's efficiencies with the detector's named engine at its remaining
@@ -519,6 +566,7 @@ class FlightSoftware:
         not believed (a fit gone wrong, e.g. in noise): the detector's isolation is flown
         instead, if it named one, else the model stays as it was.
         """
+        self._isolated_lockout = None  # an estimate replaces the detector's word
         held = self._implausible(result)
         if held and self._repeat_periods(True) == 0:
             # No time to fly it again: the same window's estimate with those engines held

@@ -155,12 +155,14 @@ SUMMARY_ROWS = [
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
     ("leg_set_changes", "  terminal-leg set changes", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),
+    ("relit_engines", "engines lit again (named wrong)", ""),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
 # Counts of events most flights never see: printed only when they happened.
-EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits"}
+EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits",
+                "relit_engines"}
 
 
 def summary_table(summary: dict) -> str:

@@ -49,7 +49,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
            "detected_mode", "false_alarm", "detections", "repeated_maneuvers", "ceiling_trims",
-           "bounded_refits", "engine_lag_estimate_s", "engine_delay_estimate_s",
+           "bounded_refits", "relit_engines", "engine_lag_estimate_s", "engine_delay_estimate_s",
            "closed_loop_lag_windows", "fuel_used_kg", "throttle_clip_fraction",
            "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
            "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]

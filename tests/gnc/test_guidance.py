@@ -92,3 +92,33 @@ def test_vertical_descent_trim_does_not_wind_up_at_full_thrust():
     does not learn: the gap is a limit, not a model error."""
     _, trim = _fly_vertical_descent(0.7, 0.5, thrust_full_n=1.5e5)
     assert trim == 0.0
+
+
+@pytest.mark.parametrize("ratio", [0.0, 1.1, 1.3])
+def test_a_slow_vertical_descent_asks_for_no_less_than_its_floor(ratio):
+    """A vehicle at rest 10 m up asks the velocity loop for 2.5 m/s^2 downward, a thrust
+    under its lit set's least balanced thrust: the command is held at ``vd_floor_ratio``
+    times that floor, never more than halfway from it to the weight, and with the ratio 0
+    (or the floor unknown) it is the velocity loop's own."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance
+    from gnc.navigation import NavState
+    from gnc.planet import PlanetModel
+
+    mu, radius = 4.2828e13, 3.3962e6
+    mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
+    cfg = GuidanceConfig(vd_floor_ratio=ratio, vd_accel_trim_time_s=0.0)
+    m = 4.0e4
+    nav = NavState(0.0, np.array([radius + 10.0, 0.0, 0.0]), np.zeros(3),
+                   (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
+    weight = m * mu / (radius + 10.0) ** 2
+    own = m * max(mu / (radius + 10.0) ** 2 - 2.5, 0.1)  # the velocity loop's ask (gain 1)
+    for floor_n in (0.0, 0.4 * weight, 0.75 * weight, 0.95 * weight, 1.2 * weight):
+        gd = Guidance(cfg, mars, np.array([0.0, 0.0, 1.0]))
+        gd.phase = gd.phase.VERTICAL_DESCENT
+        gd.balanced_floor_n = floor_n
+        thrust = gd.command(nav, m, 4e5, 360.0).thrust_n
+        held = min(ratio * floor_n, floor_n + 0.5 * max(weight - floor_n, 0.0))
+        assert thrust == pytest.approx(max(own, held), rel=1e-9), (floor_n, ratio)
+        assert thrust <= max(own, floor_n, 0.5 * (floor_n + weight)) * (1 + 1e-12)
+    assert own < 0.4 * weight * 1.1  # the floor binds in every case above

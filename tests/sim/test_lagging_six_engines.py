@@ -18,6 +18,8 @@ SIX = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
 # Engines lagging apart behind a dead time (the lagging six-engine sweep's).
 LAGGING = ("engine_dynamics.lag_s=0.08", "engine_dynamics.lag_spread=0.2",
            "engine_dynamics.delay_s=0.02", "engine_dynamics.seed=5")
+# The same on slower engines (0.11 s +- 20 %, another seed).
+SLOWER = ("engine_dynamics.lag_s=0.11", "engine_dynamics.seed=3")
 
 
 def _late_stuck(time_s: float, *sets) -> dict:
@@ -120,7 +122,7 @@ def test_on_slower_engines_the_feed_forward_keeps_the_leads_phase():
     the lag identified by the maneuver and compensated: with the feed-forward added after
     the lead instead of smoothed before it, the gate's turn lagged and the four-engine
     descent sank at 1.24 m/s, under the envelope."""
-    s = _six(6, "loss", 19.1, "engine_dynamics.lag_s=0.11", "engine_dynamics.seed=3")
+    s = _six(6, "loss", 19.1, *SLOWER)
     assert s["control_compensated_lag_s"] > 0.09
     assert s["landed"] and s["touchdown_vertical_speed_mps"] > 2.0
 
@@ -146,3 +148,18 @@ def test_a_failure_closes_the_window_it_falls_in():
     assert any(opened) and s.summary["detection_times_s"][0] < 52.9
     assert s.summary["closed_loop_lag_windows"] == 0
     assert s.summary["control_compensated_lag_s"] == 0.0 and s.summary["landed"]
+
+
+@pytest.mark.parametrize("engine, time_s", [(6, 38.2), (4, 52.3)])
+def test_on_slower_engines_the_four_engine_descent_keeps_moment_to_steer_with(engine, time_s):
+    """Engines lagging 0.11 s +- 20 % (seed 3), a stuck engine shut late: the four-engine
+    descent of six, slower than its speed after the gate, asked for less than its floor,
+    every engine sat at it with no moment left, and the attitude limit-cycled +-4 deg in
+    bursts of thrust that stopped the descent (engine 6 at 38.2 s: 1.13 m/s at touchdown,
+    under the envelope's 1.4; engine 4 at 52.3 s: 13.3 m/s). Asked for no less than 1.1x
+    the floor (``guidance.vd_floor_ratio``) both land upright at the descent speed."""
+    on = _six(engine, "stuck", time_s, *SLOWER)
+    assert on["landed"] and on["touchdown_vertical_speed_mps"] > 2.0
+    assert on["touchdown_pitch_deg"] < 1.0
+    off = _six(engine, "stuck", time_s, *SLOWER, "guidance.vd_floor_ratio=0")
+    assert not off["landed"]

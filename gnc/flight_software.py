@@ -53,6 +53,9 @@ CEILING_TRIM_NEAR = 0.03
 # The maneuver is flown on the isolation when the turn's spare throttle is less than this
 # many times what making up the maneuver's lost thrust before the gate takes.
 MAKEUP_FACTOR = 2.0
+# ... the spare judged with the named engine shut too when its isolated efficiency is this
+# close to the lockout line or below it [-]: the estimate may lock it out.
+LOCKOUT_DOUBT = 0.1
 # An estimate whose efficiency of an engine lies this many standard errors, and at least
 # IMPLAUSIBLE_MARGIN, outside [0, 1] cannot be the plant: the maneuver is flown again (at
 # most MAX_REPEATS times). The margin is the model-form error of a good fit (healthy
@@ -498,6 +501,17 @@ class FlightSoftware:
             self.nav.state(), self.mass_kg, thrust_full, isp,
             self._balanced_share(lit, q_iso, thrust_full))
         i = det.engine - 1
+        if 0.0 < eff[i] < self.adaptation.lockout + LOCKOUT_DOUBT:
+            # Named weak near the lockout line: the estimate may shut it, and the turn then
+            # flies on the others alone (six engines, one at 30 % at 27.9-40.4 s, read 0.299
+            # and shut: flown on the model before the failure, the turn reached the gate at
+            # 15-21 m/s; the same engines lost landed).
+            out = lit.copy()
+            out[i] = False
+            full_out, isp_out, _ = self._lit_thrust(q_iso, eff, out)
+            spare = min(spare, self.guidance.turn_spare_throttle(
+                self.nav.state(), self.mass_kg, full_out, isp_out,
+                self._balanced_share(out, q_iso, full_out)))
         lost = (self._q_eff[0, i] - q_iso[0, i]) * float(self._held[i]) / max(thrust_full, 1.0)
         length = self.adaptation.cfg.maneuver_T_s + ISOLATION_SETTLE_S
         return spare < MAKEUP_FACTOR * lost * length / max(self._time_to_gate_s(), length)

@@ -28,8 +28,9 @@ from sim.studies.runner import StudyError, refuse_owned_overrides
 # so that they isolate allocation and maneuver. The methods with the paper's regressors
 # also fly the paper's one window: no repeat for an imprecise estimate, and an implausible
 # one repeated over one period (as before ours flew longer ones); and the paper's guidance,
-# on the model alone: no ceiling or thrust trim, no descent floor (with the thrust trim a vehicle that never
-# adapts carries engine 8 at 50 % to the ground, which is not the paper's finding).
+# on the model alone: no ceiling or thrust trim and no descent floor (with the thrust trim a
+# vehicle that never adapts carries engine 8 at 50 % to the ground, which is not the
+# paper's finding).
 METHODS = {
     "none": ("pinv", False, "simplex", "oracle", "0.0", False),
     "paper": ("pinv", True, "simplex", "oracle", "0.0", False),

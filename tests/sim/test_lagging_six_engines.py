@@ -3,7 +3,9 @@ misses): the engine lag identified from the closed loop's own data in the vertic
 (``adaptation.closed_loop_lag``) and the four-engine descent it lands (engine 5 stuck late,
 shut on the detector's isolation without a maneuver, the lag never identified: on four
 engines near their floor the descent limit-cycled); the rate feed-forward smoothed
-before the lead; an implausible estimate with no time to fly again solved on its bounds."""
+before the lead; an implausible estimate with no time to fly again solved on its bounds;
+on slower engines (0.11 s +- 20 %) the descent's floor that keeps moment to steer with
+(``guidance.vd_floor_ratio``) and an engine named wrong lit again."""
 
 from pathlib import Path
 
@@ -37,7 +39,14 @@ def test_a_late_stuck_engine_lands_on_the_lag_its_descent_tells(time_s):
     # The engines' own lags are 0.08 s +- 20 % behind a 0.02 s dead time: a common lag
     # that stands for both lies between the fastest engine's and the slowest's plus it.
     assert 0.064 <= on["control_compensated_lag_s"] <= 0.116
-    off = _late_stuck(time_s, *LAGGING, "adaptation.closed_loop_lag=false")
+    # The lag alone lands it (the descent's floor switched off, as in session 17) ...
+    lag_only = _late_stuck(time_s, *LAGGING, "guidance.vd_floor_ratio=0")
+    assert lag_only["closed_loop_lag_windows"] >= 1 and lag_only["landed"]
+    # ... and so does the floor alone (session 18); without both it misses.
+    floor_only = _late_stuck(time_s, *LAGGING, "adaptation.closed_loop_lag=false")
+    assert floor_only["control_compensated_lag_s"] == 0.0 and floor_only["landed"]
+    off = _late_stuck(time_s, *LAGGING, "adaptation.closed_loop_lag=false",
+                      "guidance.vd_floor_ratio=0")
     assert off["closed_loop_lag_windows"] == 0 and off["control_compensated_lag_s"] == 0.0
     assert not off["landed"]
 
@@ -163,3 +172,43 @@ def test_on_slower_engines_the_four_engine_descent_keeps_moment_to_steer_with(en
     assert on["touchdown_pitch_deg"] < 1.0
     off = _six(engine, "stuck", time_s, *SLOWER, "guidance.vd_floor_ratio=0")
     assert not off["landed"]
+
+
+def test_on_slower_engines_a_stuck_engine_named_as_its_neighbour_is_put_right(monkeypatch):
+    """Engine 3 stuck 1 s into the four-engine descent on 0.11-0.13 s lags: the detector
+    names engine 4 first and engine 3 0.56 s later. Both shut, the four engines left cannot
+    balance (a 110 deg tumble); with engine 4 lit again the vehicle lands upright."""
+    s = _six(3, "stuck", 52.3, *SLOWER)
+    assert s["detected_engine"] == 4 and s["detections"] == 2  # the misnaming
+    assert s["relit_engines"] == 1 and s["locked_out_engines"] == [3]
+    assert s["landed"] and s["touchdown_pitch_deg"] < 1.0
+
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "MISNAMED_WITHIN_S", -1.0)
+    off = _six(3, "stuck", 52.3, *SLOWER)
+    assert off["relit_engines"] == 0 and off["locked_out_engines"] == [3, 4]
+    assert not off["landed"]
+
+
+# Slower still, and another seed (0.13 s +- 25 % behind 0.03 s).
+SLOWEST = ("engine_dynamics.lag_s=0.13", "engine_dynamics.lag_spread=0.25",
+           "engine_dynamics.delay_s=0.03", "engine_dynamics.seed=11")
+
+
+def test_a_weak_engine_near_the_lockout_line_is_judged_as_shut(monkeypatch):
+    """Engine 1 of six at 30 % at 35.5 s, the turn near its ceiling: the maneuver's choice
+    of model judged the turn's spare throttle with the engine lit at its isolated 30 %, so
+    the maneuver flew on the model before the failure; the estimate (0.299) then shut it,
+    and on the five left the turn reached the gate at 21 m/s. Judged with it shut too
+    (``LOCKOUT_DOUBT``), the maneuver flies on the isolation and the vehicle lands."""
+    on = _six(1, "partial", 35.5, "failure.efficiency=0.3", *SLOWEST)
+    assert on["locked_out_engines"] == [1] and on["landed"]
+    assert on["vd_start_speed_mps"] < 3.0
+
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "LOCKOUT_DOUBT", -1.0)
+    off = _six(1, "partial", 35.5, "failure.efficiency=0.3", *SLOWEST)
+    assert off["locked_out_engines"] == [1] and not off["landed"]
+    assert off["vd_start_speed_mps"] > 10.0

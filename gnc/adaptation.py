@@ -163,6 +163,8 @@ class Adaptation:
         self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
         self._lit_seen = np.zeros(self.n, bool)
         self._held: dict[int, float] = {}  # engines a re-fit holds (index -> efficiency)
+        self._window_u: list = []  # the throttles of the window's samples, as flown
+        self._window_pre = None  # the history the completed window was fitted with
 
     @property
     def _running(self) -> bool:
@@ -198,7 +200,7 @@ class Adaptation:
     def stop_listening(self) -> None:
         """Close a closed-loop lag window unfitted (the vehicle it was reading changed)."""
         if self.listening:
-            self._history.extend(t for t, _ in self._samples)
+            self._history.extend(self._window_u)
             self.done = True
 
     def start(self, time_s: float, interval: int = 0, current_efficiency=None,
@@ -238,10 +240,13 @@ class Adaptation:
         return self.periods * self.cfg.maneuver_T_s
 
     def _begin(self, time_s: float, interval: int, current_efficiency, periods: int) -> None:
-        if self.passive and self._running and self._samples:
-            # A maneuver over a closed-loop window: the throttles that window took are
-            # the history the engine model runs through first.
-            self._history.extend(t for t, _ in self._samples)
+        if self._running:
+            # A window cut short (a maneuver over a closed-loop window, or one flown again
+            # from the start): the throttles it took are the history the engine model
+            # runs through first.
+            self._history.extend(self._window_u)
+        self._window_u = []
+        self._window_pre = None
         self.passive = False
         self.periods = periods
         self._n_samples = int(round(periods * self.cfg.maneuver_T_s / self.dt))
@@ -287,13 +292,15 @@ class Adaptation:
         z = measurement(s, mass_kg, inertia, self.rho, self.scales)
         throttle = s.throttle
         self._lit_seen |= np.asarray(throttle) > 0.0
+        self._window_u.append(np.asarray(throttle, float).copy())
         if self.estimate_lag or self.cfg.stencil_matched:
-            self._samples.append((np.asarray(throttle, float).copy(), z))
+            self._samples.append((self._window_u[-1], z))
             self._seen += 1
             if self._seen < self._n_samples:
                 return None
             self._ahead = [np.asarray(t, float).copy() for t in ahead]
-            return self._finish_with_lag() if self.estimate_lag else self._finish_known()
+            return self._complete(self._finish_with_lag if self.estimate_lag
+                                  else self._finish_known)
         if self.cfg.engine_model_lag_s > 0.0:
             # The known engine model, run in the time domain on the commands: exact from
             # the first sample (the engines start the window settled on the pre-maneuver
@@ -313,7 +320,24 @@ class Adaptation:
         self._seen += 1
         if self._seen < self._n_samples:
             return None
-        return self._solve()
+        return self._complete(self._solve)
+
+    def _complete(self, finish):
+        """Fit the completed window with ``finish``, then hand its throttles to the
+        engine model's history. Why: a maneuver flown again straight after it (an
+        imprecise or implausible estimate) ran its engine model from the throttles flown
+        before the first window, seconds stale: an artificial transient at the window's
+        start that the fit's common-lag transient could not take (eight engines lagging
+        0.13 s +- 25 % behind 0.03 s, engine 8 stuck at 9.6 s: a good first estimate, then
+        repeats reading the lag 0.107 s and the engines at 0.67-0.98, and a tumble in the
+        vertical descent). A re-fit of the window keeps the history it was fitted with."""
+        try:
+            return finish()
+        finally:
+            if not self.passive:
+                self._window_pre = np.array(self._history) if self._history else \
+                    np.empty((0, self.n))
+                self._history.extend(self._window_u)
 
     def _solve(self):
         """The window is complete: SLSFD's estimate on what it was fed (None, with the
@@ -332,7 +356,10 @@ class Adaptation:
         flown, with the throttles before (M, n) and after it (P, n)."""
         u = np.array([t for t, _ in self._samples])
         z = np.array([m for _, m in self._samples])
-        pre = np.array(self._history) if self._history else np.empty((0, self.n))
+        if self._window_pre is not None:  # a re-fit: the history the window had
+            pre = self._window_pre
+        else:
+            pre = np.array(self._history) if self._history else np.empty((0, self.n))
         post = np.array(self._ahead) if self._ahead else np.empty((0, self.n))
         return u, z, pre, post
 

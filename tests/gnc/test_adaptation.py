@@ -85,3 +85,30 @@ def test_a_closed_loop_lag_is_taken_only_when_the_data_tell_it(adaptation, statu
     ad._take_closed_loop_lag(fit)
     assert (ad.new_lag is fit) is told and (ad.lag_fit is fit) is told
     assert ad.closed_loop_windows == 1
+
+
+def _feed(ad, level, first_interval, count):
+    from sysid.regressors import AlignedSample
+
+    for k in range(first_interval, first_interval + count):
+        ad.on_sample(AlignedSample(np.zeros(3), np.zeros(3), np.zeros(3),
+                                   np.full(ad.n, level)), k, 4.0e4)
+    return first_interval + count
+
+
+def test_a_maneuver_flown_again_starts_its_engine_model_from_the_window_before(adaptation):
+    """A repeat flown straight after a window: the engine model of its fit runs through
+    the throttles flown last (the window's), not those before the first window; the
+    completed window, fitted again, keeps the history it had."""
+    ad = adaptation
+    ad.done, ad.start_s = True, None
+    k = _feed(ad, 0.6, 0, 300)  # before the failure
+    ad.start(3.0, k)
+    while ad.active:  # the first window, at other throttles (no excitation: no estimate)
+        k = _feed(ad, 0.9, k, 1)
+    before = ad._window()[2]
+    assert before.shape[0] == ad._history.maxlen and (before[:-2] == 0.6).all()
+    ad.start(k * ad.dt, k)  # flown again at once
+    pre = ad._window()[2]
+    assert pre.shape[0] == ad._history.maxlen and (pre == 0.9).all()
+    ad.done = True

@@ -328,9 +328,10 @@ class Adaptation:
         imprecise or implausible estimate) ran its engine model from the throttles flown
         before the first window, seconds stale: an artificial transient at the window's
         start that the fit's common-lag transient could not take (eight engines lagging
-        0.13 s +- 25 % behind 0.03 s, engine 8 stuck at 9.6 s: a good first estimate, then
-        repeats reading the lag 0.107 s and the engines at 0.67-0.98, and a tumble in the
-        vertical descent). A re-fit of the window keeps the history it was fitted with."""
+        0.13 s +- 25 % behind 0.03 s, engine 8 stuck at 9.6 and 27.9 s: a good first
+        estimate, then repeats reading the lag 0.107 s and the engines at 0.67-0.98, and a
+        tumble in the vertical descent). A re-fit of the window keeps the history it was
+        fitted with."""
         try:
             return finish()
         finally:

@@ -46,9 +46,6 @@ MANEUVER_MARGIN_S = 3.0
 # apart, is read into the efficiencies (a 40 % engine read at 5 %; 0.1 s of settling was
 # enough for lags of 0.05-0.11 s behind a 20 ms dead time).
 ISOLATION_SETTLE_S = 0.3
-# ... and one flown again on an estimate just adopted [s], for the same reason (see
-# _repeat_if_poor).
-REPEAT_SETTLE_S = 0.3
 # The turn's ceiling is worked out with the moment the attitude loop holds (HeldMoment)
 # when its throttle is this close to it [-]: the linear program then runs at guidance's
 # update rate, where it matters only.
@@ -363,7 +360,7 @@ class FlightSoftware:
         if det.engine is not None and det.mode in ("loss", "partial") and \
                 self._phase == Phase.GRAVITY_TURN and self._turn_short_for_maneuver(det):
             self._fly_maneuver_on_isolation(det)
-            settle = int(round(REPEAT_SETTLE_S / self.adaptation.dt))
+            settle = int(round(ISOLATION_SETTLE_S / self.adaptation.dt))
         self.adaptation.start(self.nav.time_s + settle * self.adaptation.dt,
                               self._interval + 1 + settle, self.plant.efficiency)
 
@@ -681,14 +678,7 @@ class FlightSoftware:
             return
         self.repeated_maneuvers += 1
         self.detector.suspended = True
-        # The window opens once the engines have settled on the model just adopted (its
-        # throttles jump): a jump at the window's start, each engine through its own lag,
-        # is a transient the fit's common-lag one cannot take (eight engines lagging
-        # 0.13 s +- 25 %, engine 8 stuck at 27.9 s: read at 1.56 +- 0.20 across it, to
-        # the truth after 0.3 s).
-        settle = int(round(REPEAT_SETTLE_S / self.adaptation.dt))
-        self.adaptation.start(self.nav.time_s + settle * self.adaptation.dt,
-                              self._interval + 1 + settle, self.plant.efficiency,
+        self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency,
                               periods=periods)
 
     def _implausible(self, result) -> dict[int, float]:

@@ -1,7 +1,7 @@
 """A maneuver flown again on an estimate just adopted (eight engines lagging 0.13 s +- 25 %
 behind 0.03 s, engine 8 stuck and shut): its fit's engine model starts from the throttles
-flown last (``gnc.adaptation.Adaptation._complete``), and its window opens once the
-engines have settled on the new model (``gnc.flight_software.REPEAT_SETTLE_S``)."""
+flown last, the window before it (``gnc.adaptation.Adaptation._complete``), not from those
+flown before the first window."""
 
 import pytest
 
@@ -19,36 +19,21 @@ def _stuck_8(time_s: float) -> dict:
     return Simulation(scn, history=False).run().summary
 
 
-@pytest.mark.parametrize("time_s", [9.6, 27.9])
-def test_a_repeat_reads_the_plant(time_s):
-    s = _stuck_8(time_s)
+def test_a_repeat_reads_the_plant():
+    s = _stuck_8(9.6)
     assert s["repeated_maneuvers"] == 1 and s["locked_out_engines"] == [8]
     assert s["fit_error"] < 0.01 and s["landed"]
 
 
-def test_without_the_last_window_in_its_history_a_repeat_reads_it_poorly(monkeypatch):
-    """The history left as it was before the first window (6 s stale at 15.8 s): the
-    repeat at 9.6 s reads the plant at 0.077 instead of 0.001."""
+@pytest.mark.parametrize("time_s", [9.6, 27.9])
+def test_without_the_last_window_in_its_history_the_repeats_tumble_the_vehicle(
+        monkeypatch, time_s):
+    """The history left as it was before the first window (at 15.8 s, six seconds stale):
+    two repeats read the lag at 0.107 s and the engines at 0.67-0.98 (fit 0.36), and the
+    vehicle tumbles in the vertical descent; with it, it lands."""
+    assert _stuck_8(time_s)["landed"]
     from gnc.adaptation import Adaptation
 
     monkeypatch.setattr(Adaptation, "_complete", lambda self, finish: finish())
-    assert _stuck_8(9.6)["fit_error"] > 0.05
-
-
-def test_without_the_settle_a_repeat_reads_the_jump_into_the_plant(monkeypatch):
-    """Opened at once, the repeat at 27.9 s starts on each engine's jump to the new model
-    and reads engine 2 at 1.56 +- 0.20 (fit 0.31)."""
-    import gnc.flight_software as fsw_module
-
-    monkeypatch.setattr(fsw_module, "REPEAT_SETTLE_S", 0.0)
-    assert _stuck_8(27.9)["fit_error"] > 0.1
-
-
-def test_without_both_the_repeats_tumble_the_vehicle(monkeypatch):
-    import gnc.flight_software as fsw_module
-    from gnc.adaptation import Adaptation
-
-    monkeypatch.setattr(Adaptation, "_complete", lambda self, finish: finish())
-    monkeypatch.setattr(fsw_module, "REPEAT_SETTLE_S", 0.0)
-    s = _stuck_8(9.6)
+    s = _stuck_8(time_s)
     assert s["fit_error"] > 0.3 and not s["landed"]

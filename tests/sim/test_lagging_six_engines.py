@@ -84,15 +84,25 @@ def test_a_calm_healthy_descent_fits_no_lag_window():
     assert 0.064 <= lagging["control_compensated_lag_s"] <= 0.116
 
 
-def test_a_failure_in_a_lagging_healthy_descent_is_named_right():
-    """Engine 6 stuck 3 s into the descent: on the uncompensated lag the detector named
-    engine 1 (locked out with it, a 165 deg tumble); with the lag read from the descent's
-    first window, engine 6, and the vehicle lands."""
-    s = _six(6, "stuck", 54.6)
-    assert s["detected_engine"] == 6 and s["locked_out_engines"] == [6]
-    assert s["landed"]
-    off = _six(6, "stuck", 54.6, "adaptation.closed_loop_lag=false")
-    assert off["detected_engine"] == 1 and not off["landed"]
+def test_a_failure_in_a_lagging_healthy_descent_is_named_right(monkeypatch):
+    """Engine 6 stuck 3 s into the descent: on the uncompensated lag, in the limit-cycling
+    descent, the detector named engine 1 (locked out with it, a 165 deg tumble); with the
+    lag read from the descent's first window, or with the descent's floor (no cycle),
+    engine 6, and the vehicle lands. With neither, engine 1 named first is lit again when
+    engine 6 is named (the relight), and with that taken away too it tumbles."""
+    for sets in ((), ("adaptation.closed_loop_lag=false",), ("guidance.vd_floor_ratio=0",)):
+        s = _six(6, "stuck", 54.6, *sets)
+        assert s["detected_engine"] == 6 and s["locked_out_engines"] == [6], sets
+        assert s["landed"], sets
+    neither = ("adaptation.closed_loop_lag=false", "guidance.vd_floor_ratio=0")
+    s = _six(6, "stuck", 54.6, *neither)
+    assert s["detected_engine"] == 1 and s["relit_engines"] == 1 and s["landed"]
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "MISNAMED_WITHIN_S", -1.0)
+    off = _six(6, "stuck", 54.6, *neither)
+    assert off["detected_engine"] == 1 and off["locked_out_engines"] == [1, 6]
+    assert not off["landed"]
 
 
 def _six(engine: int, mode: str, time_s: float, *sets) -> dict:

@@ -901,7 +901,7 @@ class FlightSoftware:
         if k is None or k[0] is not q_eff or k[1] is not self.plant or k[2] != sets:
             self._balanced_key = (q_eff, self.plant, sets)
             self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
-            self.guidance.balanced_floor_n = self._balanced_floor_n
+            self.guidance.balanced_floor_n = self._balanced_floor(lit, q_eff)
             self._ceiling_trim_next_s = -math.inf
         if self.held_moment.ready_for(self._lit_set_cache) and not self._terminal_leg and \
                 self.nav.time_s >= self._ceiling_trim_next_s and \
@@ -924,16 +924,21 @@ class FlightSoftware:
         ``moment_nm`` (2,): the engines' pitch and yaw moment to balance to instead of
         zero [N m]; None is returned where none of their throttles give it."""
         lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
-        lo, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
-                                moment_nm, lowest=moment_nm is None)
-        if moment_nm is None:
-            # The set's least balanced thrust, the vertical descent's floor (guidance).
-            self._balanced_floor_n = float(lo + self._axial_bias_n()) if np.isfinite(lo) \
-                else 0.0
+        _, hi = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max,
+                               moment_nm, lowest=moment_nm is None)
         if not (np.isfinite(hi) and thrust_full > 0):
             return None if moment_nm is not None else 1.0
         share = (hi + self._axial_bias_n()) / thrust_full
         return float(min(max(share, 0.0), 1.0))
+
+    def _balanced_floor(self, lit, q_eff) -> float:
+        """The least axial force [N] the lit engines give with zero pitch and yaw moment,
+        bias included (0 where no set balances): the vertical descent's floor. The linear
+        program is :meth:`_balanced_share`'s, solved once per problem
+        (:func:`gnc.feasibility.balanced_range` keeps it)."""
+        lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
+        lo, _ = balanced_range(q_eff, np.flatnonzero(lit), lower, self.geom.throttle_max)
+        return float(lo + self._axial_bias_n()) if np.isfinite(lo) else 0.0
 
     def _slew_bounds(self, lit, lower, upper):
         """Throttle range this step under the known slew limit, and the throttles of the

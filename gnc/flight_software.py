@@ -97,6 +97,10 @@ CONFIRM_HOLD_WITHIN_S = 1.0
 # this soon after [s] and the engines left without both could not hold the weight balanced:
 # the first isolation named the wrong engine (see _relight_if_misnamed).
 MISNAMED_WITHIN_S = 1.0
+# The share of the isolation's named thrust loss that an estimate must find on another,
+# measured engine (beyond 3 standard errors) for the named engine, unmeasured, to get its
+# former efficiency back (FlightSoftware._restore_misnamed).
+MISNAMED_SHARE = 0.5
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -257,6 +261,10 @@ class FlightSoftware:
         # (engine index, detection time, its efficiency before) of the last engine locked
         # out on the detector's isolation alone, until an estimate replaces the model.
         self._isolated_lockout: tuple[int, float, float] | None = None
+        # (engine index, its efficiency before, the efficiency named) of the last
+        # isolation flown, until an estimate replaces the model.
+        self._isolated_guess: tuple[int, float, float] | None = None
+        self.restored_engines = 0  # named by the detector, found healthy by the estimate
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # (engine index, throttle) held while a maneuver flies on an isolation, or None.
@@ -391,6 +399,8 @@ class FlightSoftware:
         before = float(self.plant.efficiency[i])
         eff = self._isolation_efficiency(det)
         self.plant = PlantModel(eff, np.array(self.plant.bias, float))
+        self._isolated_guess = (i, before, 0.0 if det.mode in ("loss", "stuck")
+                                else float(eff[i]))
         if det.mode in ("loss", "stuck") or eff[i] < self.adaptation.lockout:
             if not self.locked_out[i]:
                 self._isolated_lockout = (i, det.time_s, before)
@@ -581,6 +591,7 @@ class FlightSoftware:
         instead, if it named one, else the model stays as it was.
         """
         self._isolated_lockout = None  # an estimate replaces the detector's word
+        guess, self._isolated_guess = self._isolated_guess, None
         held = self._implausible(result)
         if held and self._repeat_periods(True) == 0:
             # No time to fly it again: the same window's estimate with those engines held
@@ -602,6 +613,8 @@ class FlightSoftware:
             else:
                 self.detector.rearm(self.plant)
             return
+        if guess is not None:
+            plant, failed = self._restore_misnamed(guess, result, plant, failed)
         if self.unshuttable.any():  # known, not re-estimated
             eff = np.where(self.unshuttable, 1.0, plant.efficiency)
             plant = PlantModel(eff, plant.bias)
@@ -618,6 +631,41 @@ class FlightSoftware:
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
         self._repeat_if_poor(result)
+
+    def _restore_misnamed(self, guess, result, plant, failed):
+        """``(plant, failed)`` with the engine the detector's isolation named given back its
+        former efficiency (and lit again if the isolation locked it out) when the estimate
+        finds the failure on another engine: one the window measured, with at least
+        ``MISNAMED_SHARE`` of the thrust loss the isolation named and beyond 3 standard
+        errors, while the named engine was not lit over the window (no data of it; its
+        value was the isolation's, carried).
+
+        Why: on slow engines (lags 0.13 s +- 25 % behind 0.03 s) a loss 0.3 s into the
+        eight-engine descent, while the engines shut at the gate still decay, was named
+        on a neighbour at 40-50 % (engine 1 lost named engine 8, engine 4 named engine 5).
+        The estimate found the lost engine at 0, but the neighbour, not lit in the window,
+        kept the isolation's value: the descent flew a healthy engine as half of one, and
+        touched down at 6.7 deg. One failure named wrong is far likelier than two at
+        once; an engine the window measured is estimated as always."""
+        j, before, named = guess
+        n = self.geom.n
+        seen = self.adaptation.lit_over_window
+        if seen[j] or before - named <= 0.0:
+            return plant, failed
+        theta = np.asarray(result.theta, float)[:n]
+        se = np.asarray(result.std_err, float)[:n]
+        drop = np.asarray(self.plant.efficiency, float) - theta
+        found = seen & (drop > MISNAMED_SHARE * (before - named)) & (drop > 3.0 * se)
+        found[j] = False
+        if not found.any():
+            return plant, failed
+        eff = np.array(plant.efficiency, float)
+        eff[j] = before
+        failed = failed.copy()
+        failed[j] = False
+        self.locked_out[j] = False
+        self.restored_engines += 1
+        return PlantModel(eff, np.array(plant.bias, float)), failed
 
     def _adopt_lag(self, fit) -> None:
         """The identified lag goes where it matters next: the attitude loop compensates

@@ -156,13 +156,14 @@ SUMMARY_ROWS = [
     ("leg_set_changes", "  terminal-leg set changes", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),
     ("relit_engines", "engines lit again (named wrong)", ""),
+    ("restored_engines", "engines named wrong, restored by the estimate", ""),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
 # Counts of events most flights never see: printed only when they happened.
 EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits",
-                "relit_engines"}
+                "relit_engines", "restored_engines"}
 
 
 def summary_table(summary: dict) -> str:

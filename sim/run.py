@@ -318,7 +318,7 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                adopted_from_isolation=fsw.adopted_from_isolation,
                repeated_maneuvers=fsw.repeated_maneuvers, ceiling_trims=fsw.ceiling_trims,
                bounded_refits=fsw.bounded_refits, leg_set_changes=fsw.leg_set_changes,
-               relit_engines=fsw.relit_engines,
+               relit_engines=fsw.relit_engines, restored_engines=fsw.restored_engines,
                rejected_estimates=fsw.rejected_estimates,
                maneuver_restarts=ad.restarts, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]],

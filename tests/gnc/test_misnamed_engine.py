@@ -66,3 +66,60 @@ def test_the_same_engine_named_again_is_not_lit():
     fsw = _fsw(SIX)
     _named_twice(fsw, 4, 4, 0.3)
     assert fsw.locked_out[3] and fsw.relit_engines == 0
+
+
+# -- an isolation named wrong, put right by the estimate (FlightSoftware._restore_misnamed) --
+def _estimate(theta, std_err):
+    """What _restore_misnamed reads of an estimate: efficiencies then biases."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(theta=np.r_[theta, 0.0, 0.0, 0.0],
+                           std_err=np.r_[std_err, 0.0, 0.0, 0.0])
+
+
+def _named_then_estimated(named: int, mode: str, named_eff: float, seen, theta, std_err):
+    from gnc.vehicle import PlantModel
+
+    fsw = _fsw()
+    fsw._adopt_isolation(Detection(52.08, engine=named, mode=mode, efficiency=named_eff))
+    fsw.adaptation._lit_seen = np.isin(np.arange(8) + 1, seen)
+    failed = np.asarray(theta) < fsw.adaptation.lockout
+    plant = PlantModel(np.where(failed, 0.0, theta), np.zeros(3))
+    guess, fsw._isolated_guess = fsw._isolated_guess, None
+    return fsw, *fsw._restore_misnamed(guess, _estimate(theta, std_err), plant, failed)
+
+
+DESCENT = (1, 3, 5, 7)  # the set the isolation's model chose: engine 8 out, engine 1 in
+
+
+def test_an_engine_named_half_lost_gets_its_thrust_back_when_the_window_finds_another_lost():
+    theta = [0.0, 1.0, 0.98, 1.0, 0.94, 1.0, 1.0, 0.476]  # engine 8: the isolation's, carried
+    fsw, plant, failed = _named_then_estimated(8, "partial", 0.476, DESCENT, theta,
+                                               [0.001, 0, 0.004, 0, 0.012, 0, 0.003, 0])
+    assert plant.efficiency[7] == 1.0 and not failed[7] and failed[0]
+    assert plant.efficiency[0] == 0.0 and fsw.restored_engines == 1
+
+
+def test_an_engine_named_lost_and_locked_out_is_lit_again_when_another_is_found_lost():
+    theta = [1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.0]
+    fsw, plant, failed = _named_then_estimated(8, "loss", 0.0, (2, 3, 4, 6), theta,
+                                               [0, 0.01, 0.01, 0.01, 0, 0.01, 0, 0])
+    assert not fsw.locked_out[7] and not failed[7] and plant.efficiency[7] == 1.0
+    assert failed[3] and fsw.restored_engines == 1
+
+
+def test_the_named_engine_measured_in_the_window_is_left_to_the_estimate():
+    theta = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.47]
+    fsw, plant, failed = _named_then_estimated(8, "partial", 0.476, (1, 4, 5, 8), theta,
+                                               [0.01, 0, 0, 0.01, 0.01, 0, 0, 0.01])
+    assert plant.efficiency[7] == 0.47 and fsw.restored_engines == 0
+
+
+@pytest.mark.parametrize("theta1, se1", [(0.95, 0.01),  # no other engine lost thrust
+                                         (0.85, 0.01),  # less than half the thrust named
+                                         (0.6, 0.2)])  # inside three standard errors
+def test_the_isolation_stands_unless_another_engine_is_found_failed(theta1, se1):
+    theta = [theta1, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.476]
+    fsw, plant, failed = _named_then_estimated(8, "partial", 0.476, DESCENT, theta,
+                                               [se1, 0, 0.01, 0, 0.01, 0, 0.01, 0])
+    assert plant.efficiency[7] == 0.476 and fsw.restored_engines == 0

@@ -222,3 +222,29 @@ def test_a_weak_engine_near_the_lockout_line_is_judged_as_shut(monkeypatch):
     off = _six(1, "partial", 35.5, "failure.efficiency=0.3", *SLOWEST)
     assert off["locked_out_engines"] == [1] and not off["landed"]
     assert off["vd_start_speed_mps"] > 10.0
+
+
+def _eight(engine: int, mode: str, time_s: float, *sets) -> dict:
+    scn = load_scenario(None, [*_method_overrides(engine, mode, "ours"),
+                               f"failure.time_s={time_s}", *sets])
+    return Simulation(scn, history=False).run().summary
+
+
+def test_on_the_slowest_engines_a_descent_loss_named_on_a_neighbour_is_put_right(monkeypatch):
+    """Engine 4 of eight lost 0.3 s into the descent, the engines shut at the gate still
+    decaying: the detector named engine 5 at about half thrust. The estimate found engine 4
+    at 0, but engine 5, not lit over the window, kept the isolation's half: flown on, the
+    descent touched down at 6.7 deg. Given its thrust back (the window found the loss
+    elsewhere), it lands."""
+    on = _eight(4, "loss", 51.7, *SLOWEST)
+    assert on["detected_engine"] == 5 and on["detected_mode"] == "partial"
+    assert on["restored_engines"] == 1 and on["landed"]
+    theta = np.asarray(on["theta_hat"])  # the estimate, engine 5 carried (not lit)
+    assert theta[3] < 0.1 and on["theta_std_err"][4] == 0.0
+
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "MISNAMED_SHARE", np.inf)  # never restored
+    off = _eight(4, "loss", 51.7, *SLOWEST)
+    assert off["restored_engines"] == 0
+    assert not off["landed"] and off["touchdown_pitch_deg"] > 5.0

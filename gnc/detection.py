@@ -13,6 +13,7 @@ detector's status published by a separate module.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -224,7 +225,7 @@ class ResidualDetector:
         if compiled:
             from gnc import detection_kernels as k
             self._widen, self._cusum = k.widen_sigmas, k.cusum_update
-            self._sample_kernel = k.sample_step
+            self._sample_kernel = k.sample_kernel
             self._codes = (k.FILTERED, k.NOT_ARMED, k.WIDENED)
         else:
             self._widen, self._cusum = widen_sigmas, cusum_update
@@ -234,6 +235,9 @@ class ResidualDetector:
         self._baseline_gain = (1.0 - math.exp(-float(imu_dt_s) / cfg.baseline_time_s)
                                if cfg.baseline_time_s > 0.0 else 0.0)
         self._out = np.zeros(8)
+        self._baseline_on = cfg.baseline_time_s > 0.0
+        self._plant_key = None  # the plant model whose arrays _plant_arrays holds
+        self._plant_arrays: tuple = ()
         self.scales = np.asarray(scales, float)
         self.cols = np.asarray(nominal_effectiveness, float) / self.scales[:, None]  # (3, n)
         self.n = self.cols.shape[1]
@@ -252,7 +256,7 @@ class ResidualDetector:
         self.accel_sigma = float(na) / math.sqrt(self.dt)  # interval mean [m/s^2]
         # Rate noise of an interval mean, through the five-point stencil [rad/s^2].
         self.wdot_sigma = float(ng) / math.sqrt(self.dt) * math.sqrt(130.0) / (12.0 * self.dt)
-        # The compiled path's state and constants (gnc.detection_kernels.sample_step).
+        # The compiled path's state and constants (gnc.detection_kernels.sample_kernel).
         self._filt = np.zeros((3, self.n))
         self._consts = np.array([
             self.accel_sigma, self.wdot_sigma, cfg.model_sigma_force, cfg.model_sigma_moment,
@@ -263,7 +267,8 @@ class ResidualDetector:
         self.g = np.zeros((2, self.n))  # [loss side, stuck side] x engine
         self.start = np.zeros((2, self.n), int)  # sample count when each CUSUM left zero
         self.count = 0
-        self.buffer: list = []  # (count, residual, throttle) of recent samples
+        # (count, residual, throttle) of the last 200 samples
+        self.buffer: deque = deque(maxlen=200)
         self._lagged = None
         self._armed_at_s = cfg.holdoff_s
         self._time_s = 0.0
@@ -360,20 +365,30 @@ class ResidualDetector:
 
     def _on_sample_compiled(self, sample, thr_in, plant, mass_kg: float, ahead) -> None:
         """:meth:`on_sample` from the engine model on, its arithmetic in one compiled call
-        (:func:`gnc.detection_kernels.sample_step`)."""
+        (:func:`gnc.detection_kernels.sample_kernel`)."""
         FILTERED, NOT_ARMED, WIDENED = self._codes
         stop = self.suspended or self._pending is not None
         count = self.count if stop else self.count + 1
         armed = self._time_s >= self._armed_at_s
-        eff = np.asarray(plant.efficiency, float)
+        if plant is not self._plant_key:
+            # A model's arrays are replaced, never written in place: its identity stands
+            # for its values (this runs at the IMU rate).
+            self._plant_key = plant
+            self._plant_arrays = (np.asarray(plant.efficiency, float),
+                                  np.asarray(plant.bias, float))
+        eff, bias = self._plant_arrays
+        lag_on = self._lag_gain is not None
         thr, r, out = np.empty(self.n), np.empty(3), self._out
+        n_ahead = len(ahead)
         code = self._sample_kernel(
-            thr_in, self._lag_gain is not None, self._lag_rows if self._lag_gain is not None
-            else self._filt[:2], self._filt, stop, self.cols, sample, mass_kg,
-            self.inertia_per_kg, self.rho, self.scales, eff, np.asarray(plant.bias, float),
-            self._hist, ahead, self._consts, self.cfg.baseline_time_s > 0.0 and armed,
-            self._baseline, armed, _NO_COV if self.model_cov is None else self.model_cov,
-            self._alarm is not None, self.tmax, self.g, self.start, count, thr, r, out)
+            thr_in, lag_on, self._lag_rows if lag_on else self._filt, self._filt, stop,
+            self.cols, sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
+            float(mass_kg), self.inertia_per_kg, self.rho, self.scales, eff, bias,
+            self._hist, ahead[0] if n_ahead > 0 else thr_in,
+            ahead[1] if n_ahead > 1 else thr_in, n_ahead, self._consts,
+            self._baseline_on and armed, self._baseline, armed,
+            _NO_COV if self.model_cov is None else self.model_cov, self._alarm is not None,
+            self.tmax, self.g, self.start, count, thr, r, out)
         if code == FILTERED:
             return
         self.count = count
@@ -390,8 +405,6 @@ class ResidualDetector:
     def _keep(self, r, thr) -> None:
         """Keep the sample's residual (offset removed) and throttles for the isolation."""
         self.buffer.append((self.count, r, thr))
-        if len(self.buffer) > 200:
-            self.buffer.pop(0)
 
     def _isolate_when_collected(self, sig_f: float, sig_m, eff) -> None:
         """An alarm is collecting samples: name the engine once there are enough."""

@@ -153,14 +153,31 @@ def _residual(cols, thr, accel, omega, omega_dot, mass, inertia_per_kg, rho, sca
         out[6 + a] = max(s, 1e-9)
 
 
-# Where :func:`sample_step` stopped (what the detector does next).
+# Where :func:`sample_kernel` stopped (what the detector does next).
 FILTERED, NOT_ARMED, WIDENED, TESTED = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def _sample(thr_in, lag_on, lag, filt, stop, cols, accel, omega, omega_dot, mass,
-            inertia_per_kg, rho, scales, eff, bias, hist, ahead0, ahead1, n_ahead, consts,
-            baseline_on, baseline, armed, cov, alarm, tmax, g, start, count, thr, r, out):
+def sample_kernel(thr_in, lag_on, lag, filt, stop, cols, accel, omega, omega_dot, mass,
+                  inertia_per_kg, rho, scales, eff, bias, hist, ahead0, ahead1, n_ahead,
+                  consts, baseline_on, baseline, armed, cov, alarm, tmax, g, start, count,
+                  thr, r, out):
+    """One sample of :meth:`gnc.detection.ResidualDetector.on_sample` from its engine
+    model to its CUSUM update in one compiled call (the reference is that method's plain
+    path; the delayed commands, the isolation and the alarm stay in Python). Returns
+    where it stopped: ``FILTERED`` (suspended: the engine model and slow commands only),
+    ``NOT_ARMED`` (in a hold-off), ``WIDENED`` (an alarm collecting samples) or
+    ``TESTED``; fills ``thr`` (the modelled throttles), ``r`` (the residual, its
+    slowly varying moment offset removed) and ``out`` = [sig_f, sig_m (2), statistic,
+    the commanded-moment jump the stencil sees (2)].
+
+    ``lag`` (2, n): the lag model's per-sample decay and gain; ``filt`` (3, n): the
+    lagged and slow commands and their started flags (row 2); ``accel``, ``omega``,
+    ``omega_dot``: the aligned sample's; ``ahead0``, ``ahead1``: the throttles of the
+    ``n_ahead`` (0-2) intervals after it (``thr_in`` where missing); ``consts`` =
+    [accel_sigma, wdot_sigma, model_sigma_force, model_sigma_moment, slow gain, baseline
+    gain, min_thrust_change].
+    """
     n = thr_in.shape[0]
     # The engine lag model (lag = [decay, gain]) and the slow commands (filt = [lagged,
     # slow, started flags in filt[2, 0:2]]), as the reference's first lines.
@@ -207,30 +224,3 @@ def _sample(thr_in, lag_on, lag, filt, stop, cols, accel, omega, omega_dot, mass
         return WIDENED
     out[3] = _cusum(cols, thr, eff, filt[1], r, sig_m, consts[6], tmax, g, start, count)
     return TESTED
-
-
-def sample_step(thr_in, lag_on: bool, lag, filt, stop: bool, cols, sample, mass_kg: float,
-                inertia_per_kg, rho, scales, eff, bias, hist, ahead, consts,
-                baseline_on: bool, baseline, armed: bool, cov, alarm: bool, tmax, g, start,
-                count: int, thr, r, out) -> int:
-    """One sample of :meth:`gnc.detection.ResidualDetector.on_sample` from its engine
-    model to its CUSUM update in one compiled call (the reference is that method's plain
-    path; the delayed commands, the isolation and the alarm stay in Python). Returns
-    where it stopped: ``FILTERED`` (suspended: the engine model and slow commands only),
-    ``NOT_ARMED`` (in a hold-off), ``WIDENED`` (an alarm collecting samples) or
-    ``TESTED``; fills ``thr`` (the modelled throttles), ``r`` (the residual, its
-    slowly varying moment offset removed) and ``out`` = [sig_f, sig_m (2), statistic,
-    the commanded-moment jump the stencil sees (2)].
-
-    ``lag`` (2, n): the lag model's per-sample decay and gain; ``filt`` (3, n): the
-    lagged and slow commands and their started flags (row 2); ``consts`` = [accel_sigma,
-    wdot_sigma, model_sigma_force, model_sigma_moment, slow gain, baseline gain,
-    min_thrust_change].
-    """
-    a0 = ahead[0] if len(ahead) > 0 else thr_in
-    a1 = ahead[1] if len(ahead) > 1 else thr_in
-    return _sample(thr_in, lag_on, lag, filt, stop, cols, sample.accel_mps2,
-                   sample.omega_radps, sample.omega_dot_radps2, float(mass_kg),
-                   inertia_per_kg, rho, scales, eff, bias, hist, a0, a1, len(ahead), consts,
-                   baseline_on, baseline, armed, cov, alarm, tmax, g, start, count, thr, r,
-                   out)

@@ -117,6 +117,9 @@ def lorden_threshold(n_tests: int, rate_per_s: float, dt_s: float) -> float:
 
 
 _NO_COV = np.zeros((0, 0))
+# The engines' common lag as the isolation fits it: the share of the way from the model's
+# lag to it plus the allowed lag (ResidualDetector._isolate).
+ISOLATION_LAGS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def widen_sigmas(cols, thr, cov, sig_f: float, sig_m, jump):
@@ -347,7 +350,7 @@ class ResidualDetector:
             r = r.copy()
             r[1:] -= self._baseline
             self._baseline += self._baseline_gain * r[1:]  # b += a (r_raw - b)
-        self._keep(r, thr)
+        self._keep(r, thr, self._slow)
         if self._time_s < self._armed_at_s:
             self.g[:] = 0.0
             self.start[:] = self.count
@@ -392,7 +395,7 @@ class ResidualDetector:
         if code == FILTERED:
             return
         self.count = count
-        self._keep(r, thr)
+        self._keep(r, thr, self._filt[1].copy())
         if code == NOT_ARMED:
             self.statistic = 0.0
             return
@@ -402,9 +405,10 @@ class ResidualDetector:
         self.statistic = float(out[3])
         self._after_test()
 
-    def _keep(self, r, thr) -> None:
-        """Keep the sample's residual (offset removed) and throttles for the isolation."""
-        self.buffer.append((self.count, r, thr))
+    def _keep(self, r, thr, slow) -> None:
+        """Keep the sample's residual (offset removed), throttles and the throttles through
+        the allowed lag for the isolation."""
+        self.buffer.append((self.count, r, thr, slow))
 
     def _isolate_when_collected(self, sig_f: float, sig_m, eff) -> None:
         """An alarm is collecting samples: name the engine once there are enough."""
@@ -508,27 +512,39 @@ class ResidualDetector:
 
     def _isolate(self, since: int, sig_f: float, sig_m, eff) -> Detection:
         """Name the engine and mode whose column best fits the mean residual since the
-        change point (force and moments, whitened)."""
-        rows = [(r, t) for k, r, t in self.buffer if k >= since] or [self.buffer[-1][1:]]
-        rbar = np.mean([r for r, _ in rows], axis=0)
-        tbar = np.mean([t for _, t in rows], axis=0)
+        change point (force and moments, whitened), the engines' common lag a nuisance
+        fitted with it: the modelled throttles taken ``m`` of the way (``ISOLATION_LAGS``)
+        from the model's lag to it plus ``lag_allowance_s``, the lag the test allows.
+
+        Why: before any lag is identified the model flies the commands as thrust; an
+        engine stepping up after the gate, lagging 0.13-0.16 s, then gives less than its
+        command for a few samples, as a partial loss would. On eight slow engines a loss
+        0.3 s into the descent of an engine at its floor was named on its neighbour
+        climbing from 0.3 to 0.7 (engine 1 lost named engine 8 at half thrust)."""
+        rows = [row[1:] for row in self.buffer if row[0] >= since] or [self.buffer[-1][1:]]
+        rbar = np.mean([r for r, _, _ in rows], axis=0)
+        tbar = np.mean([t for _, t, _ in rows], axis=0)
+        sbar = np.mean([s for _, _, s in rows], axis=0)
         w = np.r_[1.0 / max(sig_f, 1e-9), 1.0 / sig_m]
         best = None
-        for i in range(self.n):
-            c = self.cols[:, i] * w
-            y = rbar * w
-            if tbar[i] * eff[i] > 1e-6:  # lit: a loss of a fraction f of its thrust
-                a = -tbar[i] * eff[i] * c
-                f = float(np.clip((a @ y) / (a @ a), 0.0, 1.0))
-                cost = float(np.sum((y - f * a) ** 2))
-                mode = "loss" if f >= 0.85 else "partial"
-                cand = (cost, i, mode, f)
-                best = cand if best is None or cand < best else best
-            room = self.tmax[i] - tbar[i] * eff[i]
-            if room > 1e-6:  # stuck: it went to full thrust whatever the command
-                cost = float(np.sum((y - room * c) ** 2))
-                cand = (cost, i, "stuck", 1.0)
-                best = cand if best is None or cand < best else best
+        for m in ISOLATION_LAGS:
+            # z - zhat(t + m (s - t)) = r - m cols (eff (s - t)): the model's thrust is linear
+            thr_m = tbar + m * (sbar - tbar)
+            y = (rbar - m * (self.cols @ (eff * (sbar - tbar)))) * w
+            for i in range(self.n):
+                c = self.cols[:, i] * w
+                if thr_m[i] * eff[i] > 1e-6:  # lit: a loss of a fraction f of its thrust
+                    a = -thr_m[i] * eff[i] * c
+                    f = float(np.clip((a @ y) / (a @ a), 0.0, 1.0))
+                    cost = float(np.sum((y - f * a) ** 2))
+                    mode = "loss" if f >= 0.85 else "partial"
+                    cand = (cost, i, mode, f)
+                    best = cand if best is None or cand < best else best
+                room = self.tmax[i] - thr_m[i] * eff[i]
+                if room > 1e-6:  # stuck: it went to full thrust whatever the command
+                    cost = float(np.sum((y - room * c) ** 2))
+                    cand = (cost, i, "stuck", 1.0)
+                    best = cand if best is None or cand < best else best
         _, i, mode, f = best
         remaining = 0.0 if mode in ("loss", "stuck") else 1.0 - f
         return Detection(self._time_s, i + 1, mode, self.statistic, remaining)

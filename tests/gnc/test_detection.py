@@ -190,7 +190,7 @@ def test_the_engine_model_carries_a_dead_time_and_each_engines_lag(compiled):
             s = AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
                               np.r_[0.0, w[1:] / INERTIA[1:]], cmds[k])
             det.on_sample(s, k, plant, MASS)
-        return np.array([r for _, r, _ in det.buffer])
+        return np.array([r for _, r, _, _ in det.buffer])
 
     assert np.abs(residuals(0.03)).max() < 1e-12
     assert np.abs(residuals(0.0)).max() > 1e-2

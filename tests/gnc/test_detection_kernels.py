@@ -129,10 +129,11 @@ def test_a_sample_stream_through_the_compiled_detector_is_the_reference_one(
         assert fast_det.count == ref_det.count
         assert len(fast_det.buffer) == len(ref_det.buffer)
         if ref_det.buffer:
-            (ka, ra, ta), (kb, rb, tb) = ref_det.buffer[-1], fast_det.buffer[-1]
+            (ka, ra, ta, sa), (kb, rb, tb, sb) = ref_det.buffer[-1], fast_det.buffer[-1]
             assert ka == kb
             np.testing.assert_allclose(rb, ra, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(tb, ta, rtol=1e-12)
+            np.testing.assert_allclose(sb, sa, rtol=1e-12)
         held = held[1:] + [np.clip(held[-1] + rng.normal(0, 0.02, geom.n), 0.4, 0.9)]
     assert found[True] == found[False]
     assert any(e == 3 and m == "loss" for _, e, m in found[False])  # the alarm was reached

@@ -230,19 +230,40 @@ def _eight(engine: int, mode: str, time_s: float, *sets) -> dict:
     return Simulation(scn, history=False).run().summary
 
 
+@pytest.mark.parametrize("engine", [1, 4])
+def test_on_the_slowest_engines_a_descent_loss_is_named_with_the_lag_fitted_beside_it(
+        engine, monkeypatch):
+    """Engines 1 and 4 of eight lost 0.3 s into the descent, no lag identified yet: their
+    neighbours 8 and 5, stepping up from 0.3 to 0.7 and lagging 0.13-0.16 s, gave less than
+    their command, as a partial loss would, and the isolation named them at half thrust
+    (6.7 deg at touchdown). With the engines' common lag fitted beside the failure
+    (``gnc.detection.ISOLATION_LAGS``) the lost engine is named and the vehicle lands."""
+    on = _eight(engine, "loss", 51.7, *SLOWEST)
+    assert on["detected_engine"] == engine and on["detected_mode"] == "loss"
+    assert on["landed"] and on["touchdown_pitch_deg"] < 2.0
+
+    import gnc.detection as detection
+
+    monkeypatch.setattr(detection, "ISOLATION_LAGS", (0.0,))  # the model's lag alone
+    off = _eight(engine, "loss", 51.7, *SLOWEST)
+    assert off["detected_engine"] == {1: 8, 4: 5}[engine] and off["detected_mode"] == "partial"
+
+
 def test_on_the_slowest_engines_a_descent_loss_named_on_a_neighbour_is_put_right(monkeypatch):
-    """Engine 4 of eight lost 0.3 s into the descent, the engines shut at the gate still
-    decaying: the detector named engine 5 at about half thrust. The estimate found engine 4
-    at 0, but engine 5, not lit over the window, kept the isolation's half: flown on, the
-    descent touched down at 6.7 deg. Given its thrust back (the window found the loss
-    elsewhere), it lands."""
+    """The isolation as it was before the lag was fitted beside it (the model's lag alone):
+    engine 4 of eight lost 0.3 s into the descent named engine 5 at about half thrust. The
+    estimate found engine 4 at 0, but engine 5, not lit over the window, kept the
+    isolation's half: flown on, the descent touched down at 6.7 deg. Given its thrust back
+    (the window found the loss elsewhere), it lands."""
+    import gnc.detection as detection
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(detection, "ISOLATION_LAGS", (0.0,))
     on = _eight(4, "loss", 51.7, *SLOWEST)
     assert on["detected_engine"] == 5 and on["detected_mode"] == "partial"
     assert on["restored_engines"] == 1 and on["landed"]
     theta = np.asarray(on["theta_hat"])  # the estimate, engine 5 carried (not lit)
     assert theta[3] < 0.1 and on["theta_std_err"][4] == 0.0
-
-    import gnc.flight_software as fsw_module
 
     monkeypatch.setattr(fsw_module, "MISNAMED_SHARE", np.inf)  # never restored
     off = _eight(4, "loss", 51.7, *SLOWEST)

@@ -298,3 +298,50 @@ def test_an_adapted_models_fixed_error_is_tracked_and_a_failure_still_found(comp
     assert d.engine == 5 and d.mode == "partial"
     early, _ = fly(0.0)
     assert early is not None and early < 0  # the untracked offset alarmed before the loss
+
+
+def _lost_while_a_neighbour_steps_up(lost: int, stepper: int, lag_s: float, compiled: bool):
+    """The first detection of: four engines lit (1, 4, 5, 8), ``lost`` at its floor (0.2)
+    lost at 0.8 s as ``stepper`` steps from 0.3 to 0.75; every engine lagging ``lag_s``
+    behind a 30 ms dead time (none if 0), the detector's model with no lag (none is
+    identified yet)."""
+    from sysid.lag import engine_response
+
+    n, k0 = 150, 80
+    cmds = np.zeros((n, 8))
+    cmds[:, [0, 3, 4, 7]] = 0.45
+    cmds[:, lost - 1] = 0.2
+    cmds[:k0, stepper - 1], cmds[k0:, stepper - 1] = 0.3, 0.75
+    thrust = engine_response(cmds, np.full(8, lag_s), 0.01, 0.03 if lag_s else 0.0)
+    thrust[k0:, lost - 1] = 0.0
+    det = ResidualDetector(DetectionConfig(), Q0, SCALES, np.zeros(3), INERTIA, MASS, 0.01,
+                           np.ones(8), compiled=compiled)
+    plant = PlantModel.nominal(8)
+    for k in range(n):
+        w = Q0 @ thrust[k]
+        det.on_sample(AlignedSample(np.array([w[0] / MASS, 0.0, 0.0]), np.zeros(3),
+                                    np.r_[0.0, w[1:] / INERTIA[1:]], cmds[k]), k, plant, MASS)
+        d = det.poll(k * 0.01)
+        if d is not None:
+            return d
+    return None
+
+
+@pytest.mark.parametrize("lost, stepper", [(1, 8), (4, 5), (5, 4), (8, 1)])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_engine_lost_at_its_floor_beside_a_lagging_neighbour_is_named(lost, stepper,
+                                                                         compiled, monkeypatch):
+    """A neighbour stepping up on engines lagging 0.15 s (the allowed lag) gives less than its
+    command for a few samples, as a partial loss would: with the model's lag alone the
+    isolation names it at a third of its thrust; with the engines' common lag fitted beside
+    the failure (``ISOLATION_LAGS``) it names the lost engine. Without a lag it names the
+    lost engine either way."""
+    import gnc.detection as detection
+
+    for lag_s in (0.0, 0.15):
+        d = _lost_while_a_neighbour_steps_up(lost, stepper, lag_s, compiled)
+        assert (d.engine, d.mode, d.efficiency) == (lost, "loss", 0.0)
+    monkeypatch.setattr(detection, "ISOLATION_LAGS", (0.0,))
+    assert _lost_while_a_neighbour_steps_up(lost, stepper, 0.0, compiled).engine == lost
+    d = _lost_while_a_neighbour_steps_up(lost, stepper, 0.15, compiled)
+    assert (d.engine, d.mode) == (stepper, "partial")

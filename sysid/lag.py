@@ -488,6 +488,9 @@ def _hessian(f, x, h) -> np.ndarray:
 # 5, not 3, because with an LN-200 the sandwich errors of the top harmonics' engines come
 # out about half the scatter (lags 45-55 % off at 3.7-4.5 of them flew a crash).
 SIGNIFICANT = 5.0
+# The coarse search that starts each engine's Gauss-Newton: this many lags, spaced by
+# factors of two down from the top of the range (per_engine_lags).
+COARSE_LAGS = 6
 
 
 def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
@@ -502,8 +505,13 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     d_i x_i'(tau)``, linear in ``c_i = theta_i d_i``), the step ``d_i = c_i / theta_i``,
     repeated at the updated lags until the steps are below 1e-7 s (at most
     ``iterations``); a dead time the fit estimated moves with them (one more column).
+    Each engine starts where a coarse search of its lag alone (``COARSE_LAGS`` lags, the
+    others at the common one) fits best, if better than the common lag.
     Why: engines dispersed by 20 % in lag differ by 30-50 % in gain at the maneuver's top
-    frequencies, which a common lag turns into efficiencies 10-15 % wrong.
+    frequencies, which a common lag turns into efficiencies 10-15 % wrong. Dispersed by
+    30 % (six engines, 0.017-0.099 s) the fastest engine, read on the common 0.075 s, came
+    out at 2.2 +- 0.4; Gauss-Newton from the common lag never reached its own 0.02 s,
+    where the fit's residual is 2.6 times smaller and the engine reads 1.07.
 
     Engines fixed, not lit or below ``min_efficiency`` keep the common lag (a lost
     engine's lag has no thrust to show it), and so does an engine whose own lag is within
@@ -578,10 +586,27 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
                 break
         return taus, delay, theta_now
 
+    def coarse(taus):
+        """Each free engine's lag alone, the others at ``taus``: the best of a coarse
+        grid where it fits better than ``taus`` do."""
+        s_now = solve(taus, delay, False)[2]
+        start = taus.copy()
+        for i in np.flatnonzero(free):
+            best = s_now
+            for t in hi / 2.0 ** np.arange(COARSE_LAGS):
+                if t <= lo:
+                    break
+                trial = taus.copy()
+                trial[i] = t
+                s_trial = solve(trial, delay, False)[2]
+                if s_trial < best:
+                    best, start[i] = s_trial, t
+        return start
+
     common = float(fit.lag_s)
     unchanged = np.full(n, common), fit.delay_s, fit.result, False
     try:
-        taus, delay, theta_now = gauss_newton(taus, delay, theta_now, free)
+        taus, delay, theta_now = gauss_newton(coarse(taus), delay, theta_now, free)
         # Which engines' own lags the data tell from the common one: each lag's standard
         # error from its derivative column (the sandwich covariance, which holds under a
         # real IMU's coloured residuals; the likelihood ratio alone took lags 55 % off

@@ -5,7 +5,9 @@ shut on the detector's isolation without a maneuver, the lag never identified: o
 engines near their floor the descent limit-cycled); the rate feed-forward smoothed
 before the lead; an implausible estimate with no time to fly again solved on its bounds;
 on slower engines (0.11 s +- 20 %) the descent's floor that keeps moment to steer with
-(``guidance.vd_floor_ratio``) and an engine named wrong lit again."""
+(``guidance.vd_floor_ratio``) and an engine named wrong lit again; on the slowest engines
+a descent loss named with the lag fitted beside it (or, named wrong, put right by the
+estimate); on widely dispersed engines each engine's lag found by a coarse search."""
 
 from pathlib import Path
 
@@ -269,3 +271,28 @@ def test_on_the_slowest_engines_a_descent_loss_named_on_a_neighbour_is_put_right
     off = _eight(4, "loss", 51.7, *SLOWEST)
     assert off["restored_engines"] == 0
     assert not off["landed"] and off["touchdown_pitch_deg"] > 5.0
+
+
+# Engines dispersed by 30 % (0.017-0.099 s on six) behind a 10 ms dead time, another seed.
+DISPERSED = ("engine_dynamics.lag_s=0.06", "engine_dynamics.lag_spread=0.3",
+             "engine_dynamics.delay_s=0.01", "engine_dynamics.seed=23")
+
+
+def test_on_widely_dispersed_engines_each_engines_lag_is_found_and_the_turn_lands(
+        monkeypatch):
+    """Engine 6 of six lost at 19.9 s: engine 5, the fastest (0.017 s against a common
+    0.075 s), goes to its ceiling and flies the maneuver clipped there. Gauss-Newton from
+    the common lag left it there, read it at 2.2 +- 0.4, and two repeats and a refit on the
+    bounds later the turn reached the gate at 26 m/s. Started from the coarse search of
+    each engine's lag (``sysid.lag.COARSE_LAGS``), one maneuver reads every efficiency and
+    the vehicle lands."""
+    on = _six(6, "loss", 19.9, *DISPERSED)
+    assert on["landed"] and on["maneuvers"] == 1 and on["fit_error"] < 0.01
+    lags = np.asarray(on["engine_lags_estimate_s"])
+    assert abs(lags[4] - 0.0173) < 0.002  # engine 5's own lag (the truth's, 0.0173 s)
+
+    import sysid.lag as lag_module
+
+    monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)
+    off = _six(6, "loss", 19.9, *DISPERSED)
+    assert not off["landed"] and off["vd_start_speed_mps"] > 10.0

@@ -488,9 +488,12 @@ def _hessian(f, x, h) -> np.ndarray:
 # 5, not 3, because with an LN-200 the sandwich errors of the top harmonics' engines come
 # out about half the scatter (lags 45-55 % off at 3.7-4.5 of them flew a crash).
 SIGNIFICANT = 5.0
-# The coarse search that starts each engine's Gauss-Newton: this many lags, spaced by
-# factors of two down from the top of the range (per_engine_lags).
+# The coarse search that starts each engine's Gauss-Newton again when the lags from the
+# common one leave an efficiency out of bounds: this many lags, spaced by factors of two
+# down from the top of the range (per_engine_lags).
 COARSE_LAGS = 6
+# Out of bounds: an efficiency beyond [0, 1] by more than this.
+BOUND_MARGIN = 0.1
 
 
 def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
@@ -505,8 +508,10 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     d_i x_i'(tau)``, linear in ``c_i = theta_i d_i``), the step ``d_i = c_i / theta_i``,
     repeated at the updated lags until the steps are below 1e-7 s (at most
     ``iterations``); a dead time the fit estimated moves with them (one more column).
-    Each engine starts where a coarse search of its lag alone (``COARSE_LAGS`` lags, the
-    others at the common one) fits best, if better than the common lag.
+    When that leaves an efficiency out of bounds (``BOUND_MARGIN`` beyond [0, 1]), it is
+    solved again with each engine started where a coarse search of its lag alone
+    (``COARSE_LAGS`` lags, the others at the common one) fits best, and that is kept if
+    it is accepted, in bounds and fits better.
     Why: engines dispersed by 20 % in lag differ by 30-50 % in gain at the maneuver's top
     frequencies, which a common lag turns into efficiencies 10-15 % wrong. Dispersed by
     30 % (six engines, 0.017-0.099 s) the fastest engine, read on the common 0.075 s, came
@@ -605,32 +610,52 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
 
     common = float(fit.lag_s)
     unchanged = np.full(n, common), fit.delay_s, fit.result, False
-    try:
-        taus, delay, theta_now = gauss_newton(coarse(taus), delay, theta_now, free)
-        # Which engines' own lags the data tell from the common one: each lag's standard
-        # error from its derivative column (the sandwich covariance, which holds under a
-        # real IMU's coloured residuals; the likelihood ratio alone took lags 55 % off
-        # with an LN-200), an engine kept on its own lag only when that is more than
-        # SIGNIFICANT of them away; the rest share the common lag and the step is solved
-        # again for those kept.
-        n_par, res, _, _ = solve(taus, delay, True)
-        theta = np.maximum(res.theta[:n], min_efficiency)
-        se = np.abs(res.std_err[n_par:n_par + n] / theta)
-        own = free & (np.abs(taus - common) > SIGNIFICANT * se)
-        k = int(own.sum())
-        if k == 0:
-            return unchanged
-        if k < n:
-            taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
-                                                  float(fit.delay_s), theta_now, own)
-        n_par, res, s_per, dof = solve(taus, delay, False)
-        if transient:
-            res = _first(res, n_par)
-        s_common = solve(np.full(n, common), float(fit.delay_s), False)[2]
-        sigma2 = s_per / max(dof - k, 1)
-        from scipy.stats import chi2  # here: importing scipy.stats costs every start-up
 
-        accepted = (s_common - s_per) / sigma2 > chi2.ppf(0.95, k)
-        return taus, delay, res, bool(accepted)
-    except NoEstimate:  # the derivative columns leave it ill-conditioned: the data cannot
-        return unchanged  # tell the lags apart
+    def attempt(start):
+        """Gauss-Newton from the lags ``start``, then the engines the data tell apart."""
+        try:
+            taus, delay, theta = gauss_newton(start, float(fit.delay_s), theta_now, free)
+            # Which engines' own lags the data tell from the common one: each lag's
+            # standard error from its derivative column (the sandwich covariance, which
+            # holds under a real IMU's coloured residuals; the likelihood ratio alone took
+            # lags 55 % off with an LN-200), an engine kept on its own lag only when that
+            # is more than SIGNIFICANT of them away; the rest share the common lag and the
+            # step is solved again for those kept.
+            n_par, res, _, _ = solve(taus, delay, True)
+            gain = np.maximum(res.theta[:n], min_efficiency)
+            se = np.abs(res.std_err[n_par:n_par + n] / gain)
+            own = free & (np.abs(taus - common) > SIGNIFICANT * se)
+            k = int(own.sum())
+            if k == 0:
+                return unchanged
+            if k < n:
+                taus, delay, theta = gauss_newton(np.where(own, taus, common),
+                                                  float(fit.delay_s), theta, own)
+            n_par, res, s_per, dof = solve(taus, delay, False)
+            if transient:
+                res = _first(res, n_par)
+            s_common = solve(np.full(n, common), float(fit.delay_s), False)[2]
+            sigma2 = s_per / max(dof - k, 1)
+            from scipy.stats import chi2  # here: importing scipy.stats costs every start-up
+
+            accepted = (s_common - s_per) / sigma2 > chi2.ppf(0.95, k)
+            return taus, delay, res, bool(accepted)
+        except NoEstimate:  # the derivative columns leave it ill-conditioned: the data
+            return unchanged  # cannot tell the lags apart
+
+    first = attempt(taus)
+    if COARSE_LAGS <= 0 or not _out_of_bounds(first[2], free):
+        return first
+    try:
+        again = attempt(coarse(taus))
+    except NoEstimate:
+        return first
+    better = again[2].residual_variance < first[2].residual_variance
+    return again if again[3] and better and not _out_of_bounds(again[2], free) else first
+
+
+def _out_of_bounds(result, engines) -> bool:
+    """Whether an efficiency of ``engines`` is beyond [0, 1] by more than ``BOUND_MARGIN``
+    (the model-form error of a good fit: no engine gives more than its full thrust)."""
+    theta = np.asarray(result.theta, float)[:len(engines)]
+    return bool(np.any(engines & ((theta < -BOUND_MARGIN) | (theta > 1.0 + BOUND_MARGIN))))

@@ -319,15 +319,17 @@ def test_each_engines_lag_noise_free(delay):
     np.testing.assert_allclose(res.theta_all, np.r_[THETA, BIAS], atol=1e-6)
 
 
-@pytest.mark.parametrize("level, stepped", [(1.0, 10), (0.99, 20)])
-def test_an_engine_far_from_the_common_lag_is_found_by_the_coarse_search(level, stepped,
+@pytest.mark.parametrize("fast, level, stepped", [(0.008, 1.0, 10), (0.012, 0.99, 20),
+                                                 (0.017, 1.0, 20)])
+def test_an_engine_far_from_the_common_lag_is_found_by_the_coarse_search(fast, level,
+                                                                         stepped,
                                                                          monkeypatch):
     """Lags dispersed by 30 %, and engine 5 four to eight times faster than the rest,
     stepped up to its ceiling ``stepped`` samples before the window and flying the
     maneuver clipped there (a turn after a loss: six engines of 0.017-0.099 s flew this
     way). Gauss-Newton from the common lag leaves engine 5 there (its excitation clipped,
-    the lag is in the step's tail) and its efficiency comes out far off; started from
-    the coarse search of each engine's lag alone (``COARSE_LAGS``), every lag and every
+    the lag is in the step's tail) and its efficiency out of bounds; solved again from the
+    coarse search of each engine's lag alone (``COARSE_LAGS``), every lag and every
     parameter is recovered to 1e-6, noise-free."""
     import sysid.lag as lag_module
     from sysid import fit_with_lag, per_engine_lags
@@ -337,11 +339,11 @@ def test_an_engine_far_from_the_common_lag_is_found_by_the_coarse_search(level, 
     thr[:, 4] = np.minimum(thr[:, 4] - 0.6 + level, 1.0)
     pre = np.repeat(thr[:1], 50, axis=0)
     pre[:-stepped, 4], pre[-stepped:, 4] = 0.6, 1.0
-    lags = np.array([0.089, 0.067, 0.099, 0.067, 0.012, 0.042, 0.075, 0.06])
+    lags = np.array([0.089, 0.067, 0.099, 0.067, fast, 0.042, 0.075, 0.06])
     z = outputs(engine_response(np.vstack([pre, thr]), lags, DT, 0.0)[50:], THETA, BIAS)
     reg = lambda u: regressor(u, Q0, SCALES)  # noqa: E731
     common = fit_with_lag(freqs, DT, thr, z, reg, pre_throttles=pre, transient=True)
-    assert common.result.theta[4] > 1.4  # the common lag reads the fast engine high
+    assert common.result.theta[4] > 1.3  # the common lag reads the fast engine high
     kw = dict(pre_throttles=pre, transient=True)
     taus, _, res, accepted = per_engine_lags(freqs, DT, thr, z, reg, common, **kw)
     lit = THETA > 0.2
@@ -351,7 +353,7 @@ def test_an_engine_far_from_the_common_lag_is_found_by_the_coarse_search(level, 
 
     monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)  # Gauss-Newton from the common lag
     taus, _, res, _ = per_engine_lags(freqs, DT, thr, z, reg, common, **kw)
-    assert abs(taus[4] - 0.012) > 0.03 and abs(res.theta[4] - 1.0) > 0.3
+    assert abs(taus[4] - fast) > 0.03 and res.theta[4] > 1.25  # out of bounds, kept
 
 
 def test_each_engines_lag_is_not_taken_from_noise():

@@ -32,7 +32,10 @@ STALL_DESCENT_MPS = 0.1
 TERMINAL_DECEL_MARGIN = 1.25
 GATE_MASS_GUESS = 0.95  # share of the current mass left at a terminal burn's gate
 LEVEL_HEIGHT_M, LEVEL_TILT_DEG = 5.0, 1.0  # the descent levels out over the last metres
-LEG_TILT_DEG = 20.0  # a terminal leg may tilt this far to take out horizontal speed
+# A terminal leg may tilt this far to take out horizontal speed: 30, not 20, since six
+# engines with a stuck one that cannot shut 4 s before the gate (81 m, 17 m/s across) on
+# dispersed lags reached the ground at 1.7-2.7 m/s across at 20 (the envelope: 1.4).
+LEG_TILT_DEG = 30.0
 LEG_UPRIGHT_S = 2.5  # until this long before touchdown,
 LEG_LEVEL_S = 0.5  # levelling out by this long before it
 LEG_GROUND_TILT_DEG = 3.0  # to this (the envelope: 5 deg)

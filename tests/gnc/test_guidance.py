@@ -38,9 +38,9 @@ def test_the_descent_levels_out_over_its_last_metres():
     g = Guidance(GuidanceConfig(vd_tilt_max_deg=4.0), mars, np.array([0, 0, 1.0]))
     for h, deg in ((100.0, 4.0), (5.0, 4.0), (2.5, 2.5), (0.0, 1.0), (-1.0, 1.0)):
         assert math.degrees(math.atan(g._tan_tilt_max(h))) == pytest.approx(deg, abs=1e-12)
-    # A terminal burn's leg may tilt up to 20 deg until 2.5 s before touchdown, and levels
+    # A terminal burn's leg may tilt up to 30 deg until 2.5 s before touchdown, and levels
     # out linearly to 3 deg 0.5 s before it, whatever the height.
-    for t_go, deg in ((9.0, 20.0), (2.5, 20.0), (1.5, 3.0 + 17.0 * 0.5), (0.5, 3.0),
+    for t_go, deg in ((9.0, 30.0), (2.5, 30.0), (1.5, 3.0 + 27.0 * 0.5), (0.5, 3.0),
                       (0.0, 3.0)):
         for h in (30.0, 5.0):
             tilt = math.degrees(math.atan(g._tan_tilt_max(h, leg_time_to_go_s=t_go)))

@@ -296,3 +296,22 @@ def test_on_widely_dispersed_engines_each_engines_lag_is_found_and_the_turn_land
     monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)
     off = _six(6, "loss", 19.9, *DISPERSED)
     assert not off["landed"] and off["vd_start_speed_mps"] > 10.0
+
+
+@pytest.mark.parametrize("engine", [2, 5])
+def test_on_dispersed_engines_a_terminal_leg_takes_out_the_speed_across(engine,
+                                                                        monkeypatch):
+    """A stuck engine of six that cannot shut, 4 s before the gate (81 m, 17 m/s across):
+    the terminal burn's last leg, tilting at most 20 deg until 2.5 s before touchdown,
+    reached the ground at 1.7-2.7 m/s across (the envelope: 1.4); up to 30 deg
+    (``gnc.guidance.LEG_TILT_DEG``) it lands, upright."""
+    on = _six(engine, "stuck", 47.4, "failure.can_shut_down=false", *DISPERSED)
+    assert on["terminal_burn"] and on["infeasible_reason"] is None
+    assert on["landed"] and on["touchdown_horizontal_speed_mps"] < 1.0
+    assert on["touchdown_pitch_deg"] < 3.0
+
+    import gnc.guidance as guidance_module
+
+    monkeypatch.setattr(guidance_module, "LEG_TILT_DEG", 20.0)
+    off = _six(engine, "stuck", 47.4, "failure.can_shut_down=false", *DISPERSED)
+    assert not off["landed"] and off["touchdown_horizontal_speed_mps"] > 1.4

@@ -611,10 +611,16 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
     common = float(fit.lag_s)
     unchanged = np.full(n, common), fit.delay_s, fit.result, False
 
+    theta_start = theta_now.copy()
+
     def attempt(start):
         """Gauss-Newton from the lags ``start``, then the engines the data tell apart."""
+        # solve() weighs the dead time's column by the efficiencies of the latest step.
+        nonlocal theta_now
+        theta_now = theta_start.copy()
         try:
-            taus, delay, theta = gauss_newton(start, float(fit.delay_s), theta_now, free)
+            taus, delay, theta_now = gauss_newton(start, float(fit.delay_s), theta_now,
+                                                  free)
             # Which engines' own lags the data tell from the common one: each lag's
             # standard error from its derivative column (the sandwich covariance, which
             # holds under a real IMU's coloured residuals; the likelihood ratio alone took
@@ -629,8 +635,8 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             if k == 0:
                 return unchanged
             if k < n:
-                taus, delay, theta = gauss_newton(np.where(own, taus, common),
-                                                  float(fit.delay_s), theta, own)
+                taus, delay, theta_now = gauss_newton(np.where(own, taus, common),
+                                                      float(fit.delay_s), theta_now, own)
             n_par, res, s_per, dof = solve(taus, delay, False)
             if transient:
                 res = _first(res, n_par)

@@ -90,16 +90,23 @@ def test_a_failure_in_a_lagging_healthy_descent_is_named_right(monkeypatch):
     """Engine 6 stuck 3 s into the descent: on the uncompensated lag, in the limit-cycling
     descent, the detector named engine 1 (locked out with it, a 165 deg tumble); with the
     lag read from the descent's first window, or with the descent's floor (no cycle),
-    engine 6, and the vehicle lands. With neither, engine 1 named first is lit again when
-    engine 6 is named (the relight), and with that taken away too it tumbles."""
+    engine 6, and the vehicle lands. With neither, the isolation that fits the engines'
+    common lag beside the failure (session 19) names engine 6; on the model's lag alone
+    engine 1 named first is lit again when engine 6 is named (the relight), and with that
+    taken away too it tumbles."""
     for sets in ((), ("adaptation.closed_loop_lag=false",), ("guidance.vd_floor_ratio=0",)):
         s = _six(6, "stuck", 54.6, *sets)
         assert s["detected_engine"] == 6 and s["locked_out_engines"] == [6], sets
         assert s["landed"], sets
     neither = ("adaptation.closed_loop_lag=false", "guidance.vd_floor_ratio=0")
     s = _six(6, "stuck", 54.6, *neither)
-    assert s["detected_engine"] == 1 and s["relit_engines"] == 1 and s["landed"]
+    assert s["detected_engine"] == 6 and s["relit_engines"] == 0 and s["landed"]
+    import gnc.detection as detection
     import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(detection, "ISOLATION_LAGS", (0.0,))
+    s = _six(6, "stuck", 54.6, *neither)
+    assert s["detected_engine"] == 1 and s["relit_engines"] == 1 and s["landed"]
 
     monkeypatch.setattr(fsw_module, "MISNAMED_WITHIN_S", -1.0)
     off = _six(6, "stuck", 54.6, *neither)
@@ -118,7 +125,14 @@ def test_an_implausible_estimate_with_no_time_to_fly_again_is_solved_on_its_boun
     """Engine 2 of six lost at 42.9 s, lagging engines: the one maneuver before the gate
     reads engine 5 at 1.83 (standard error 0.24), too late to fly it again. Solved again
     with engine 5 held at 1 the vehicle lands; flown as read it misses (the gate at
-    11.8 m/s, 4.2 m/s at touchdown)."""
+    11.8 m/s, 4.2 m/s at touchdown). Since session 19 the per-engine lags solved again from
+    a coarse search read it in bounds and nothing is held; the refit is shown on the lags
+    from the common one alone (``sysid.lag.COARSE_LAGS`` 0)."""
+    now = _six(2, "loss", 42.9)
+    assert now["bounded_refits"] == 0 and now["landed"]
+    import sysid.lag as lag_module
+
+    monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)
     s = _six(2, "loss", 42.9)
     assert s["bounded_refits"] == 1 and s["repeated_maneuvers"] == 0
     theta, se = np.array(s["theta_hat"][:6]), np.array(s["theta_std_err"][:6])
@@ -189,7 +203,14 @@ def test_on_slower_engines_the_four_engine_descent_keeps_moment_to_steer_with(en
 def test_on_slower_engines_a_stuck_engine_named_as_its_neighbour_is_put_right(monkeypatch):
     """Engine 3 stuck 1 s into the four-engine descent on 0.11-0.13 s lags: the detector
     names engine 4 first and engine 3 0.56 s later. Both shut, the four engines left cannot
-    balance (a 110 deg tumble); with engine 4 lit again the vehicle lands upright."""
+    balance (a 110 deg tumble); with engine 4 lit again the vehicle lands upright. (Since
+    session 19 the isolation fits the engines' common lag and names engine 3 at once; the
+    relight is shown on the model's lag alone.)"""
+    now = _six(3, "stuck", 52.3, *SLOWER)
+    assert now["detected_engine"] == 3 and now["detections"] == 1 and now["landed"]
+    import gnc.detection as detection
+
+    monkeypatch.setattr(detection, "ISOLATION_LAGS", (0.0,))
     s = _six(3, "stuck", 52.3, *SLOWER)
     assert s["detected_engine"] == 4 and s["detections"] == 2  # the misnaming
     assert s["relit_engines"] == 1 and s["locked_out_engines"] == [3]

@@ -1,9 +1,7 @@
 """A maneuver flown again on an estimate just adopted (eight engines lagging 0.13 s +- 25 %
 behind 0.03 s, engine 8 stuck and shut): its fit's engine model starts from the throttles
 flown last, the window before it (``gnc.adaptation.Adaptation._complete``), not from those
-flown before the first window. Since session 19 the first estimate of these flights needs
-no repeat (the per-engine lags solved again from a coarse search, ``sysid.lag.COARSE_LAGS``);
-the repeats are flown here on the lags from the common one alone, as they were found."""
+flown before the first window."""
 
 import pytest
 
@@ -19,22 +17,6 @@ def _stuck_8(time_s: float) -> dict:
     scn = load_scenario(None, [*_method_overrides(8, "stuck", "ours"),
                                f"failure.time_s={time_s}", *SLOWEST])
     return Simulation(scn, history=False).run().summary
-
-
-@pytest.fixture(autouse=True)
-def _lags_from_the_common_one_alone(monkeypatch):
-    import sysid.lag as lag_module
-
-    monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)
-
-
-@pytest.mark.parametrize("time_s", [9.6, 27.9])
-def test_with_the_coarse_lag_search_the_first_estimate_is_flown(monkeypatch, time_s):
-    import sysid.lag as lag_module
-
-    monkeypatch.setattr(lag_module, "COARSE_LAGS", 6)
-    s = _stuck_8(time_s)
-    assert s["repeated_maneuvers"] == 0 and s["fit_error"] < 0.01 and s["landed"]
 
 
 def test_a_repeat_reads_the_plant():

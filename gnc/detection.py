@@ -270,7 +270,7 @@ class ResidualDetector:
         self.g = np.zeros((2, self.n))  # [loss side, stuck side] x engine
         self.start = np.zeros((2, self.n), int)  # sample count when each CUSUM left zero
         self.count = 0
-        # (count, residual, throttle) of the last 200 samples
+        # (count, residual, throttles, throttles through the allowed lag) of the last 200
         self.buffer: deque = deque(maxlen=200)
         self._lagged = None
         self._armed_at_s = cfg.holdoff_s

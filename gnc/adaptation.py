@@ -163,6 +163,10 @@ class Adaptation:
         self._n_samples = int(round(cfg.maneuver_T_s / imu_dt_s))
         self._lit_seen = np.zeros(self.n, bool)
         self._held: dict[int, float] = {}  # engines a re-fit holds (index -> efficiency)
+        # Engines whose efficiency is known, not estimated (index -> efficiency): a stuck
+        # engine that cannot shut, lit at full whatever the command. Estimated, its
+        # constant throttle is the bias's own column: no estimate (cond 1e16).
+        self.known: dict[int, float] = {}
         self._window_u: list = []  # the throttles of the window's samples, as flown
         self._window_pre = None  # the history the completed window was fitted with
 
@@ -378,9 +382,11 @@ class Adaptation:
 
     def _fixed(self) -> dict:
         """Engines not lit over the window: no data, they keep the current model's value
-        (every engine in a closed-loop lag window); and those a re-fit holds."""
+        (every engine in a closed-loop lag window); those known (:attr:`known`); and those
+        a re-fit holds."""
         held = np.ones(self.n, bool) if self.passive else ~self._lit_seen
         fixed = {int(i): float(self.current_eff[i]) for i in np.nonzero(held)[0]}
+        fixed.update(self.known)
         fixed.update(self._held)
         return fixed
 

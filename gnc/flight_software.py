@@ -93,6 +93,13 @@ CONFIRM_WINDOW_S = 0.35
 # that shut, found 1.6-12 s before the gate, touched down at 3.5-6.6 m/s after it and at
 # 2.50-2.54 m/s without.
 CONFIRM_HOLD_WITHIN_S = 1.0
+# An estimate that shuts a stuck engine (its thrust in the bias) and is poor enough to fly
+# again waits this long past the detector's hold-off before the repeat suspends the
+# detector [s]: the re-armed detector first learns whether the shut-down took. Flown at once,
+# six engines on dispersed lags (engine 6 stuck at 14.7-25.2 s, unable to shut) flew two
+# repeats on a model that had it shut and learnt it was still pushing 10 s later, too late
+# for the terminal burn (none landed); the shut-down is seen 0.06 s after the hold-off.
+CONFIRM_SHUT_S = CONFIRM_WINDOW_S
 # An engine locked out on the detector's word alone is relit when another engine is named
 # this soon after [s] and the engines left without both could not hold the weight balanced:
 # the first isolation named the wrong engine (see _relight_if_misnamed).
@@ -232,6 +239,7 @@ class FlightSoftware:
         self._leg_row = None  # the terminal leg's set as (lit, least, largest thrust [N])
         self.leg_set_changes = 0  # sets changed within the leg
         self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
+        self._deferred_repeat = None  # (estimate, time [s]): see CONFIRM_SHUT_S
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
@@ -561,6 +569,7 @@ class FlightSoftware:
         self.unshuttable[i] = True
         self.locked_out[i] = False
         self.adaptation.stop_listening()
+        self.adaptation.known[i] = 1.0  # its wrench is known: see the model below
         eff = np.array(self.plant.efficiency, float)
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
@@ -604,6 +613,9 @@ class FlightSoftware:
                 self.bounded_refits += 1
         plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
                                       self.adaptation.lockout)
+        # The bias lost an engine's column: the estimate shuts a stuck engine.
+        shuts_stuck = bool((failed & ~self.locked_out).any()) and \
+            not np.array_equal(np.asarray(plant.bias), np.asarray(result.bias, float))
         if int((failed & ~self.locked_out).sum()) > 1:
             self.rejected_estimates += 1
             self.adaptation.status = "estimate rejected: more than one engine failed at once"
@@ -630,7 +642,22 @@ class FlightSoftware:
         cov[:self.geom.n, :self.geom.n] = result.cov
         cov[self.geom.n:, self.geom.n:] = np.diag(np.asarray(result.bias_std_err) ** 2)
         self.detector.rearm(self.plant, cov)
+        self._deferred_repeat = None
+        if shuts_stuck:
+            holdoff = getattr(getattr(self.detector, "cfg", None), "holdoff_s", 0.0)
+            self._deferred_repeat = (result, self.nav.time_s + holdoff + CONFIRM_SHUT_S)
+            return
         self._repeat_if_poor(result)
+
+    def _repeat_when_shut(self, clock_s: float) -> None:
+        """Fly the repeat an estimate that shut a stuck engine deferred (CONFIRM_SHUT_S),
+        once the wait is over, unless a maneuver is already under way."""
+        result, at_s = self._deferred_repeat
+        if clock_s < at_s:
+            return
+        self._deferred_repeat = None
+        if not self.adaptation.active:
+            self._repeat_if_poor(result)
 
     def _restore_misnamed(self, guess, result, plant, failed):
         """``(plant, failed)`` with the engine the detector's isolation named given back its
@@ -811,6 +838,8 @@ class FlightSoftware:
         clock = self.nav.time_s if clock_s is None else clock_s
         self._checkout(clock)
         self._detect(clock)
+        if self._deferred_repeat is not None:
+            self._repeat_when_shut(clock)
         if self._phase == Phase.VERTICAL_DESCENT and self.adaptation.estimate_lag:
             self._listen_for_lag()
         nav = self.nav.state()

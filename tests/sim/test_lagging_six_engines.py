@@ -336,3 +336,57 @@ def test_on_dispersed_engines_a_terminal_leg_takes_out_the_speed_across(engine,
     monkeypatch.setattr(guidance_module, "LEG_TILT_DEG", 20.0)
     off = _six(engine, "stuck", 47.4, "failure.can_shut_down=false", *DISPERSED)
     assert not off["landed"] and off["touchdown_horizontal_speed_mps"] > 1.4
+
+
+@pytest.mark.parametrize("time_s", [14.7, 25.2])
+def test_on_dispersed_engines_a_stuck_engine_that_cannot_shut_is_seen_before_a_repeat(
+        time_s, monkeypatch):
+    """Engine 6 of six stuck, unable to shut, at 14.7 or 25.2 s on dispersed lags: the first
+    estimate shuts it and reads two engines at 1.24-1.26 (a repeat is due). Flown at once,
+    the repeat suspended the detector on a model with engine 6 shut; a second repeat and a
+    refit later the shut-down was seen not to take 10 s on, too late for the terminal burn
+    (none landed). The repeat now waits for the re-armed detector
+    (``gnc.flight_software.CONFIRM_SHUT_S``): the engine is found still pushing 0.56 s after
+    the estimate, and the repeat is flown on the model that has it lit at full."""
+    args = (6, "stuck", time_s, "failure.can_shut_down=false", *DISPERSED)
+    on = _six(*args)
+    assert on["unshuttable_engines"] == [6] and on["terminal_burn"]
+    first, second = on["detection_times_s"][:2]
+    assert second - first < 3.0  # the estimate's 1.5 s maneuver, the hold-off, the test
+    assert on["maneuvers"] >= 2 and on["adaptation_status"] == "identified"
+    assert on["landed"] and on["touchdown_horizontal_speed_mps"] < 1.4
+
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "CONFIRM_SHUT_S", -np.inf)  # the repeat at once
+    off = _six(*args)
+    assert off["detection_times_s"][1] - off["detection_times_s"][0] > 5.0
+    assert not off["landed"]
+
+
+def test_a_repeat_after_a_stuck_engine_that_cannot_shut_holds_it_known(monkeypatch):
+    """The repeat flown once engine 6 is known to push at full whatever the command: its
+    constant throttle is the bias's own column, and estimated with the others the
+    regressors were singular (condition number 1e16, no estimate); held at its known
+    efficiency (``Adaptation.known``) the window gives every other engine's efficiency
+    and lag."""
+    args = (6, "stuck", 19.9, "failure.can_shut_down=false", *DISPERSED)
+    on = _six(*args)
+    assert on["adaptation_status"] == "identified" and on["maneuvers"] >= 2
+    # (fit_error is against the truth's form, the stuck engine's wrench in the bias.)
+    assert np.abs(np.asarray(on["theta_hat"][:5]) - 1.0).max() < 0.02 and on["landed"]
+
+    from gnc.adaptation import Adaptation
+
+    fixed = Adaptation._fixed
+
+    def unknown(self):
+        out = fixed(self)
+        for i in self.known:
+            if i in out and self._lit_seen[i]:
+                del out[i]
+        return out
+
+    monkeypatch.setattr(Adaptation, "_fixed", unknown)
+    off = _six(*args)
+    assert "ill-conditioned" in off["adaptation_status"]

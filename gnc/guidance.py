@@ -41,6 +41,14 @@ LEG_LEVEL_S = 0.5  # levelling out by this long before it
 LEG_GROUND_TILT_DEG = 3.0  # to this (the envelope: 5 deg)
 LEG_NULL_S = 0.8  # the leg asks for no horizontal speed this long before touchdown
 TRIM_MAX_G = 0.05  # the vertical descent's acceleration trim stays within this share of g0
+# A vertical descent met this much faster than the descent speed [m/s] brakes at least at
+# the constant deceleration that ends at the descent speed on the ground: the velocity
+# loop alone (1/s) takes 12.5 m from 11.4 m/s to 3.5-3.8 m/s (six engines, engine 2 lost
+# 6 s before the gate on the slowest engines, the turn at its ceiling: touched down at
+# 3.51 m/s, the envelope 3.4). Once on, it stays on for the descent (dropped at 3.5 m/s
+# the loop let the same flight meet the ground at 3.03). A gate met at its speed never
+# comes near it.
+VD_OVERSPEED_MPS = 1.0
 
 
 class Phase(enum.IntEnum):
@@ -229,6 +237,7 @@ class Guidance:
         self._next_update_s = -np.inf
         self._tilt_gt = math.tan(math.radians(cfg.crossrange_tilt_max_deg))
         self.terminal = False  # a terminal burn to the ground instead of the vertical descent
+        self.vd_braking = False  # the descent met too fast: see VD_OVERSPEED_MPS
         self._terminal_leg = False  # below the gate of a terminal burn
         self._min_throttle = cfg.gt_throttle_min
         self._leg_min_thrust_n = 0.0
@@ -497,6 +506,12 @@ class Guidance:
         a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
         a_up = float(a_cmd @ up) - self._accel_trim(nav.time_s, v_rel, up)
         a_up = max(a_up, self._vd_floor_accel(mass_kg, norm(g_vec)))
+        v_down = -float(v_rel @ up)
+        if v_down > cfg.descent_speed_mps + VD_OVERSPEED_MPS:
+            self.vd_braking = True
+        if self.vd_braking:
+            h = self.planet.altitude(nav.r_m)
+            a_up = max(a_up, norm(g_vec) + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
                             self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)

@@ -154,6 +154,7 @@ SUMMARY_ROWS = [
     ("control_compensated_lag_s", "engine lag compensated", "s"),
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
     ("leg_set_changes", "  terminal-leg set changes", ""),
+    ("vd_overspeed_braking", "descent met fast, braked to the ground", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),
     ("relit_engines", "engines lit again (named wrong)", ""),
     ("restored_engines", "engines named wrong, restored by the estimate", ""),
@@ -161,9 +162,9 @@ SUMMARY_ROWS = [
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
-# Counts of events most flights never see: printed only when they happened.
+# Counts (and flags) of events most flights never see: printed only when they happened.
 EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits",
-                "relit_engines", "restored_engines"}
+                "relit_engines", "restored_engines", "vd_overspeed_braking"}
 
 
 def summary_table(summary: dict) -> str:

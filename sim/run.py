@@ -323,7 +323,8 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                maneuver_restarts=ad.restarts, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]],
                unshuttable_engines=[int(i) + 1 for i in np.nonzero(fsw.unshuttable)[0]],
-               terminal_burn=bool(getattr(fsw.guidance, "terminal", False)))
+               terminal_burn=bool(getattr(fsw.guidance, "terminal", False)),
+               vd_overspeed_braking=bool(getattr(fsw.guidance, "vd_braking", False)))
     fit = getattr(ad, "lag_fit", None)
     out.update(engine_lag_model=("estimate" if ad.estimate_lag
                                  else float(scn.adaptation.engine_model_lag_s)),

@@ -49,10 +49,12 @@ def test_the_descent_levels_out_over_its_last_metres():
     assert math.degrees(math.atan(flat._tan_tilt_max(0.0))) == pytest.approx(0.5)
 
 
-def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n=4e5):
-    """A point mass on a non-rotating Mars, flown from 12 m by the vertical descent, whose
-    engines give ``thrust_share`` of the thrust asked (a thrust model that far off).
-    Returns the touchdown speed [m/s] and the guidance's final trim [m/s^2]."""
+def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n=4e5,
+                          h0_m: float = 12.0, v0_mps: float = 2.5):
+    """A point mass on a non-rotating Mars, flown from ``h0_m`` (12 m) descending at
+    ``v0_mps`` (2.5 m/s) by the vertical descent, whose engines give ``thrust_share`` of
+    the thrust asked (a thrust model that far off). Returns the touchdown speed [m/s] and
+    the guidance's final trim [m/s^2]."""
     from gnc.config import GuidanceConfig
     from gnc.guidance import Guidance, Phase
     from gnc.navigation import NavState
@@ -62,7 +64,7 @@ def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n
     mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
     g = Guidance(GuidanceConfig(vd_accel_trim_time_s=trim_time_s), mars,
                  np.array([0.0, 0.0, 1.0]))
-    r, v, m, dt, t = np.array([radius + 12.0, 0.0, 0.0]), np.array([-2.5, 0.0, 0.0]), \
+    r, v, m, dt, t = np.array([radius + h0_m, 0.0, 0.0]), np.array([-v0_mps, 0.0, 0.0]), \
         4.0e4, 0.02, 0.0
     while r[0] > radius:
         nav = NavState(t, r.copy(), v.copy(), (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
@@ -85,6 +87,44 @@ def test_vertical_descent_trims_out_a_thrust_model_error():
     assert trim == pytest.approx(-0.08 * g_mars, rel=0.15)
     v_0, trim_0 = _fly_vertical_descent(0.7, 1.0)
     assert abs(v_0 - 2.5) < 0.005 and abs(trim_0) < 0.01
+
+
+@pytest.mark.parametrize("v0_mps", [4.0, 8.0, 11.4, 13.0])
+def test_a_descent_met_too_fast_brakes_to_the_descent_speed_on_the_ground(v0_mps,
+                                                                          monkeypatch):
+    """The gate (12.5 m) met at 4-13 m/s: the velocity loop alone (1 /s) meets the ground
+    at 2.6-4.2 m/s (analytic: v = 2.5 + (v0 - 2.5) e^-t over 12.5 m), above the envelope's
+    3.4 from 11.4 m/s; braking at least at the constant deceleration that ends at the
+    descent speed (``gnc.guidance.VD_OVERSPEED_MPS``) lands within 0.3 m/s of 2.5 (the
+    law's height is held at 0.5 m or more, so the last steps brake a little short: 2.68 m/s
+    from 11.4, 2.80 from 13). The loop alone is held to the analytic speed within the 50 Hz
+    step's discretisation (from 11.4 m/s: 3.70, 3.75, 3.77 at 20, 5, 1 ms; analytic 3.77)."""
+    import gnc.guidance as guidance_module
+
+    fast, _ = _fly_vertical_descent(0.0, 1.0, h0_m=12.5, v0_mps=v0_mps)
+    assert abs(fast - 2.5) < 0.3
+    monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", math.inf)
+    loop, _ = _fly_vertical_descent(0.0, 1.0, h0_m=12.5, v0_mps=v0_mps)
+    # x(t) = 2.5 t + (v0 - 2.5)(1 - e^-t) = 12.5, v = 2.5 + (v0 - 2.5) e^-t
+    t = 1.0
+    for _ in range(50):
+        x = 2.5 * t + (v0_mps - 2.5) * (1.0 - math.exp(-t)) - 12.5
+        t -= x / (2.5 + (v0_mps - 2.5) * math.exp(-t))
+    assert loop == pytest.approx(2.5 + (v0_mps - 2.5) * math.exp(-t), abs=0.1)
+    if v0_mps > 11.0:
+        assert loop > 3.4
+
+
+@pytest.mark.parametrize("v0_mps", [2.5, 3.4])
+def test_a_descent_met_at_its_speed_is_the_velocity_loops_own(v0_mps, monkeypatch):
+    """Within VD_OVERSPEED_MPS of the descent speed the braking law never acts: the same
+    touchdown to the bit as with it switched off."""
+    import gnc.guidance as guidance_module
+
+    on, _ = _fly_vertical_descent(0.7, 1.0, h0_m=12.5, v0_mps=v0_mps)
+    monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", math.inf)
+    off, _ = _fly_vertical_descent(0.7, 1.0, h0_m=12.5, v0_mps=v0_mps)
+    assert on == off
 
 
 def test_vertical_descent_trim_does_not_wind_up_at_full_thrust():

@@ -390,3 +390,20 @@ def test_a_repeat_after_a_stuck_engine_that_cannot_shut_holds_it_known(monkeypat
     monkeypatch.setattr(Adaptation, "_fixed", unknown)
     off = _six(*args)
     assert "ill-conditioned" in off["adaptation_status"]
+
+
+def test_on_the_slowest_engines_a_descent_met_too_fast_brakes_to_the_ground(monkeypatch):
+    """Engine 2 of six lost at 44.1 s on the slowest engines: named at once, flown on the
+    isolation, the turn at its ceiling meets the gate at 11.4 m/s. The descent's velocity
+    loop alone met the ground at 3.51 m/s (the envelope: 3.4); braking at least at the
+    constant deceleration that ends at the descent speed (``VD_OVERSPEED_MPS``) it lands."""
+    on = _six(2, "loss", 44.1, *SLOWEST)
+    assert on["vd_start_speed_mps"] > 10.0 and on["vd_overspeed_braking"]
+    assert on["landed"] and on["touchdown_vertical_speed_mps"] < 3.0
+
+    import gnc.guidance as guidance_module
+
+    monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", np.inf)
+    off = _six(2, "loss", 44.1, *SLOWEST)
+    assert not off["vd_overspeed_braking"]
+    assert not off["landed"] and off["touchdown_vertical_speed_mps"] > 3.4

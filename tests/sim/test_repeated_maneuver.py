@@ -30,7 +30,13 @@ def test_without_the_last_window_in_its_history_the_repeats_tumble_the_vehicle(
         monkeypatch, time_s):
     """The history left as it was before the first window (at 15.8 s, six seconds stale):
     two repeats read the lag at 0.107 s and the engines at 0.67-0.98 (fit 0.36), and the
-    vehicle tumbles in the vertical descent; with it, it lands."""
+    vehicle tumbles in the vertical descent; with it, it lands. Flown with the repeat at
+    once after the estimate that shut the engine, as when this was found: since session 20
+    the repeat waits for the detector (``CONFIRM_SHUT_S``), and its window, 0.85 s later,
+    no longer follows the one before it (the stale history then costs nothing here)."""
+    import gnc.flight_software as fsw_module
+
+    monkeypatch.setattr(fsw_module, "CONFIRM_SHUT_S", -float("inf"))
     assert _stuck_8(time_s)["landed"]
     from gnc.adaptation import Adaptation
 

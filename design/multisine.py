@@ -25,6 +25,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -150,8 +151,10 @@ class MultisineDesign:
             return np.zeros(len(self.inputs))
         return np.array([_signal(i, np.array([t_s]))[0] for i in self.inputs]) * self._scale
 
-    @property
+    @cached_property
     def _scale(self) -> np.ndarray:
+        # Once per design: it samples every input over the whole period (0.6 ms, at each of
+        # the maneuver's 75 flight-software steps before).
         return np.array([self.amp / max(np.abs(_signal(i, self.time_s)).max(), 1e-12)
                          for i in self.inputs])
 

@@ -240,6 +240,7 @@ class FlightSoftware:
         self.leg_set_changes = 0  # sets changed within the leg
         self._hold_braking_until_s = -math.inf  # a late stuck engine: not known to shut
         self._deferred_repeat = None  # (estimate, time [s]): see CONFIRM_SHUT_S
+        self._repeated = None  # the estimate a repeat in flight was flown for
         self._bias_before_failure = np.zeros(3)
         self._q_eff = self.plant.effectiveness(self.geom)  # changes only with the plant model
         self._lit_set_cache = None  # (q_eff, plant, lit bytes, values): _lit_set_values
@@ -265,6 +266,7 @@ class FlightSoftware:
         self.detections: list[Detection] = []
         self.adopted_from_isolation = 0  # failures flown on the detector's word alone
         self.bounded_refits = 0  # estimates solved again with implausible engines held
+        self.unconfirmed_lockouts = 0  # engines a repeat alone would have shut, held instead
         self.relit_engines = 0  # engines locked out on a misnaming and lit again
         # (engine index, detection time, its efficiency before) of the last engine locked
         # out on the detector's isolation alone, until an estimate replaces the model.
@@ -324,6 +326,7 @@ class FlightSoftware:
         if self.adaptation.active or self._phase != Phase.GRAVITY_TURN:
             return
         self.detector.suspended = True
+        self._repeated = None
         self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency)
 
     def _detect(self, clock_s: float) -> None:
@@ -377,6 +380,7 @@ class FlightSoftware:
                 self._phase == Phase.GRAVITY_TURN and self._turn_short_for_maneuver(det):
             self._fly_maneuver_on_isolation(det)
             settle = int(round(ISOLATION_SETTLE_S / self.adaptation.dt))
+        self._repeated = None
         self.adaptation.start(self.nav.time_s + settle * self.adaptation.dt,
                               self._interval + 1 + settle, self.plant.efficiency)
 
@@ -613,6 +617,15 @@ class FlightSoftware:
                 self.bounded_refits += 1
         plant, failed = adopted_plant(result.theta, result.bias, self.geom, self.scales,
                                       self.adaptation.lockout)
+        repeated, self._repeated = self._repeated, None
+        unconfirmed = self._unconfirmed(repeated, failed & ~self.locked_out)
+        if unconfirmed:
+            again = self.adaptation.refit(unconfirmed)
+            if again is not None:
+                result = again
+                self.unconfirmed_lockouts += len(unconfirmed)
+                plant, failed = adopted_plant(result.theta, result.bias, self.geom,
+                                              self.scales, self.adaptation.lockout)
         # The bias lost an engine's column: the estimate shuts a stuck engine.
         shuts_stuck = bool((failed & ~self.locked_out).any()) and \
             not np.array_equal(np.asarray(plant.bias), np.asarray(result.bias, float))
@@ -658,6 +671,26 @@ class FlightSoftware:
         self._deferred_repeat = None
         if not self.adaptation.active:
             self._repeat_if_poor(result)
+
+    def _unconfirmed(self, repeated, new) -> dict[int, float]:
+        """Engines a repeat's estimate would newly shut (``new``, (n,) bool) that nothing
+        else says failed: not the engine the detection named, and read healthy by the
+        estimate the repeat was flown for (``repeated``; its efficiency more than 3
+        standard errors above the lockout line), each with that efficiency (at most 1) to
+        hold it at in a refit of the window. The detector is suspended while a repeat
+        flies, so a failure then would have no alarm; one wrong fit is far likelier: eight
+        engines on dispersed lags, engine 7 stuck at 8.8 s, a repeat read its neighbour,
+        engine 8 (lit at 0.87 and read 1.17 +- 0.13 before), at 0.07 +- 0.10 with its lag
+        at 0 and shut it: two adjacent engines out, the turn crashed at 129 m/s."""
+        if repeated is None or not new.any():
+            return {}
+        det = self.detections[-1] if self.detections else None
+        named = det.engine - 1 if det is not None and det.engine is not None else -1
+        theta = np.asarray(repeated.theta, float)[:self.geom.n]
+        se = np.asarray(repeated.std_err, float)[:self.geom.n]
+        lock = self.adaptation.lockout
+        return {int(i): float(min(theta[i], 1.0)) for i in np.flatnonzero(new)
+                if i != named and se[i] > 0.0 and theta[i] - 3.0 * se[i] > lock}
 
     def _restore_misnamed(self, guess, result, plant, failed):
         """``(plant, failed)`` with the engine the detector's isolation named given back its
@@ -753,6 +786,7 @@ class FlightSoftware:
             return
         self.repeated_maneuvers += 1
         self.detector.suspended = True
+        self._repeated = result
         self.adaptation.start(self.nav.time_s, self._interval + 1, self.plant.efficiency,
                               periods=periods)
 

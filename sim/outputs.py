@@ -158,13 +158,15 @@ SUMMARY_ROWS = [
     ("bounded_refits", "estimates solved on their bounds", ""),
     ("relit_engines", "engines lit again (named wrong)", ""),
     ("restored_engines", "engines named wrong, restored by the estimate", ""),
+    ("unconfirmed_lockouts", "engines a repeat alone read failed, held", ""),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
 # Counts (and flags) of events most flights never see: printed only when they happened.
 EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits",
-                "relit_engines", "restored_engines", "vd_overspeed_braking"}
+                "relit_engines", "restored_engines", "unconfirmed_lockouts",
+                "vd_overspeed_braking"}
 
 
 def summary_table(summary: dict) -> str:

@@ -123,3 +123,34 @@ def test_the_isolation_stands_unless_another_engine_is_found_failed(theta1, se1)
     fsw, plant, failed = _named_then_estimated(8, "partial", 0.476, DESCENT, theta,
                                                [se1, 0, 0.01, 0, 0.01, 0, 0.01, 0])
     assert plant.efficiency[7] == 0.476 and fsw.restored_engines == 0
+
+
+# -- an engine a repeat alone reads failed (FlightSoftware._unconfirmed) -----------------
+
+def _estimate(theta, se):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(theta=np.asarray(theta, float), std_err=np.asarray(se, float))
+
+
+@pytest.mark.parametrize("theta8, se8, named, held", [
+    (1.17, 0.13, 7, {7: 1.0}),  # read healthy beyond 3 se: held at 1 (at most 1)
+    (0.80, 0.10, 7, {7: 0.8}),  # 0.8 - 0.3 > 0.3: held at its value
+    (0.55, 0.10, 7, {}),  # within 3 se of the lockout line: the repeat may shut it
+    (1.17, 0.0, 7, {}),  # not estimated (held) in the window repeated: nothing to go by
+    (1.17, 0.13, 8, {}),  # the engine the detection named: the repeat confirms it
+])
+def test_an_engine_a_repeat_alone_reads_failed_is_held_unless_named_or_doubtful(
+        theta8, se8, named, held):
+    fsw = _fsw()
+    assert fsw.adaptation.lockout == pytest.approx(0.3)
+    fsw.detections.append(Detection(8.88, engine=named, mode="stuck", efficiency=0.0))
+    theta = np.ones(8)
+    theta[6], theta[7] = 0.0, theta8
+    se = np.full(8, 0.1)
+    se[7] = se8
+    new = np.zeros(8, bool)
+    new[7] = True
+    assert fsw._unconfirmed(_estimate(theta, se), new) == held
+    assert fsw._unconfirmed(None, new) == {}  # not a repeat
+    assert fsw._unconfirmed(_estimate(theta, se), np.zeros(8, bool)) == {}

@@ -407,3 +407,23 @@ def test_on_the_slowest_engines_a_descent_met_too_fast_brakes_to_the_ground(monk
     off = _six(2, "loss", 44.1, *SLOWEST)
     assert not off["vd_overspeed_braking"]
     assert not off["landed"] and off["touchdown_vertical_speed_mps"] > 3.4
+
+
+def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(monkeypatch):
+    """Eight engines, engine 7 stuck at 8.8 s on the dispersed lags: the first estimate
+    shuts it and reads four engines at 1.17-1.30 (a repeat is due). The repeat read engine
+    8, beside it and lit at 0.87 (1.17 +- 0.13 before), at 0.07 +- 0.10, its lag at 0,
+    and shut it: two adjacent engines out, the turn crashed at 129 m/s. With no alarm for
+    engine 8 (the detector is suspended over a repeat) and the estimate before reading it
+    healthy, the window is solved again with it held there (``unconfirmed_lockouts``):
+    every engine at 0.99-1.02, and the vehicle lands upright."""
+    args = (7, "stuck", 8.8, *DISPERSED)
+    on = _eight(*args)
+    assert on["unconfirmed_lockouts"] == 1 and on["locked_out_engines"] == [7]
+    assert on["landed"] and on["touchdown_pitch_deg"] < 1.0
+
+    from gnc.flight_software import FlightSoftware
+
+    monkeypatch.setattr(FlightSoftware, "_unconfirmed", lambda self, repeated, new: {})
+    off = _eight(*args)
+    assert off["locked_out_engines"] == [7, 8] and not off["landed"]

@@ -229,20 +229,27 @@ def test_a_turn_at_its_ceiling_balances_to_the_moment_the_loop_holds(engine, tim
     assert not off["landed"] and off["vd_start_speed_mps"] > 15.0
 
 
-def test_a_turn_on_a_model_short_of_thrust_flies_what_the_accelerometer_reads():
+def test_a_turn_on_a_model_short_of_thrust_flies_what_the_accelerometer_reads(monkeypatch):
     """Six engines, engine 2 stuck at 11.3 s, an LN-200 (seed 7), engines lagging 0.05 s
     behind a 0.01 s dead time: from 14 s to the gate the engines give 0.98 of the model's
     axial force. Re-planning on the model alone found that out as the speed fell behind
     (the gate at 12 m/s, the ground at 4.0 m/s); the thrust trim
     (``guidance.gt_thrust_trim_time_s``) scales the predictor's thrust to what the
-    accelerometer reads and the turn reaches the gate at its speed."""
+    accelerometer reads and the turn reaches the gate at its speed. Since session 20 a
+    descent met that fast brakes to the ground (``gnc.guidance.VD_OVERSPEED_MPS``), which
+    lands the flight without the trim too; without both it misses."""
     sets = ("imu.seed=7", "engine_dynamics.lag_s=0.05", "engine_dynamics.delay_s=0.01")
     s = _six_engines(2, 11.3, *sets, mode="stuck")
     assert s["landed"] and s["vd_start_speed_mps"] < 4.0
     off = _six_engines(2, 11.3, *sets, "guidance.gt_thrust_trim_time_s=0", mode="stuck")
     # Much the same estimate, flown without the trim.
     assert off["fit_error"] == pytest.approx(s["fit_error"], rel=0.05)
-    assert not off["landed"] and off["vd_start_speed_mps"] > 10.0
+    assert off["vd_start_speed_mps"] > 10.0 and off["vd_overspeed_braking"]
+    import gnc.guidance as guidance_module
+
+    monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", float("inf"))
+    neither = _six_engines(2, 11.3, *sets, "guidance.gt_thrust_trim_time_s=0", mode="stuck")
+    assert not neither["landed"] and neither["vd_start_speed_mps"] > 10.0
 
 
 def test_an_imprecise_estimate_is_flown_again_over_more_periods():

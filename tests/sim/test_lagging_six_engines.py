@@ -144,6 +144,13 @@ def test_an_implausible_estimate_with_no_time_to_fly_again_is_solved_on_its_boun
     from gnc.adaptation import Adaptation
 
     monkeypatch.setattr(Adaptation, "refit", lambda self, held: None)
+    # Flown as read, the gate at 11.8 m/s: since session 20 the descent brakes to the
+    # ground from so fast a gate (``gnc.guidance.VD_OVERSPEED_MPS``); without it, it misses.
+    flown = _six(2, "loss", 42.9)
+    assert flown["vd_start_speed_mps"] > 10.0 and flown["vd_overspeed_braking"]
+    import gnc.guidance as guidance_module
+
+    monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", np.inf)
     assert not _six(2, "loss", 42.9)["landed"]
 
 

@@ -154,11 +154,11 @@ SUMMARY_ROWS = [
     ("control_compensated_lag_s", "engine lag compensated", "s"),
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
     ("leg_set_changes", "  terminal-leg set changes", ""),
-    ("vd_overspeed_braking", "descent met fast, braked to the ground", ""),
+    ("vd_overspeed_braking", "descent met fast, braked to ground", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),
     ("relit_engines", "engines lit again (named wrong)", ""),
     ("restored_engines", "engines named wrong, restored by the estimate", ""),
-    ("unconfirmed_lockouts", "engines a repeat alone read failed, held", ""),
+    ("unconfirmed_lockouts", "repeat lockouts held (no alarm)", ""),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]

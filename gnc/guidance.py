@@ -504,17 +504,16 @@ class Guidance:
         g_vec = self.planet.gravity(nav.r_m)
         v_ref = -cfg.descent_speed_mps * up
         a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
+        g, h = norm(g_vec), self.planet.altitude(nav.r_m)
         a_up = float(a_cmd @ up) - self._accel_trim(nav.time_s, v_rel, up)
-        a_up = max(a_up, self._vd_floor_accel(mass_kg, norm(g_vec)))
+        a_up = max(a_up, self._vd_floor_accel(mass_kg, g))
         v_down = -float(v_rel @ up)
-        if v_down > cfg.descent_speed_mps + VD_OVERSPEED_MPS:
-            self.vd_braking = True
+        self.vd_braking |= v_down > cfg.descent_speed_mps + VD_OVERSPEED_MPS
         if self.vd_braking:
-            h = self.planet.altitude(nav.r_m)
-            a_up = max(a_up, norm(g_vec) + self.leg_deceleration_mps2(v_down, h))
+            a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
-        cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up,
-                            self.planet.altitude(nav.r_m), mass_kg, thrust_full_n)
+        cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up, h, mass_kg,
+                            thrust_full_n)
         # What the command should do to the velocity, to be compared with what it did.
         free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec

@@ -51,9 +51,8 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
            "detected_mode", "false_alarm", "detections", "repeated_maneuvers", "ceiling_trims",
            "bounded_refits", "relit_engines", "restored_engines", "unconfirmed_lockouts",
-           "vd_overspeed_braking",
-           "engine_lag_estimate_s", "engine_delay_estimate_s", "closed_loop_lag_windows",
-           "fuel_used_kg", "throttle_clip_fraction",
+           "vd_overspeed_braking", "engine_lag_estimate_s", "engine_delay_estimate_s",
+           "closed_loop_lag_windows", "fuel_used_kg", "throttle_clip_fraction",
            "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
            "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]
 

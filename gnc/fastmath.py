@@ -63,6 +63,25 @@ def cross(a, b) -> np.ndarray:
     return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
+def dot(a, b) -> float:
+    """Dot product of two short float vectors, summed in index order (as :func:`norm`:
+    BLAS's rounding depends on the CPU)."""
+    s = 0.0
+    for x, y in zip(a.tolist() if isinstance(a, np.ndarray) else a,
+                    b.tolist() if isinstance(b, np.ndarray) else b, strict=True):
+        s += x * y
+    return s
+
+
 def norm(v) -> float:
-    """Euclidean norm of a short float vector (``numpy.linalg.norm`` costs ~3 us a call)."""
-    return math.sqrt(float(v @ v))
+    """Euclidean norm of a short float vector, its squares summed in index order.
+
+    Not ``v @ v``: numpy's dot goes through BLAS, whose dot kernel fuses the multiply-adds
+    on some CPUs (OpenBLAS's AVX-512 / FMA builds) and not on others, so one state gave
+    a different last bit from one machine to the next, and the compiled kernels (which
+    sum in this order) matched it only on some (``numpy.linalg.norm`` costs ~3 us a call).
+    """
+    s = 0.0
+    for c in v.tolist() if isinstance(v, np.ndarray) else v:
+        s += c * c
+    return math.sqrt(s)

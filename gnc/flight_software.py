@@ -203,14 +203,19 @@ class FlightSoftware:
         the engines fly: each step's throttles stay within the slew of the last, and an
         engine it shuts keeps thrusting while it ramps down; that thrust is allocated around
         (a known bias) and is what the detector and the identification are told was flown.
+    compiled : bool
+        Work out the step's last lines (throttles sent and flown, propellant flow) in one
+        compiled call on its common path (:mod:`gnc.step_kernels`, the same to the bit).
     """
 
     def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
                  fsw_dt_s: float, reset_integrator_at_gate: bool = True,
-                 vd_weights=None, rate_limit_per_s: float = 0.0, leg_weights=None):
+                 vd_weights=None, rate_limit_per_s: float = 0.0, leg_weights=None,
+                 compiled: bool = False):
         self.vehicle = vehicle
         self.parts = parts
         self.nav = parts.navigator
+        self._aided = hasattr(self.nav, "corrected")  # the filter's bias estimates to remove
         self.guidance = parts.guidance
         self.controller = parts.controller
         self.allocator = parts.allocator
@@ -222,6 +227,11 @@ class FlightSoftware:
         self.scales = reference_scales(vehicle)
         self.dt = float(fsw_dt_s)
         self.reset_integrator_at_gate = reset_integrator_at_gate
+        self._tail = None  # the step's last lines compiled (gnc.step_kernels), or None
+        if compiled:
+            from gnc.step_kernels import tail
+
+            self._tail = tail
         # Allocation row weights in vertical descent (None: the allocator's own throughout).
         self.vd_weights = None if vd_weights is None else np.asarray(vd_weights, float)
         self.leg_weights = self.vd_weights if leg_weights is None else \
@@ -287,7 +297,7 @@ class FlightSoftware:
     def on_imu(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Take one IMU sample (velocity and angle increments over ``dt_s``)."""
         self.nav.update(dv_mps, dtheta_rad, dt_s)
-        if hasattr(self.nav, "corrected"):
+        if self._aided:
             # The detector and the identification take the IMU data with the navigation
             # filter's bias estimates removed (the paper smoothed the raw data instead).
             dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
@@ -961,6 +971,33 @@ class FlightSoftware:
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         self.controller.saturated = _saturation(res.unmet_axes)
         self.guidance.allocation_unmet = bool(res.unmet_axes)
+        burn = None  # (flown * flow).sum(), when the compiled tail worked it out
+        if self._tail is not None and excite is None and not any_pinned and not any_stuck \
+                and ramp is None:
+            # The common path's last lines in one compiled call, to the bit
+            # (gnc.step_kernels).
+            throttle, flown, burn = self._tail(lit, res.throttle, lower, upper, flow)
+        else:
+            throttle, flown = self._throttles_flown(lit, res, excite, pinned, any_pinned,
+                                                    stuck, any_stuck, ramp, lower, upper,
+                                                    engine_lower, engine_upper)
+        self._started = True
+        self._held = flown
+        turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
+        self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
+                                self.dt, turn)
+        if self._trimming_thrust():
+            self.thrust_trim.flown((float(q_eff[0] @ flown) + self._axial_bias_n())
+                                   / self.mass_kg if turn and not active else None)
+        if burn is None:
+            burn = float((flown * flow).sum())
+        self.mass_kg -= burn / self.planet.g0_mps2 * self.dt
+        return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+
+    def _throttles_flown(self, lit, res, excite, pinned, any_pinned, stuck, any_stuck, ramp,
+                         lower, upper, engine_lower, engine_upper):
+        """The throttles sent and the throttles flown (clipped to the engines' range, stuck
+        and pinned engines where they are held, a shut engine's slew ramp added)."""
         throttle = np.where(lit, res.throttle if excite is None else res.throttle + excite,
                             0.0)
         if any_pinned:
@@ -976,16 +1013,7 @@ class FlightSoftware:
             flown = np.where(stuck, self.geom.throttle_max, flown)
         if ramp is not None:
             flown = flown + ramp
-        self._started = True
-        self._held = flown
-        turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
-        self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
-                                self.dt, turn)
-        if self._trimming_thrust():
-            self.thrust_trim.flown((float(q_eff[0] @ flown) + self._axial_bias_n())
-                                   / self.mass_kg if turn and not active else None)
-        self.mass_kg -= float((flown * flow).sum()) / self.planet.g0_mps2 * self.dt
-        return FswOutput(throttle, lit, cmd, moment, res, nav, self.mass_kg)
+        return throttle, flown
 
     def _trimming_thrust(self) -> bool:
         """Whether the thrust trim (gnc.thrust_trim) is on and the model an estimate: the
@@ -1116,14 +1144,14 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
                               vehicle.mass_kg, imu_dt_s, allocation.lockout_efficiency,
                               maneuver),
         detector=detector if detector is not None else OracleDetector(()),
-        aligner=ImuAligner(imu_dt_s),
+        aligner=ImuAligner(imu_dt_s, compiled=compiled),
     )
     if isinstance(adaptation.engine_model_lag_s, float):
         # A known lag (the datasheet's) is compensated from the start.
         parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
     return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate,
                           allocation.vd_weights, allocation.rate_limit_per_s,
-                          allocation.leg_weights)
+                          allocation.leg_weights, compiled=compiled)
 
 
 # Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing

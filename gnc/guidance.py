@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gnc.config import GuidanceConfig
-from gnc.fastmath import norm
+from gnc.fastmath import dot, norm
 from gnc.navigation import NavState
 from gnc.planet import PlanetModel
 
@@ -225,7 +225,12 @@ class Guidance:
         self._kin = self._dir = None
         if compiled:
             from gnc import guidance_kernels as k
-            predict, self._kin, self._dir = k.predict_gate_miss, k.kinematics, k.turn_direction
+            # The kernels themselves, their scalar arguments made floats here once (the
+            # wrappers' conversions cost a microsecond a step).
+            predict, self._kin, self._dir = k.predict_gate_miss, k._kinematics, \
+                k._turn_direction
+            self._kin_args = (float(planet.rotation_radps), float(planet.site_radius_m))
+            self._dir_gains = (float(cfg.crossrange_pos_gain), float(cfg.crossrange_vel_gain))
         else:
             predict = predict_gate_miss
         self._predict = predict
@@ -315,8 +320,7 @@ class Guidance:
         """
         cfg = self.cfg
         if self._kin is not None:
-            up, v_rel, h, speed, r = self._kin(nav.r_m, nav.v_mps, self.planet.rotation_radps,
-                                               self.planet.site_radius_m)
+            up, v_rel, h, speed, r = self._kin(nav.r_m, nav.v_mps, *self._kin_args)
         else:
             up = local_frame(nav.r_m)
             v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
@@ -363,8 +367,8 @@ class Guidance:
         thrust = throttle * thrust_full_n
         if self._dir is not None:
             d = self._dir(nav.r_m, v_rel, speed, self.normal0,
-                          self.planet.rotation_radps * nav.time_s, cfg.crossrange_pos_gain,
-                          cfg.crossrange_vel_gain, thrust / mass_kg, self._tilt_gt)
+                          float(self.planet.rotation_radps * nav.time_s), *self._dir_gains,
+                          float(thrust / mass_kg), self._tilt_gt)
         else:
             d = self._turn_direction(nav.r_m, v_rel, speed, nav.time_s, thrust / mass_kg)
         return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
@@ -375,12 +379,14 @@ class Guidance:
         cfg = self.cfg
         d0 = -v_rel / max(speed, 1e-9)
         n = self.plane_normal(time_s)
-        y_c = float(r_m @ n)
-        v_c = float(v_rel @ n)
+        # Dot products in index order, as the compiled twin's: the cross-range offset is
+        # a small difference of megametre components, and BLAS rounds it CPU by CPU.
+        y_c = dot(r_m, n)
+        v_c = dot(v_rel, n)
         a_lat = -(cfg.crossrange_pos_gain * y_c + cfg.crossrange_vel_gain * v_c)
         lim = a_t * self._tilt_gt
         a_lat = max(-lim, min(lim, a_lat))
-        d = d0 + (a_lat / a_t - float(d0 @ n)) * n
+        d = d0 + (a_lat / a_t - dot(d0, n)) * n
         return d / norm(d)
 
     def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v,

@@ -57,8 +57,10 @@ class StrapdownNavigator:
         self.planet = planet
         self._kernel = self._com_kernel = None
         if compiled:
-            from gnc.navigation_kernels import com_state, strapdown_step
-            self._kernel, self._com_kernel = strapdown_step, com_state
+            # The kernels themselves: the attitude is kept as a tuple of floats, which is
+            # what they take (their wrappers' conversions cost a microsecond a step).
+            from gnc.navigation_kernels import _com_state, _step
+            self._kernel, self._com_kernel = _step, _com_state
             self._gravity_params = (float(planet.mu_m3ps2), float(planet.radius_m),
                                     float(planet.j2))
         self.lever = np.asarray(imu_position_m, float)
@@ -74,7 +76,8 @@ class StrapdownNavigator:
         """Propagate over one IMU interval of ``dt_s`` seconds."""
         if self._kernel is not None:
             self.r, self.v, self.q, self.omega = self._kernel(
-                self.r, self.v, self.q, dv_mps, dtheta_rad, dt_s, *self._gravity_params)
+                self.r, self.v, self.q, np.asarray(dv_mps, dtype=np.float64),
+                np.asarray(dtheta_rad, dtype=np.float64), float(dt_s), *self._gravity_params)
             self.time_s += dt_s
             return
         # Plain floats: this runs at the IMU rate, where numpy's per-call cost dominates.

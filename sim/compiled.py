@@ -270,9 +270,11 @@ class FusedPhysics:
         self.engines, self.imu, self.packed = engines, imu, packed
         self._state = engines.kernel_state()
 
-    def step(self, s, command, lit, time_s: float, dt_s: float, propellant_kg: float):
+    def step(self, s, command, lit, time_s: float, dt_s: float, propellant_kg: float,
+             output: bool = True):
         """``(engine output, new state, dv, dtheta, finite, |r| [m])`` of the step that
-        starts at ``time_s`` from state ``s``."""
+        starts at ``time_s`` from state ``s``; the engine output is None unless
+        ``output`` (a step whose caller does not read it need not build it)."""
         n = len(command)
         out, clipped, wrench, extra = (np.empty((3, n)), np.empty(n, np.bool_), np.empty(7),
                                        np.empty(8))
@@ -282,5 +284,5 @@ class FusedPhysics:
                          np.asarray(lit, np.bool_), params, state, memory, queue, delay, rate,
                          failures, self.engines.failed(time_s), float(propellant_kg),
                          self.packed, gain, bias_dt, sigma, noise, out, clipped, wrench, extra)
-        return (output_of(out, clipped, wrench), s_new, extra[0:3], extra[3:6],
-                extra[6] == 1.0, float(extra[7]))
+        return (output_of(out, clipped, wrench) if output else None, s_new, extra[0:3],
+                extra[3:6], extra[6] == 1.0, float(extra[7]))

@@ -226,7 +226,8 @@ class Simulation:
             while pending and pending[-1] <= t:
                 failure_states[pending.pop()] = dict(
                     mass_kg=float(s[13]), **conditions(s, omega_p, planet.site_radius_m))
-            if k % ratio == 0:
+            fsw_step = k % ratio == 0
+            if fsw_step:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
                 # numpy's reductions cost a microsecond each on 8 engines; a count does not.
@@ -239,8 +240,9 @@ class Simulation:
                 if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
             if physics is not None:
-                eng, s_new, dv, dth, finite, r_new = physics.step(s, out.throttle, out.lit, t, dt,
-                                                                  s[13] - dry_kg)
+                # The engines' output is read only on flight-software steps.
+                eng, s_new, dv, dth, finite, r_new = physics.step(
+                    s, out.throttle, out.lit, t, dt, s[13] - dry_kg, fsw_step)
             else:
                 eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
                 s_new = step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, body)
@@ -250,7 +252,7 @@ class Simulation:
                 r_new = norm(s_new[0:3])
             if exhausted_s is None and s[13] - dry_kg <= 1e-6:
                 exhausted_s = t
-            if k % ratio == 0:
+            if fsw_step:
                 clip_count += np.count_nonzero(eng.clipped)
                 lit_count += np.count_nonzero(out.lit)
                 clip_max = max(clip_max, *eng.clip_amount.tolist())

@@ -87,14 +87,32 @@ class ImuAligner:
 
     ``push(dv, dtheta, throttle)`` for interval k returns the aligned sample of interval
     k - 2 (or ``None`` for the first four), whose angular acceleration is the five-point
-    central difference of the neighbouring average rates.
+    central difference of the neighbouring average rates. ``compiled``: the same numbers
+    from one compiled call a sample (tests/sysid/test_regressors.py holds the two together).
     """
 
-    def __init__(self, dt_s: float):
+    def __init__(self, dt_s: float, compiled: bool = False):
         self.dt = float(dt_s)
         self._buf: deque = deque(maxlen=5)
+        # Compiled: the last five intervals' mean rates in one (5, 6) array, the stencil
+        # in one call (:func:`_push_rates`, the same arithmetic); their throttles in _buf.
+        self._rates = np.zeros((5, 6)) if compiled else None
+        self._pushed = 0
 
     def push(self, dv_mps, dtheta_rad, throttle) -> AlignedSample | None:
+        if self._rates is not None:
+            self._pushed += 1
+            self._buf.append(np.asarray(throttle, float))
+            if self._pushed < 5:
+                _push_rates(np.asarray(dv_mps, dtype=np.float64),
+                            np.asarray(dtheta_rad, dtype=np.float64), self.dt, self._rates,
+                            False, _NO_OUT, _NO_OUT, _NO_OUT)
+                return None
+            a, w, w_dot = np.empty(3), np.empty(3), np.empty(3)
+            _push_rates(np.asarray(dv_mps, dtype=np.float64),
+                        np.asarray(dtheta_rad, dtype=np.float64), self.dt, self._rates, True,
+                        a, w, w_dot)
+            return AlignedSample(a, w, w_dot, self._buf[2])
         # Plain floats until a sample is returned: three components are cheaper in float
         # arithmetic than in numpy calls (the same divisions, the same numbers), and only
         # the middle interval's arrays are ever built.
@@ -111,6 +129,30 @@ class ImuAligner:
             (m2[0] - 8.0 * m1[0] + 8.0 * p1[0] - p2[0]) / k,
             (m2[1] - 8.0 * m1[1] + 8.0 * p1[1] - p2[1]) / k,
             (m2[2] - 8.0 * m1[2] + 8.0 * p1[2] - p2[2]) / k)), t0)
+
+
+_NO_OUT = np.zeros(3)  # the outputs of a push that returns no sample (never written)
+
+
+@njit(cache=True)
+def _push_rates(dv, dth, dt, rates, full, accel, omega, omega_dot):
+    """:meth:`ImuAligner.push`'s arithmetic: shift the five intervals' mean rates
+    ``rates`` (rows oldest first: specific force, then body rate) by one, add this
+    interval's, and (``full``) write the middle interval's and its rate's five-point
+    derivative, in the plain code's order of operations."""
+    for i in range(4):
+        for j in range(6):
+            rates[i, j] = rates[i + 1, j]
+    for j in range(3):
+        rates[4, j] = dv[j] / dt
+        rates[4, 3 + j] = dth[j] / dt
+    if full:
+        k = 12.0 * dt
+        for j in range(3):
+            accel[j] = rates[2, j]
+            omega[j] = rates[2, 3 + j]
+            omega_dot[j] = (rates[0, 3 + j] - 8.0 * rates[1, 3 + j] + 8.0 * rates[3, 3 + j]
+                            - rates[4, 3 + j]) / k
 
 
 def measurement(sample: AlignedSample, mass_kg: float, inertia_kgm2, imu_position_m,

@@ -396,6 +396,9 @@ class Allocator:
         self.fallbacks = 0
         self._interior_key = None  # (A, eps, A^T (A A^T + eps I)^-1) of the last problem
         self._locked_names: dict = {}  # locked-out engines by mask (bytes or int)
+        # (effectiveness, lower, upper, bias, workspace, bias used) of the last compiled
+        # call whose arrays passed the shape checks, or None.
+        self._checked = None
         if self.compiled:
             from gnc.allocation import kernels
             self._kernels = kernels
@@ -503,22 +506,39 @@ class Allocator:
         is answered by the reference path or by the same fallbacks, so the two say the
         same thing."""
         k = self._kernels
-        q = np.asarray(effectiveness, float)
         c = np.asarray(command, float)
-        lower = np.asarray(lower, float)
-        upper = np.asarray(upper, float)
-        b = _ZERO3 if bias is None else np.asarray(bias, float)
-        pref = lower if preferred is None else np.asarray(preferred, float)
-        n = q.shape[1] if q.ndim == 2 else -1
-        if q.ndim != 2 or q.shape[0] != 3 or n < 1 or c.shape != (3,) or b.shape != (3,) \
-                or lower.shape != (n,) or upper.shape != (n,) or pref.shape != (n,):
-            return self._solve(effectiveness, command, lower, upper, bias, preferred)
-        ws = self._workspace.get(n)
-        if ws is None or ws.weights is not self.weights or ws.scales is not self.scales or \
-                ws.eps != self.regularization:
-            # New weights (the vertical descent's, assigned by the flight software), scales
-            # or regularisation: the workspace's constants are built from them.
-            ws = self._workspace[n] = _Workspace(n, self)
+        seen = self._checked
+        if seen is not None and preferred is None and seen[0] is effectiveness and \
+                seen[1] is lower and seen[2] is upper and seen[3] is bias and \
+                c.shape == (3,) and seen[4].current(self):
+            # The arrays of the last call that passed the checks below (a flight's step
+            # passes its model's and its lit set's arrays until either changes): an
+            # array's shape and type do not change in place, so they pass again.
+            q, b, pref, ws = effectiveness, seen[5], lower, seen[4]
+            n = q.shape[1]
+        else:
+            lower_in, upper_in = lower, upper
+            q = np.asarray(effectiveness, float)
+            lower = np.asarray(lower, float)
+            upper = np.asarray(upper, float)
+            b = _ZERO3 if bias is None else np.asarray(bias, float)
+            pref = lower if preferred is None else np.asarray(preferred, float)
+            n = q.shape[1] if q.ndim == 2 else -1
+            if q.ndim != 2 or q.shape[0] != 3 or n < 1 or c.shape != (3,) or \
+                    b.shape != (3,) or lower.shape != (n,) or upper.shape != (n,) or \
+                    pref.shape != (n,):
+                self._checked = None
+                return self._solve(effectiveness, command, lower, upper, bias, preferred)
+            ws = self._workspace.get(n)
+            if ws is None or not ws.current(self):
+                # New weights (the vertical descent's, assigned by the flight software),
+                # scales or regularisation: the workspace's constants are built from them.
+                ws = self._workspace[n] = _Workspace(n, self)
+            # Kept for the next call only if nothing was converted (the same objects).
+            same = q is effectiveness and lower is lower_in and upper is upper_in and \
+                (bias is None or b is bias)
+            self._checked = (q, lower, upper, bias, ws, b) if same and preferred is None \
+                else None
         prev = self.previous if self.previous is not None else _EMPTY
         eps = float(self.regularization)
         step = self.rate_limit_per_s * self.dt_s
@@ -711,6 +731,12 @@ class _Workspace:
         self.lo = self.buf[:n]
         self.hi = self.buf[n:2 * n]
         self._views: dict[int, _Views] = {}
+
+    def current(self, alloc: Allocator) -> bool:
+        """Whether ``alloc``'s weights, scales and regularisation are still this
+        workspace's."""
+        return self.weights is alloc.weights and self.scales is alloc.scales and \
+            self.eps == alloc.regularization
 
     def views(self, m: int) -> _Views:
         v = self._views.get(m)

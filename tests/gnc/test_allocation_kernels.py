@@ -221,3 +221,57 @@ def test_compiled_pinv_keeps_its_guard_and_refuses_overflow():
         _same(ref.solve(q, c, lo, hi), fast.solve(q, c, lo, hi))
     res = fast.solve(q, np.array([1.7e308, -1.7e308, 1.7e308]), lo, hi)
     assert res.detail == "overflow" and res.status == "fallback_previous"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_arrays_passed_again_answer_as_new_arrays_do(backend):
+    """A flight passes its model's and lit set's arrays step after step, and the front end
+    skips their shape checks the second time (``Allocator._checked``). Fed the same array
+    objects, their values changed in place between calls (bounds, bias, the model), it
+    answers as an allocator fed fresh copies each call, to the bit, through interior and
+    bound-active steps, a lockout and new weights."""
+    geom = engine_geometry(VehicleConfig())
+    scales = reference_scales(VehicleConfig())
+    rng = np.random.default_rng(21)
+    kept, fresh = (Allocator(backend=backend, scales=scales, weights=W, regularization=EPS,
+                             compiled=True, rate_limit_per_s=3.0, dt_s=0.02)
+                   for _ in range(2))
+    q = PlantModel.nominal(8).effectiveness(geom)
+    lo, hi, bias = np.full(8, 0.2), np.ones(8), np.zeros(3)
+    hits = 0
+    for k in range(400):
+        if k % 50 == 10:  # the values change in place: an engine locked, a bias, a model
+            i = rng.integers(8)
+            lo[i] = hi[i] = 0.0
+            bias[:] = rng.normal(0.0, 2e4, 3)
+            q[:] = PlantModel(rng.uniform(0.5, 1.0, 8)).effectiveness(geom)
+        if k == 200:
+            kept.weights = fresh.weights = np.array([1.0, 3.0, 3.0])
+        c = q @ rng.uniform(lo, hi) + bias
+        if k % 3 == 0:
+            c = c * rng.uniform(1.2, 2.0, 3)  # out of reach: bounds active
+        hits += kept._checked is not None and kept._checked[0] is q
+        a = kept.solve(q, c, lo, hi, bias=bias)
+        b = fresh.solve(q.copy(), c.copy(), lo.copy(), hi.copy(), bias=bias.copy())
+        assert fresh._checked is not None  # fresh objects: checked, never matched again
+        assert a.throttle.tobytes() == b.throttle.tobytes(), k
+        assert (a.status, a.unmet_axes, a.locked, a.detail) == \
+            (b.status, b.unmet_axes, b.locked, b.detail), k
+    assert hits > 350  # the skipped checks were exercised
+
+
+def test_a_wrong_shape_after_arrays_passed_the_checks_is_still_refused():
+    geom = engine_geometry(VehicleConfig())
+    scales = reference_scales(VehicleConfig())
+    q = PlantModel.nominal(8).effectiveness(geom)
+    lo, hi = np.full(8, 0.2), np.ones(8)
+    fast = Allocator(backend="daqp", scales=scales, weights=W, regularization=EPS,
+                     compiled=True)
+    c = np.array([4.0e5, 0.0, 0.0])
+    fast.solve(q, c, lo, hi)
+    fast.solve(q, c, lo, hi)
+    with pytest.raises(ValueError, match="lower has shape"):
+        fast.solve(q, c, lo[:7], hi)
+    with pytest.raises(ValueError, match="command"):
+        fast.solve(q, c[:2], lo, hi)
+    assert fast.solve(q, c, lo, hi).status == "solved"

@@ -37,3 +37,21 @@ def test_float_gravity_and_norm_match_the_array_versions():
         r = rng.normal(size=3) * 3.4e6
         np.testing.assert_allclose(p.gravity_xyz(*r), p.gravity(r), rtol=1e-14)
         assert norm(r) == pytest.approx(np.linalg.norm(r), rel=1e-15)
+
+
+def test_norm_and_dot_sum_in_index_order_on_every_machine():
+    """The compiled kernels sum squares and products in index order, without fused
+    multiply-adds; norm and dot do the same, so the plain code they mirror rounds the
+    same on every CPU (BLAS's dot rounds like them on some CPUs and not on others: an
+    AVX-512 machine's OpenBLAS fused them and missed the last bit on a fifth of these)."""
+    import math
+
+    rng = np.random.default_rng(12)
+    for _ in range(5000):
+        a, b = rng.normal(size=3) * 3.4e6, rng.normal(size=3)
+        x, y, z = a.tolist()
+        assert fm.norm(a) == math.sqrt(x * x + y * y + z * z)
+        assert fm.dot(a, b) == x * b[0] + y * b[1] + z * b[2]
+    assert fm.norm([3.0, 4.0]) == 5.0 and fm.dot((1.0, 2.0), np.array([3.0, 4.0])) == 11.0
+    with pytest.raises(ValueError):
+        fm.dot([1.0, 2.0], [1.0])

@@ -158,3 +158,34 @@ def test_the_fused_physics_step_is_the_plain_parts_one_after_another(propellant_
         if propellant_kg == 0.0:
             assert not got.thrust_n.any()
         s = s_new
+
+
+def test_the_fused_step_without_its_engine_output_steps_the_same():
+    """The run loop skips the engine output on steps the flight software does not take
+    (``output=False``): None in its place, and the states, increments and engine memory
+    (lag, failure) the same to the bit as a twin that builds it every step."""
+    from gnc.config import FailureConfig, VehicleConfig
+    from gnc.vehicle import engine_geometry
+    from sim.compiled import FusedPhysics
+    from sim.config import imu_errors
+    from sim.engines import Engines
+    from sim.imu import Imu
+
+    geom = engine_geometry(VehicleConfig())
+    fail = FailureConfig(engine=2, mode="partial", efficiency=0.4, time_s=0.03)
+    errors = imu_errors(load_scenario(None, ["imu.preset=ln200"]).imu)
+    twins = [FusedPhysics(Engines(geom, 0.05, failure=fail, compiled=True),
+                          Imu(errors, seed=6), pack_params(PARAMS)) for _ in range(2)]
+    rng = np.random.default_rng(2)
+    s = np.zeros(20)
+    s[0:3], s[3:6], s[6:10], s[13] = (3.3962e6 + 900.0, 0.0, 0.0), (-40.0, 3.0, 1.0), \
+        (0.0, 0.0, 0.0, 1.0), 4.0e4
+    a = b = s
+    for k in range(40):
+        command, lit = rng.uniform(0.2, 1.0, 8), rng.random(8) > 0.1
+        got_a = twins[0].step(a, command, lit, k * 0.01, 0.01, 1e9)
+        got_b = twins[1].step(b, command, lit, k * 0.01, 0.01, 1e9, output=k % 2 == 0)
+        assert (got_b[0] is None) == (k % 2 == 1)
+        for x, y in zip(got_a[1:], got_b[1:], strict=True):
+            assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), k
+        a, b = got_a[1], got_b[1]

@@ -85,3 +85,19 @@ def test_matched_rows_leave_the_other_outputs_alone_and_repeat_the_ends():
     np.testing.assert_allclose(out[2:-2, 1:], xs[2:-2, 1:])
     np.testing.assert_allclose(out[0, 1], (-0.5 * 0 + 3 * 0 + 7 * 0 + 3 * 1 - 0.5 * 2) / 12)
     np.testing.assert_array_equal(stencil_matched(xs, 3, 4, rows=()), xs[3:7])
+
+
+def test_the_compiled_aligner_is_the_plain_one_to_the_bit():
+    """The same increments and throttles through both aligners: the same None for the
+    first four, then the same specific force, rate, stencil and throttle, bit for bit."""
+    rng = np.random.default_rng(17)
+    plain, fast = ImuAligner(0.01), ImuAligner(0.01, compiled=True)
+    for k in range(500):
+        dv = rng.normal(size=3) * 10.0 ** rng.uniform(-4, 0)
+        dth = rng.normal(size=3) * 10.0 ** rng.uniform(-6, -2)
+        thr = rng.uniform(0.2, 1.0, 8)
+        a, b = plain.push(dv, dth, thr), fast.push(list(dv), tuple(dth), thr)
+        assert (a is None) == (b is None) == (k < 4)
+        if a is not None:
+            for x, y in zip(a, b, strict=True):
+                assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), k

@@ -228,8 +228,9 @@ class ResidualDetector:
         if compiled:
             from gnc import detection_kernels as k
             self._widen, self._cusum = k.widen_sigmas, k.cusum_update
-            self._sample_kernel = k.sample_kernel
+            self._sample_kernel = k.sample_packed
             self._codes = (k.FILTERED, k.NOT_ARMED, k.WIDENED)
+            self._bits = (k.LAG_ON, k.STOP, k.BASELINE_ON, k.ARMED, k.ALARM)
         else:
             self._widen, self._cusum = widen_sigmas, cusum_update
             self._sample_kernel = None
@@ -288,6 +289,24 @@ class ResidualDetector:
         # false-alarm / delay trade-off of every threshold from one flight.
         self.levels = tuple(float(x) for x in np.geomspace(2.0, 2000.0, 31))
         self.crossings: dict[float, float] = {}
+        if compiled:
+            # The kernel's constants and float state, each in one array, the named arrays
+            # views of them (gnc.detection_kernels.sample_packed): written in place, never
+            # replaced.
+            from gnc import detection_kernels as k
+            self._params, self._state = (np.zeros(m) for m in k.packed_sizes(self.n))
+            views = k.packed_views(self._params, self._state, self.n)
+            for name, now in (("cols", self.cols), ("inertia_per_kg", self.inertia_per_kg),
+                              ("rho", self.rho), ("scales", self.scales),
+                              ("consts", self._consts), ("tmax", self.tmax),
+                              ("filt", self._filt), ("hist", self._hist),
+                              ("baseline", self._baseline), ("g", self.g), ("out", self._out)):
+                views[name][...] = now
+            self.cols, self.inertia_per_kg, self.rho, self.scales = (
+                views["cols"], views["inertia_per_kg"], views["rho"], views["scales"])
+            self._consts, self.tmax, self._filt, self._hist = (
+                views["consts"], views["tmax"], views["filt"], views["hist"])
+            self._baseline, self.g, self._out = views["baseline"], views["g"], views["out"]
 
     @property
     def lag(self):
@@ -383,15 +402,16 @@ class ResidualDetector:
         lag_on = self._lag_gain is not None
         thr, r, out = np.empty(self.n), np.empty(3), self._out
         n_ahead = len(ahead)
+        lag_bit, stop_bit, baseline_bit, armed_bit, alarm_bit = self._bits
+        flags = (lag_bit if lag_on else 0) | (stop_bit if stop else 0) | \
+            (baseline_bit if self._baseline_on and armed else 0) | \
+            (armed_bit if armed else 0) | (alarm_bit if self._alarm is not None else 0)
         code = self._sample_kernel(
-            thr_in, lag_on, self._lag_rows if lag_on else self._filt, self._filt, stop,
-            self.cols, sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
-            float(mass_kg), self.inertia_per_kg, self.rho, self.scales, eff, bias,
-            self._hist, ahead[0] if n_ahead > 0 else thr_in,
-            ahead[1] if n_ahead > 1 else thr_in, n_ahead, self._consts,
-            self._baseline_on and armed, self._baseline, armed,
-            _NO_COV if self.model_cov is None else self.model_cov, self._alarm is not None,
-            self.tmax, self.g, self.start, count, thr, r, out)
+            thr_in, flags, self._lag_rows if lag_on else self._filt, self._params,
+            self._state, sample.accel_mps2, sample.omega_radps, sample.omega_dot_radps2,
+            float(mass_kg), eff, bias, ahead[0] if n_ahead > 0 else thr_in,
+            ahead[1] if n_ahead > 1 else thr_in, n_ahead,
+            _NO_COV if self.model_cov is None else self.model_cov, self.start, count, thr, r)
         if code == FILTERED:
             return
         self.count = count

@@ -224,3 +224,51 @@ def sample_kernel(thr_in, lag_on, lag, filt, stop, cols, accel, omega, omega_dot
         return WIDENED
     out[3] = _cusum(cols, thr, eff, filt[1], r, sig_m, consts[6], tmax, g, start, count)
     return TESTED
+
+
+# Bits of :func:`sample_packed`'s ``flags``.
+LAG_ON, STOP, BASELINE_ON, ARMED, ALARM = 1, 2, 4, 8, 16
+
+
+def packed_sizes(n: int) -> tuple[int, int]:
+    """Lengths of :func:`sample_packed`'s constants and state arrays for n engines."""
+    return 3 * n + 3 + 3 + 3 + 7 + n, 3 * n + 8 + 2 + 2 * n + 8
+
+
+def packed_views(params: np.ndarray, state: np.ndarray, n: int) -> dict:
+    """The detector's arrays as views of the packed constants and state, by name (the
+    order :func:`sample_packed` reads them in)."""
+    c, s = _offsets(n)
+    return dict(
+        cols=params[c[0]:c[1]].reshape(3, n), inertia_per_kg=params[c[1]:c[2]],
+        rho=params[c[2]:c[3]], scales=params[c[3]:c[4]], consts=params[c[4]:c[5]],
+        tmax=params[c[5]:c[6]], filt=state[s[0]:s[1]].reshape(3, n),
+        hist=state[s[1]:s[2]].reshape(4, 2), baseline=state[s[2]:s[3]],
+        g=state[s[3]:s[4]].reshape(2, n), out=state[s[4]:s[5]])
+
+
+@njit(cache=True)
+def _offsets(n):
+    c = (0, 3 * n, 3 * n + 3, 3 * n + 6, 3 * n + 9, 3 * n + 16, 4 * n + 16)
+    s = (0, 3 * n, 3 * n + 8, 3 * n + 10, 5 * n + 10, 5 * n + 18)
+    return c, s
+
+
+@njit(cache=True)
+def sample_packed(thr_in, flags, lag, params, state, accel, omega, omega_dot, mass, eff, bias,
+                  ahead0, ahead1, n_ahead, cov, start, count, thr, r):
+    """:func:`sample_kernel` with its constants in one array (``params``: cols, inertia
+    per kg, rho, scales, consts, tmax), its float state in another (``state``: filt, hist,
+    baseline, g, out) and its switches in the bits of ``flags``: numba's dispatch costs
+    some 60 ns an array and 40 ns a flag, and this runs at the IMU rate. The detector's
+    named arrays are views of the two (:func:`packed_views`)."""
+    n = thr_in.shape[0]
+    c, s = _offsets(n)
+    return sample_kernel(
+        thr_in, flags & LAG_ON != 0, lag, state[s[0]:s[1]].reshape((3, n)),
+        flags & STOP != 0, params[c[0]:c[1]].reshape((3, n)), accel, omega, omega_dot, mass,
+        params[c[1]:c[2]], params[c[2]:c[3]], params[c[3]:c[4]], eff, bias,
+        state[s[1]:s[2]].reshape((4, 2)), ahead0, ahead1, n_ahead, params[c[4]:c[5]],
+        flags & BASELINE_ON != 0, state[s[2]:s[3]], flags & ARMED != 0, cov,
+        flags & ALARM != 0, params[c[5]:c[6]], state[s[3]:s[4]].reshape((2, n)), start, count,
+        thr, r, state[s[4]:s[5]])

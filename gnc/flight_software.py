@@ -265,6 +265,7 @@ class FlightSoftware:
         self.locked_out = np.zeros(n, bool)  # engines the flight software has shut
         # Stuck engines found not to shut: modelled lit at full thrust (a known wrench).
         self.unshuttable = np.zeros(n, bool)
+        self._none_stuck = self.unshuttable.tobytes()  # no engine stuck lit
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
         self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
         self._balanced_key = None  # (q_eff, plant, lit + stuck bytes) the balanced share is for
@@ -301,7 +302,7 @@ class FlightSoftware:
             # The detector and the identification take the IMU data with the navigation
             # filter's bias estimates removed (the paper smoothed the raw data instead).
             dv_mps, dtheta_rad = self.nav.corrected(dv_mps, dtheta_rad, dt_s)
-        if self._trimming_thrust():
+        if self.plant is not self._nominal_plant and self._trimming_thrust():
             self.thrust_trim.on_imu(float(dv_mps[0]), dt_s)
         self._interval += 1
         self._recent_held.append(self._held)  # replaced each step, never written in place
@@ -948,9 +949,10 @@ class FlightSoftware:
         if self.slew_per_step > 0.0 and self._started:
             lower, upper, ramp = self._slew_bounds(lit, lower, upper)
             bias = bias + q_eff @ ramp
-        stuck = self.unshuttable & lit
-        # A count, not .any(): numpy's reductions cost a microsecond each on 8 engines.
-        any_stuck = np.count_nonzero(stuck) > 0
+        # Bytes, not .any(): numpy's reductions cost a microsecond each on 8 engines.
+        any_stuck = self.unshuttable.tobytes() != self._none_stuck and \
+            np.count_nonzero(self.unshuttable & lit) > 0
+        stuck = self.unshuttable & lit if any_stuck else self._no_pin
         if self._pin is not None and not self.adaptation.active:
             self._pin = None  # the maneuver is over: every engine allocated again
         pinned = self._no_pin

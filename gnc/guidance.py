@@ -227,8 +227,8 @@ class Guidance:
             from gnc import guidance_kernels as k
             # The kernels themselves, their scalar arguments made floats here once (the
             # wrappers' conversions cost a microsecond a step).
-            predict, self._kin, self._dir = k.predict_gate_miss, k._kinematics, \
-                k._turn_direction
+            predict, self._kin, self._dir = k.predict_gate_miss, k._kinematics_into, \
+                k._turn_direction_into
             self._kin_args = (float(planet.rotation_radps), float(planet.site_radius_m))
             self._dir_gains = (float(cfg.crossrange_pos_gain), float(cfg.crossrange_vel_gain))
         else:
@@ -320,7 +320,8 @@ class Guidance:
         """
         cfg = self.cfg
         if self._kin is not None:
-            up, v_rel, h, speed, r = self._kin(nav.r_m, nav.v_mps, *self._kin_args)
+            up, v_rel = np.empty(3), np.empty(3)
+            h, speed, r = self._kin(nav.r_m, nav.v_mps, *self._kin_args, up, v_rel)
         else:
             up = local_frame(nav.r_m)
             v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
@@ -366,9 +367,10 @@ class Guidance:
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
         if self._dir is not None:
-            d = self._dir(nav.r_m, v_rel, speed, self.normal0,
-                          float(self.planet.rotation_radps * nav.time_s), *self._dir_gains,
-                          float(thrust / mass_kg), self._tilt_gt)
+            d = np.empty(3)
+            self._dir(nav.r_m, v_rel, speed, self.normal0,
+                      float(self.planet.rotation_radps * nav.time_s), *self._dir_gains,
+                      float(thrust / mass_kg), self._tilt_gt, d)
         else:
             d = self._turn_direction(nav.r_m, v_rel, speed, nav.time_s, thrust / mass_kg)
         return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)

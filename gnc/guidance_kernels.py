@@ -73,17 +73,25 @@ def predict_gate_miss(throttle, speed_mps: float, fpa_down_rad: float,
 
 
 @njit(cache=True)
-def _kinematics(r, v, rotation, site_radius):
+def _kinematics_into(r, v, rotation, site_radius, up, v_rel):
+    """:func:`_kinematics` with ``up`` and ``v_rel`` written into the caller's arrays (an
+    array returned from compiled code costs some 0.3 us to box); returns ``(height,
+    speed, |r|)``."""
     rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    up = np.empty(3)
     for i in range(3):
         up[i] = r[i] / rn
-    v_rel = np.empty(3)
     v_rel[0] = v[0] - -rotation * r[1]
     v_rel[1] = v[1] - rotation * r[0]
     v_rel[2] = v[2] - 0.0
     speed = math.sqrt(v_rel[0] * v_rel[0] + v_rel[1] * v_rel[1] + v_rel[2] * v_rel[2])
-    return up, v_rel, rn - site_radius, speed, rn
+    return rn - site_radius, speed, rn
+
+
+@njit(cache=True)
+def _kinematics(r, v, rotation, site_radius):
+    up, v_rel = np.empty(3), np.empty(3)
+    h, speed, rn = _kinematics_into(r, v, rotation, site_radius, up, v_rel)
+    return up, v_rel, h, speed, rn
 
 
 def kinematics(r_m, v_mps, rotation_radps: float, site_radius_m: float):
@@ -96,6 +104,14 @@ def kinematics(r_m, v_mps, rotation_radps: float, site_radius_m: float):
 
 @njit(cache=True)
 def _turn_direction(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_t, tilt):
+    d = np.empty(3)
+    _turn_direction_into(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_t, tilt, d)
+    return d
+
+
+@njit(cache=True)
+def _turn_direction_into(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_t, tilt, d):
+    """:func:`_turn_direction` into the caller's ``d`` (see :func:`_kinematics_into`)."""
     s_ = max(speed, 1e-9)
     d0 = np.empty(3)
     for i in range(3):
@@ -108,13 +124,11 @@ def _turn_direction(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_t, ti
     lim = a_t * tilt
     a_lat = max(-lim, min(lim, a_lat))
     k = a_lat / a_t - (d0[0] * n[0] + d0[1] * n[1] + d0[2] * n[2])
-    d = np.empty(3)
     for i in range(3):
         d[i] = d0[i] + k * n[i]
     dn = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     for i in range(3):
         d[i] /= dn
-    return d
 
 
 def turn_direction(r_m, v_rel_mps, speed_mps: float, normal0, angle_rad: float,

@@ -59,8 +59,8 @@ class StrapdownNavigator:
         if compiled:
             # The kernels themselves: the attitude is kept as a tuple of floats, which is
             # what they take (their wrappers' conversions cost a microsecond a step).
-            from gnc.navigation_kernels import _com_state, _step
-            self._kernel, self._com_kernel = _step, _com_state
+            from gnc.navigation_kernels import _com_state_into, _step_into
+            self._kernel, self._com_kernel = _step_into, _com_state_into
             self._gravity_params = (float(planet.mu_m3ps2), float(planet.radius_m),
                                     float(planet.j2))
         self.lever = np.asarray(imu_position_m, float)
@@ -75,9 +75,12 @@ class StrapdownNavigator:
     def update(self, dv_mps, dtheta_rad, dt_s: float) -> None:
         """Propagate over one IMU interval of ``dt_s`` seconds."""
         if self._kernel is not None:
-            self.r, self.v, self.q, self.omega = self._kernel(
-                self.r, self.v, self.q, np.asarray(dv_mps, dtype=np.float64),
-                np.asarray(dtheta_rad, dtype=np.float64), float(dt_s), *self._gravity_params)
+            # New arrays each step (a state handed out is never written in place).
+            r, v, w = np.empty(3), np.empty(3), np.empty(3)
+            self.q = self._kernel(self.r, self.v, self.q, np.asarray(dv_mps, dtype=np.float64),
+                                  np.asarray(dtheta_rad, dtype=np.float64), float(dt_s),
+                                  *self._gravity_params, r, v, w)
+            self.r, self.v, self.omega = r, v, w
             self.time_s += dt_s
             return
         # Plain floats: this runs at the IMU rate, where numpy's per-call cost dominates.
@@ -102,7 +105,8 @@ class StrapdownNavigator:
     def state(self) -> NavState:
         """The navigated centre-of-mass state."""
         if self._com_kernel is not None:
-            r, v, c = self._com_kernel(self.r, self.v, self.q, self.omega, self.lever)
+            r, v, c = np.empty(3), np.empty(3), np.empty((3, 3))
+            self._com_kernel(self.r, self.v, self.q, self.omega, self.lever, r, v, c)
             return NavState(self.time_s, r, v, self.q, self.omega.copy(), c)
         c = np.array(quat.dcm(self.q))
         r = self.r - c @ self.lever

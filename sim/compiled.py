@@ -229,7 +229,7 @@ def engine_step(command, lit, params, dt, state, memory, queue, delay_steps, rat
 @njit(cache=True)
 def _physics(s, dt, command, lit, params, state, memory, queue, delay_steps, rate, failures,
              n_failed, propellant, body, gain, bias_dt, sigma, noise, out, clipped, wrench,
-             extra):
+             extra, s_out):
     engine_step(command, lit, params, dt, state, memory, queue, delay_steps, rate, failures,
                 n_failed, out, clipped, wrench)
     burn = wrench[6] * dt
@@ -243,13 +243,13 @@ def _physics(s, dt, command, lit, params, state, memory, queue, delay_steps, rat
     s_new = _rk4(s, dt, wrench[0:3], wrench[3:6], wrench[6], body)
     finite = True
     for i in range(s_new.shape[0]):
+        s_out[i] = s_new[i]  # into the caller's array: a returned one costs its boxing
         if not math.isfinite(s_new[i]):
             finite = False
     for i in range(6):  # (1 + sf) x + b dt + N sqrt(dt) n, as sim.imu.Imu.measure
         extra[i] = gain[i] * s_new[14 + i] + bias_dt[i] + sigma[i] * noise[i]
     extra[6] = 1.0 if finite else 0.0
     extra[7] = math.sqrt(s_new[0] * s_new[0] + s_new[1] * s_new[1] + s_new[2] * s_new[2])
-    return s_new
 
 
 class FusedPhysics:
@@ -269,6 +269,8 @@ class FusedPhysics:
     def __init__(self, engines, imu, packed: np.ndarray):
         self.engines, self.imu, self.packed = engines, imu, packed
         self._state = engines.kernel_state()
+        n = engines.geom.n
+        self._scratch = (np.empty((3, n)), np.empty(n, np.bool_), np.empty(7))
 
     def step(self, s, command, lit, time_s: float, dt_s: float, propellant_kg: float,
              output: bool = True):
@@ -276,13 +278,17 @@ class FusedPhysics:
         starts at ``time_s`` from state ``s``; the engine output is None unless
         ``output`` (a step whose caller does not read it need not build it)."""
         n = len(command)
-        out, clipped, wrench, extra = (np.empty((3, n)), np.empty(n, np.bool_), np.empty(7),
-                                       np.empty(8))
+        if output:
+            out, clipped, wrench = np.empty((3, n)), np.empty(n, np.bool_), np.empty(7)
+        else:  # nothing handed out: the scratch arrays serve
+            out, clipped, wrench = self._scratch
+        extra = np.empty(8)
         gain, bias_dt, sigma, noise = self.imu.error_terms(dt_s)
         params, state, memory, queue, delay, rate, failures = self._state
-        s_new = _physics(s, float(dt_s), np.asarray(command, float),
-                         np.asarray(lit, np.bool_), params, state, memory, queue, delay, rate,
-                         failures, self.engines.failed(time_s), float(propellant_kg),
-                         self.packed, gain, bias_dt, sigma, noise, out, clipped, wrench, extra)
+        s_new = np.empty(len(s))
+        _physics(s, float(dt_s), np.asarray(command, float), np.asarray(lit, np.bool_), params,
+                 state, memory, queue, delay, rate, failures, self.engines.failed(time_s),
+                 float(propellant_kg), self.packed, gain, bias_dt, sigma, noise, out, clipped,
+                 wrench, extra, s_new)
         return (output_of(out, clipped, wrench) if output else None, s_new, extra[0:3],
                 extra[3:6], extra[6] == 1.0, float(extra[7]))

@@ -221,6 +221,7 @@ class Simulation:
         known_states = {}  # the same when the flight software found a stuck engine on
         # Failure times still to come, soonest last (the loop pops them as they pass).
         pending = sorted({f.time_s for f in scn.all_failures if f.engine}, reverse=True)
+        none_stuck = np.zeros(geom.n, bool).tobytes()
         for k in range(n_steps):
             t = k * dt
             while pending and pending[-1] <= t:
@@ -230,8 +231,8 @@ class Simulation:
             if fsw_step:
                 out = fsw.step(clock_s=t)
                 fallbacks += out.allocation.fallback
-                # numpy's reductions cost a microsecond each on 8 engines; a count does not.
-                if np.count_nonzero(fsw.unshuttable):
+                # numpy's reductions cost a microsecond each on 8 engines; bytes do not.
+                if fsw.unshuttable.tobytes() != none_stuck:
                     for i in np.flatnonzero(fsw.unshuttable):
                         if int(i) + 1 not in known_states:
                             known_states[int(i) + 1] = dict(

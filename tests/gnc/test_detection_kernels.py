@@ -138,3 +138,27 @@ def test_a_sample_stream_through_the_compiled_detector_is_the_reference_one(
     assert found[True] == found[False]
     assert any(e == 3 and m == "loss" for _, e, m in found[False])  # the alarm was reached
     assert ref_det.max_statistic > ref_det.threshold
+
+
+def test_the_compiled_detectors_arrays_are_views_of_what_its_kernel_reads():
+    """The compiled detector hands its kernel two packed arrays (constants, float state);
+    its named arrays must be views of them, with the values they were built with, so that
+    what the Python side writes in place (a CUSUM reset, a baseline cleared) is what the
+    kernel reads next."""
+    from gnc.config import DetectionConfig, VehicleConfig
+    from gnc.vehicle import PlantModel, engine_geometry, reference_scales
+
+    veh = VehicleConfig()
+    geom = engine_geometry(veh)
+    args = (DetectionConfig(), PlantModel.nominal(geom.n).effectiveness(geom),
+            reference_scales(veh), veh.imu_position_m, veh.inertia_full_kgm2, veh.mass_kg,
+            0.01, geom.throttle_max, 1e-4, 1e-5)
+    plain, packed = (ref.ResidualDetector(*args, compiled=c) for c in (False, True))
+    for name, base in (("cols", "_params"), ("inertia_per_kg", "_params"), ("rho", "_params"),
+                       ("scales", "_params"), ("_consts", "_params"), ("tmax", "_params"),
+                       ("_filt", "_state"), ("_hist", "_state"), ("_baseline", "_state"),
+                       ("g", "_state"), ("_out", "_state")):
+        assert np.shares_memory(getattr(packed, name), getattr(packed, base)), name
+        np.testing.assert_array_equal(getattr(packed, name), getattr(plain, name))
+    packed.g[1, 3] = 7.0
+    assert 7.0 in packed._state

@@ -415,15 +415,16 @@ class ResidualDetector:
         if code == FILTERED:
             return
         self.count = count
-        self._keep(r, thr, self._filt[1].copy())
+        self.buffer.append((count, r, thr, self._filt[1].copy()))  # _keep's, inline
         if code == NOT_ARMED:
             self.statistic = 0.0
             return
         if code == WIDENED:
             self._isolate_when_collected(float(out[0]), out[1:3].copy(), eff)
             return
-        self.statistic = float(out[3])
-        self._after_test()
+        self.statistic = statistic = float(out[3])
+        if statistic > self.max_statistic or statistic > self.threshold:
+            self._after_test()  # nothing to do otherwise (this runs at the IMU rate)
 
     def _keep(self, r, thr, slow) -> None:
         """Keep the sample's residual (offset removed), throttles and the throttles through

@@ -244,7 +244,8 @@ class FlightSoftware:
                              ">= 0 1/s")
         self.slew_per_step = float(rate_limit_per_s) * self.dt  # 0: no slew model
         self._started = False  # the engines start settled on their first command
-        self._checkout_flown = False
+        # No check-out maneuver to fly counts as one flown (the step then skips the check).
+        self._checkout_flown = self.adaptation.cfg.checkout_at_s is None
         self._terminal_leg = False
         self._leg_row = None  # the terminal leg's set as (lit, least, largest thrust [N])
         self.leg_set_changes = 0  # sets changed within the leg
@@ -881,7 +882,8 @@ class FlightSoftware:
         """Run detection, guidance, control and allocation once on the latest navigated
         state. ``clock_s`` is the flight computer's clock (default: the navigation time)."""
         clock = self.nav.time_s if clock_s is None else clock_s
-        self._checkout(clock)
+        if not self._checkout_flown:
+            self._checkout(clock)
         self._detect(clock)
         if self._deferred_repeat is not None:
             self._repeat_when_shut(clock)
@@ -890,7 +892,9 @@ class FlightSoftware:
         nav = self.nav.state()
         lit = self.lit_engines()
         q_eff = self._q_eff
-        thrust_full, isp, flow, _, _ = self._lit_set_values(lit)
+        set_values = self._lit_set_values(lit)
+        thrust_full, isp, flow, _, _ = set_values
+        lit_first = lit
         self._update_balanced_share(lit, q_eff, thrust_full)
         if self._trimming_thrust():
             # The set's cached values stand for the model and the lit set (replaced, never
@@ -938,7 +942,9 @@ class FlightSoftware:
             direction = np.array(dcm(from_rotvec(tuple(rot)))) @ direction
         moment = self.controller.moment_command(direction, nav.dcm, nav.omega_radps,
                                                 self.mass_kg)
-        _, _, _, lower, upper = self._lit_set_values(lit)
+        if lit is not lit_first:  # a phase or the leg's set changed the lit set
+            set_values = self._lit_set_values(lit)
+        _, _, _, lower, upper = set_values
         active = self.adaptation.active
         excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0) if active \
             else None

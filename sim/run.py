@@ -240,18 +240,19 @@ class Simulation:
                                 **conditions(s, omega_p, planet.site_radius_m))
                 if gate is None and out.guidance.phase == Phase.VERTICAL_DESCENT:
                     gate = dict(time_s=t, **conditions(s, omega_p, planet.site_radius_m))
+            left_kg = float(s[13]) - dry_kg  # propellant
             if physics is not None:
                 # The engines' output is read only on flight-software steps.
                 eng, s_new, dv, dth, finite, r_new = physics.step(
-                    s, out.throttle, out.lit, t, dt, s[13] - dry_kg, fsw_step)
+                    s, out.throttle, out.lit, t, dt, left_kg, fsw_step)
             else:
-                eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=s[13] - dry_kg)
+                eng = engines.step(out.throttle, out.lit, t, dt, propellant_kg=left_kg)
                 s_new = step(s, dt, eng.force_b, eng.moment_b, eng.mdot_kgps, body)
                 finite = bool(np.isfinite(s_new).all())
                 if finite:
                     dv, dth = imu.measure(s_new[14:17], s_new[17:20], dt)
                 r_new = norm(s_new[0:3])
-            if exhausted_s is None and s[13] - dry_kg <= 1e-6:
+            if exhausted_s is None and left_kg <= 1e-6:
                 exhausted_s = t
             if fsw_step:
                 clip_count += np.count_nonzero(eng.clipped)

@@ -949,7 +949,8 @@ class FlightSoftware:
         excite = np.where(lit, self.adaptation.excitation(self.nav.time_s), 0.0) if active \
             else None
         room = self.adaptation.cfg.maneuver_amp if active else 0.0
-        command = np.array([cmd.thrust_n, moment[1], moment[2]])
+        m_pitch, m_yaw = moment[1:].tolist()
+        command = np.array([cmd.thrust_n, m_pitch, m_yaw])
         bias = self._bias_of_model()
         ramp = None
         if self.slew_per_step > 0.0 and self._started:
@@ -959,7 +960,7 @@ class FlightSoftware:
         any_stuck = self.unshuttable.tobytes() != self._none_stuck and \
             np.count_nonzero(self.unshuttable & lit) > 0
         stuck = self.unshuttable & lit if any_stuck else self._no_pin
-        if self._pin is not None and not self.adaptation.active:
+        if self._pin is not None and not active:
             self._pin = None  # the maneuver is over: every engine allocated again
         pinned = self._no_pin
         if self._pin is not None:
@@ -992,9 +993,8 @@ class FlightSoftware:
         self._started = True
         self._held = flown
         turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
-        self.held_moment.update(self._lit_set_cache, float(moment[1]), float(moment[2]),
-                                self.dt, turn)
-        if self._trimming_thrust():
+        self.held_moment.update(self._lit_set_cache, m_pitch, m_yaw, self.dt, turn)
+        if self.plant is not self._nominal_plant and self._trimming_thrust():
             self.thrust_trim.flown((float(q_eff[0] @ flown) + self._axial_bias_n())
                                    / self.mass_kg if turn and not active else None)
         if burn is None:

@@ -544,7 +544,8 @@ class Allocator:
         step = self.rate_limit_per_s * self.dt_s
         throttle, achieved = np.empty(n), np.empty(3)
         if self._whole is not None and n <= self._whole_max_n:
-            ws.consts[2] = step
+            if ws.step != step:
+                ws.consts[2] = ws.step = step
             verdict, m, code, bits, mask = k.unpack(self._whole(
                 q, c, lower, upper, b, _EMPTY if preferred is None else pref, prev, ws.work,
                 throttle, achieved))
@@ -724,6 +725,7 @@ class _Workspace:
         self.work = np.zeros(n_consts + self.off["size"] +
                              max(scratch_words(n), pinv_cache_words(n)))
         self.consts = self.work[:n_consts]
+        self.step = 0.0  # the rate limit's step in consts[2]
         self.consts[:9] = np.concatenate(([float(alloc.regularization), KKT_TOL, 0.0],
                                           alloc.weights / alloc.scales, alloc.scales))
         self.buf = self.work[n_consts:n_consts + self.off["size"]]

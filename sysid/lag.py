@@ -33,6 +33,16 @@ __all__ = ["LagFit", "dead_time", "engine_response", "fit_with_lag", "lag_filter
 LR_95 = 3.841  # chi-square(1) 95 % point
 
 
+def _lr(rise: float, sigma2: float) -> float:
+    """The likelihood-ratio statistic ``rise / sigma2`` of an SSE rise over the residual
+    variance; with a perfect fit (``sigma2`` 0: noise-free data the model holds exactly,
+    a perfect IMU in the vertical descent) its limit, infinite for any rise and 0 for none,
+    instead of a ZeroDivisionError that ended the flight."""
+    if sigma2 > 0.0:
+        return rise / sigma2
+    return math.inf if rise > 0.0 else 0.0
+
+
 def lag_filter(u, tau_s: float, dt_s: float) -> np.ndarray:
     """Interval means of a first-order lag's response to the held inputs ``u`` (N, n),
     starting settled on ``u[0]`` (exact for a zero-order hold)."""
@@ -408,7 +418,7 @@ def _lag_search(sse, final, lo, hi, grid, iterations, delay) -> LagFit:
     at_bound = tau <= lo + 1e-3 * (hi - lo) or tau >= hi - 1e-3 * (hi - lo)
     # Can the data tell? The likelihood-ratio statistic of "the lag matters" over the
     # range against chi-square(1) at 95 % (a flat residual cannot name a lag).
-    telling = (float(scan.max()) - s_min) / sigma2 > LR_95
+    telling = _lr(float(scan.max()) - s_min, sigma2) > LR_95
     if not telling or not math.isfinite(se) or se > 0.5 * (hi - lo):
         res0, _, _ = final(lo, delay)
         return LagFit(res0, lo, math.nan, "not identifiable", delay)
@@ -450,7 +460,7 @@ def _with_delay(sse, final, base, lo, hi, dlo, dhi, grid, dt_s) -> LagFit:
     res, s_min, dof = final(tau, delay)
     sigma2 = s_min / max(dof - 2, 1)
     s_base = float(final(base.lag_s, dlo)[1])
-    if (s_base - s_min) / sigma2 <= LR_95:
+    if _lr(s_base - s_min, sigma2) <= LR_95:
         return replace(base, delay_status="not identifiable")
     hess = _hessian(f, x, 0.01)
     with np.errstate(all="ignore"):
@@ -464,7 +474,7 @@ def _with_delay(sse, final, base, lo, hi, dlo, dhi, grid, dt_s) -> LagFit:
             return "not identifiable"
         return "at bound" if v <= edge or v >= 1.0 - edge else "estimated"
 
-    telling_lag = (float(scan[i].max()) - s_min) / sigma2 > LR_95
+    telling_lag = _lr(float(scan[i].max()) - s_min, sigma2) > LR_95
     lag_ok = telling_lag and math.isfinite(se[0]) and se[0] <= 0.5 * (hi - lo)
     return LagFit(res, tau, float(se[0]) if lag_ok else math.nan, status(x[0], lag_ok),
                   delay, float(se[1]) if math.isfinite(se[1]) else math.nan,
@@ -644,7 +654,7 @@ def per_engine_lags(freqs_hz, dt_s: float, throttles, measurements, regressor,
             sigma2 = s_per / max(dof - k, 1)
             from scipy.stats import chi2  # here: importing scipy.stats costs every start-up
 
-            accepted = (s_common - s_per) / sigma2 > chi2.ppf(0.95, k)
+            accepted = _lr(s_common - s_per, sigma2) > chi2.ppf(0.95, k)
             return taus, delay, res, bool(accepted)
         except NoEstimate:  # the derivative columns leave it ill-conditioned: the data
             return unchanged  # cannot tell the lags apart

@@ -410,3 +410,24 @@ def test_per_engine_lags_the_data_cannot_tell_apart_keep_the_common_fit():
     taus, delay, res, accepted = per_engine_lags(freqs, DT, u[50:], z, reg, fit,
                                                  pre_throttles=u[:50], transient=True)
     assert not accepted and res is fit.result and np.all(taus == fit.lag_s)
+
+
+def test_a_perfect_fit_is_a_statistic_not_a_division_by_zero():
+    """A residual of exactly zero (noise-free data the model holds exactly: eight engines,
+    engine 3 stuck that cannot shut at 53.8 s on the dispersed lags, a perfect IMU) made
+    the likelihood-ratio test divide by a zero variance and ended the flight with a
+    ZeroDivisionError. Its limit instead: any rise of the residual over the range tells the
+    lag, a flat one does not."""
+    from sysid.lag import LR_95, _lag_search, _lr
+
+    assert _lr(2.0, 0.5) == 4.0 and _lr(1e-30, 0.0) == math.inf and _lr(0.0, 0.0) == 0.0
+    assert _lr(1.0, 0.0) > LR_95 >= _lr(0.0, 0.0)
+
+    def final(t, d):
+        return "fit", 0.0, 40  # the residual at the optimum: exactly zero
+
+    fit = _lag_search(lambda t, d: 1e3 * (t - 0.05) ** 2, final, 0.0, 0.3, 31, 40, 0.0)
+    assert fit.status == "estimated" and abs(fit.lag_s - 0.05) < 1e-6
+    assert fit.lag_std_err_s == 0.0
+    flat = _lag_search(lambda t, d: 0.0, final, 0.0, 0.3, 31, 40, 0.0)
+    assert flat.status == "not identifiable" and flat.lag_s == 0.0

@@ -231,8 +231,10 @@ LAG_ON, STOP, BASELINE_ON, ARMED, ALARM = 1, 2, 4, 8, 16
 
 
 def packed_sizes(n: int) -> tuple[int, int]:
-    """Lengths of :func:`sample_packed`'s constants and state arrays for n engines."""
-    return 3 * n + 3 + 3 + 3 + 7 + n, 3 * n + 8 + 2 + 2 * n + 8
+    """Lengths of :func:`sample_packed`'s constants and state arrays for n engines (the
+    ends of :func:`_offsets`' layouts)."""
+    c, s = _offsets(n)
+    return c[-1], s[-1]
 
 
 def packed_views(params: np.ndarray, state: np.ndarray, n: int) -> dict:

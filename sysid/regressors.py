@@ -103,16 +103,13 @@ class ImuAligner:
         if self._rates is not None:
             self._pushed += 1
             self._buf.append(np.asarray(throttle, float))
-            if self._pushed < 5:
-                _push_rates(np.asarray(dv_mps, dtype=np.float64),
-                            np.asarray(dtheta_rad, dtype=np.float64), self.dt, self._rates,
-                            False, _NO_OUT, _NO_OUT, _NO_OUT)
-                return None
-            a, w, w_dot = np.empty(3), np.empty(3), np.empty(3)
+            full = self._pushed >= 5
+            a, w, w_dot = (np.empty(3), np.empty(3), np.empty(3)) if full else \
+                (_NO_OUT, _NO_OUT, _NO_OUT)
             _push_rates(np.asarray(dv_mps, dtype=np.float64),
-                        np.asarray(dtheta_rad, dtype=np.float64), self.dt, self._rates, True,
+                        np.asarray(dtheta_rad, dtype=np.float64), self.dt, self._rates, full,
                         a, w, w_dot)
-            return AlignedSample(a, w, w_dot, self._buf[2])
+            return AlignedSample(a, w, w_dot, self._buf[2]) if full else None
         # Plain floats until a sample is returned: three components are cheaper in float
         # arithmetic than in numpy calls (the same divisions, the same numbers), and only
         # the middle interval's arrays are ever built.

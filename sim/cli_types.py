@@ -19,7 +19,11 @@ def engines(text: str) -> list[int]:
     try:
         for part in text.split(","):
             a, sep, b = part.partition("-")
-            out += list(range(int(a), int(b) + 1)) if sep else [int(a)]
+            lo, hi = int(a), int(b) if sep else int(a)
+            if hi < lo:  # range() would give nothing, and the flag would silently be ignored
+                raise argparse.ArgumentTypeError(
+                    f"{text!r}: the range {part.strip()} ends below its start")
+            out += list(range(lo, hi + 1))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected e.g. 1-8 or 1,4,5") from None
     return out

@@ -52,7 +52,7 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "detected_mode", "false_alarm", "detections", "repeated_maneuvers", "ceiling_trims",
            "bounded_refits", "relit_engines", "restored_engines", "unconfirmed_lockouts",
            "vd_overspeed_braking", "engine_lag_estimate_s", "engine_delay_estimate_s",
-           "closed_loop_lag_windows", "fuel_used_kg", "throttle_clip_fraction",
+           "closed_loop_lag_windows", "flight_time_s", "fuel_used_kg", "throttle_clip_fraction",
            "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
            "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]
 
@@ -304,18 +304,19 @@ class CompareStudy:
         c.add_argument("--methods", default=None,
                        help="comma list of none,paper,ours,ours+oracle,qp+simplex,pinv+casadi "
                             "(default all)")
-        c.add_argument("--seeds", default=None, metavar="0-9",
+        from sim.cli_types import engines as int_range
+
+        c.add_argument("--seeds", type=int_range, default=None, metavar="0-9",
                        help="fly every case once per IMU seed (e.g. 0-9) and tabulate the "
                             "landed counts per seed with their spread")
         c.add_argument("--out", default="out/compare", help="output directory")
 
     @classmethod
     def from_args(cls, a) -> CompareStudy:
-        from sim.cli_types import engines as int_range
         from sim.cli_types import words
 
         methods = tuple(words(a.methods)) if a.methods else ALL_METHODS
-        seeds = tuple(int_range(a.seeds)) if a.seeds else ()
+        seeds = tuple(a.seeds or ())
         return cls(a.failures, methods, a.config, tuple(a.set or ()), seeds)
 
 

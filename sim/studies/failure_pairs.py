@@ -170,15 +170,17 @@ class FailurePairsStudy:
         p.add_argument("--second-s", type=float, default=53.0,
                        help="onset of the second loss [s] (default 53, in the vertical descent)")
         p.add_argument("--methods", default="ours,paper")
-        p.add_argument("--engines", default="",
+        from sim.cli_types import engines
+
+        p.add_argument("--engines", type=engines, default=None,
                        help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
                             "the vehicle)")
         p.add_argument("--out", default="out/study_failure_pairs", help="output directory")
 
     @classmethod
     def from_args(cls, a) -> FailurePairsStudy:
-        from sim.cli_types import engines, words
+        from sim.cli_types import words
 
         return cls(a.first_s, a.second_s, tuple(words(a.methods)),
-                   tuple(engines(a.engines) if a.engines else ()),
+                   tuple(a.engines or ()),
                    a.config, tuple(a.set or ()))

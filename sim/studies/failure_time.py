@@ -73,7 +73,12 @@ class FailureTimeStudy:
         nominal = Simulation(load_scenario(self.config, list(self.overrides)),
                              history=False).run().summary
         end = float(nominal["flight_time_s"]) - self.before_touchdown_s
-        return [float(t) for t in np.arange(self.step_s, end + 1e-9, self.step_s)]
+        times = [float(t) for t in np.arange(self.step_s, end + 1e-9, self.step_s)]
+        if not times:
+            raise StudyError(f"--step-s {self.step_s:g} with --before-touchdown-s "
+                             f"{self.before_touchdown_s:g}: no failure time before the "
+                             f"nominal touchdown at {float(nominal['flight_time_s']):.1f} s")
+        return times
 
     def cases(self, options: ExecutionOptions) -> list[dict]:
         bad = [m for m in self.methods if m not in METHODS]
@@ -82,6 +87,11 @@ class FailureTimeStudy:
                              f"{', '.join(METHODS)}")
         if not 0.1 <= self.step_s <= 60.0:
             raise StudyError(f"--step-s {self.step_s:g}: must be in [0.1, 60] s")
+        if not 0.0 <= self.before_touchdown_s <= 60.0:
+            # Negative, the grid ran past touchdown: flights the failure never reached,
+            # counted as landed.
+            raise StudyError(f"--before-touchdown-s {self.before_touchdown_s:g}: must be "
+                             "in [0, 60] s")
         bad_t = [t for t in self.times_s if not 0.0 <= t <= 1e4]
         if bad_t:
             raise StudyError(f"--times-s {bad_t[0]:g}: each must be in [0, 10000] s")
@@ -124,8 +134,12 @@ class FailureTimeStudy:
         df = df.copy()
         df["landed"] = df["landed"].fillna(False).astype(bool)
         gate = float(load_scenario(self.config, list(self.overrides)).guidance.gate_altitude_m)
-        df["phase"] = np.where(df.vd_start_time_s.astype(float) <= df.failure_time_s,
-                               "vertical descent", "gravity turn")
+        # A failure time at or after touchdown never flew: its own phase, not the descent's.
+        after = df["flight_time_s"].astype(float) <= df.failure_time_s if \
+            "flight_time_s" in df else pd.Series(False, index=df.index)
+        df["phase"] = np.select(
+            [after, df.vd_start_time_s.astype(float) <= df.failure_time_s],
+            ["after touchdown", "vertical descent"], "gravity turn")
         keys = ["method", "phase", "mode"]
         if len(self.efficiencies) > 1 and "partial" in self.modes:
             df["efficiency"] = df["efficiency"].astype(float)
@@ -160,6 +174,10 @@ class FailureTimeStudy:
                           f"knew (infeasible_when_known_reason): landed "
                           f"{int((m & known & df.landed).sum())}/{int((m & known).sum())} "
                           "of the rest")
+            n_after = int((m & after).sum())
+            if n_after:
+                extra += (f"; {n_after} with the failure at or after touchdown (never flown, "
+                          "phase 'after touchdown')")
             lines.append(f"  {r['method']:<8s} landed {int(r['sum'])}/{int(r['count'])} "
                          f"({r['sum'] / r['count']:.1%}){extra}")
         missed = df[~df.landed]
@@ -191,7 +209,9 @@ class FailureTimeStudy:
                        help="comma list of loss, stuck, partial, stuck-noshut (stuck and "
                             "unable to shut down) (default loss,stuck,partial)")
         p.add_argument("--methods", default="ours,paper")
-        p.add_argument("--engines", default="",
+        from sim.cli_types import engines
+
+        p.add_argument("--engines", type=engines, default=None,
                        help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
                             "the vehicle)")
         from sim.cli_types import floats
@@ -205,9 +225,9 @@ class FailureTimeStudy:
 
     @classmethod
     def from_args(cls, a) -> FailureTimeStudy:
-        from sim.cli_types import engines, words
+        from sim.cli_types import words
 
         return cls(a.step_s, a.before_touchdown_s, tuple(words(a.modes)),
                    tuple(words(a.methods)),
-                   tuple(engines(a.engines) if a.engines else ()), a.config,
+                   tuple(a.engines or ()), a.config,
                    tuple(a.set or ()), tuple(a.times_s), tuple(a.efficiencies))

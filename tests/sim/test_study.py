@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -167,6 +168,46 @@ def test_study_cli_rejects_bad_input(capsys):
     assert main(["study", "imu", "--cases", "0", "--out", "/tmp/never"]) == 2
 
 
+@pytest.mark.parametrize("flags, message", [
+    (["--before-touchdown-s", "-1"], r"--before-touchdown-s -1: must be in \[0, 60\] s"),
+    (["--before-touchdown-s", "61"], r"--before-touchdown-s 61: must be in \[0, 60\] s"),
+    (["--step-s", "59", "--before-touchdown-s", "0"], r"no failure time before the nominal "
+                                                       r"touchdown at 5\d\.\d s"),
+])
+def test_failure_time_grid_that_would_miss_the_flight_is_refused(tmp_path, capsys, flags,
+                                                                 message):
+    """A negative ``--before-touchdown-s`` once ran the grid past touchdown (1056 cases,
+    the late ones never failing and counted as landed); a grid with no time before
+    touchdown is refused too. One line, exit 2, nothing written."""
+    out = tmp_path / "ft"
+    assert main(["study", "failure-time", *flags, "--methods", "ours", "--engines", "1",
+                 "--modes", "loss", "--workers", "1", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and err.count("\n") == 1 and "Traceback" not in err
+    assert not (out / "results.parquet").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["compare", "--seeds", "-1"], "argument --seeds: '-1': expected"),
+    (["compare", "--seeds", "5-2"], "argument --seeds: '5-2': the range 5-2 ends below"),
+    (["study", "failure-time", "--engines", "abc"], "argument --engines: 'abc': expected"),
+    (["study", "failure-time", "--engines", "3-1"], "the range 3-1 ends below its start"),
+    (["study", "failure-pairs", "--engines", "x"], "argument --engines: 'x': expected"),
+    (["study", "maneuver", "--engines", "4-2"], "the range 4-2 ends below its start"),
+])
+def test_range_flags_refuse_bad_text_in_one_line(tmp_path, capsys, argv, message):
+    """``--seeds`` and ``--engines`` were converted after parsing: bad text was a
+    traceback (exit 1), and a reversed range (``5-2``) ran with no seeds at all. Now the
+    parser refuses both in one line naming the flag, exit 2, nothing flown."""
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_imu_cases_carry_the_drawn_errors_into_the_config():
     from sim.config import imu_errors, load_scenario
 
@@ -191,6 +232,21 @@ def test_failure_time_study_tabulates_weak_engines_by_efficiency(tmp_path):
     assert part.efficiency.tolist() == [0.3, 0.5]
     assert df[df["mode"] == "loss"].efficiency.isna().all()
     assert "efficiency" in res.text and "0.3, 0.5" in res.text
+
+
+def test_a_failure_time_after_touchdown_is_its_own_phase_not_a_descent_landed(tmp_path):
+    """A failure at 500 s never flies (the nominal lands at about 56 s): the table put it
+    in the vertical descent as landed. It is the phase 'after touchdown', said so."""
+    from sim.studies import ExecutionOptions, run
+    from sim.studies.failure_time import FailureTimeStudy
+
+    study = FailureTimeStudy(modes=("loss",), methods=("ours",), engines=(2,),
+                             times_s=(500.0,))
+    res = run(study, ExecutionOptions(tmp_path / "ft", 1, None, plots=False, progress=False))
+    row = res.table.iloc[0]
+    assert row.flight_time_s < 500.0 and row.phase == "after touchdown"
+    assert "1 with the failure at or after touchdown (never flown" in res.text
+    assert "vertical descent" not in res.text
 
 
 def test_failure_time_study_fails_every_engine_of_the_vehicle_it_flies(tmp_path):

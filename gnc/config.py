@@ -314,6 +314,12 @@ class GuidanceConfig:
                                    doc="lowest mean throttle guidance may ask for")
     gt_throttle_max: float = param(0.8, lo=0.0, hi=1.0,
                                    doc="highest mean throttle (room left for control)")
+    gt_throttle_short_max: float = param(
+        0.95, lo=0.0, hi=1.0,
+        doc="highest mean throttle of a turn short of thrust: when even gt_throttle_max "
+            "reaches the gate fast (two engines lost in the turn), the turn spends control "
+            "room to brake, up to this and never above its lit set's balanced share "
+            "(0 = off: the ceiling stays gt_throttle_max)")
     update_hz: float = param(2.0, lo=0.1, hi=100.0, unit="Hz",
                              doc="rate of the gravity-turn throttle prediction")
     crossrange_pos_gain: float = param(0.01, lo=0.0, unit="1/s^2")
@@ -350,6 +356,11 @@ class GuidanceConfig:
         if self.gt_throttle_min > self.gt_throttle_max:
             raise ConfigError(f"{section}.gt_throttle_min = {self.gt_throttle_min} is above "
                               f"gt_throttle_max = {self.gt_throttle_max}")
+        if 0.0 < self.gt_throttle_short_max < self.gt_throttle_max:
+            raise ConfigError(f"{section}.gt_throttle_short_max = "
+                              f"{self.gt_throttle_short_max} is below gt_throttle_max = "
+                              f"{self.gt_throttle_max}: must be 0 (off) or in "
+                              f"[{self.gt_throttle_max}, 1]")
 
 
 @dataclass(frozen=True)

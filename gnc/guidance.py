@@ -364,6 +364,12 @@ class Guidance:
                 return self._terminal(nav, mass_kg, thrust_full_n, up, v_rel, h)
             hi = self._turn_ceiling(self.balanced_share)
             self._throttle = solve_throttle(miss, lo, hi, self._throttle)
+            short = self._short_ceiling(self.balanced_share)
+            if self._throttle >= hi and short > hi:
+                # Even the ceiling reaches the gate fast (two engines lost in the turn,
+                # 480 kN of six against the ~490 kN the turn brakes with): spend control
+                # room rather than meet the gate at 20 m/s.
+                self._throttle = solve_throttle(miss, lo, short, self._throttle)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
         if self._dir is not None:
@@ -421,6 +427,14 @@ class Guidance:
         engines lost on one side leave 343 kN of 600; the plan would be met by 0.8 x 600
         and the vehicle would reach the gate fast)."""
         return max(min(self.cfg.gt_throttle_max, balanced_share), self._min_throttle)
+
+    def _short_ceiling(self, balanced_share: float) -> float:
+        """The highest throttle of a turn short of thrust (``gt_throttle_short_max``, not
+        above the balanced share), or the ordinary ceiling when that is off."""
+        cap = self.cfg.gt_throttle_short_max
+        if cap <= self.cfg.gt_throttle_max:
+            return self._turn_ceiling(balanced_share)
+        return max(min(cap, balanced_share), self._min_throttle)
 
     def turn_spare_throttle(self, nav: NavState, mass_kg: float, thrust_full_n: float,
                             isp_s: float, balanced_share: float) -> float:

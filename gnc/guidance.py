@@ -179,6 +179,15 @@ def predict_gate_miss(throttle: np.ndarray, speed_mps: float, fpa_down_rad: floa
 # Throttle [share of full] a turn braking along a straight line must have to spare
 # before it flies the gravity turn again (see Guidance.short_braking).
 BRAKING_RELEASE = 0.02
+# Gate speeds [m/s] the turn at its ceiling is predicted to meet above which it starts
+# braking along a straight line, and below which it stops. Why not at any speed over the
+# gate's: the straight line keeps the path's angle, and turns a little short met the gate
+# with 1.4-1.5 m/s of horizontal speed the descent could not take out (six engines,
+# single losses at 47.6 s), where a gravity turn steepens the path as it slows and the
+# descent's overspeed braking takes the rest; and a band, since one threshold let the two
+# take turns at each update (engine 2 lost at 33.4 s on six: 9 deg at touchdown).
+BRAKING_ENTER_MPS = 20.0
+BRAKING_LEAVE_MPS = 8.0
 
 
 def braking_direction(v_rel, speed_mps: float, up, g_mps2: float, accel_mps2: float):
@@ -405,9 +414,12 @@ class Guidance:
             # Entered at the ceiling, left with BRAKING_RELEASE to spare: the braking is
             # what brings the turn back within its ceiling, and without the margin the
             # two would take turns at each update.
-            top = max(hi, short) - (BRAKING_RELEASE if self.short_braking else 0.0)
+            braking = self.short_braking
+            top = max(hi, short) - (BRAKING_RELEASE if braking else 0.0)
+            gate_speed = BRAKING_LEAVE_MPS if braking else BRAKING_ENTER_MPS
             self.short_braking = cfg.gt_short_braking and not self.terminal and \
-                self._throttle >= top
+                self._throttle >= top and \
+                float(miss(np.array([self._throttle]))[0]) + gate_v * gate_v > gate_speed ** 2
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         if self.short_braking:
             thrust = throttle * thrust_full_n

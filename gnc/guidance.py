@@ -176,44 +176,6 @@ def predict_gate_miss(throttle: np.ndarray, speed_mps: float, fpa_down_rad: floa
     return miss
 
 
-# Throttle [share of full] a turn braking along a straight line must have to spare
-# before it flies the gravity turn again (see Guidance.short_braking).
-BRAKING_RELEASE = 0.02
-# Gate speeds [m/s] the turn at its ceiling is predicted to meet above which it starts
-# braking along a straight line, and below which it stops. Why not at any speed over the
-# gate's: the straight line keeps the path's angle, and turns a little short met the gate
-# with 1.4-1.5 m/s of horizontal speed the descent could not take out (six engines,
-# single losses at 47.6 s), where a gravity turn steepens the path as it slows and the
-# descent's overspeed braking takes the rest; and a band, since one threshold let the two
-# take turns at each update (engine 2 lost at 33.4 s on six: 9 deg at touchdown).
-BRAKING_ENTER_MPS = 20.0
-BRAKING_LEAVE_MPS = 8.0
-
-
-def braking_direction(v_rel, speed_mps: float, up, g_mps2: float, accel_mps2: float):
-    """The thrust axis that keeps thrust plus gravity against the velocity: the vehicle
-    slows along a straight line, at ``lambda = -g sin(fpa) + sqrt(a^2 - g^2 cos(fpa)^2)``
-    for a thrust acceleration ``a`` and a flight path ``fpa`` below the horizontal.
-
-    Why: a gravity turn points the thrust against the velocity and gravity bends the path
-    down, so it loses more height per speed lost. With two engines lost at 30 s the turn
-    at 433 kN met the ground at 58 m/s; a convex point-mass check (cvxpy) found the
-    fastest landing flies this constant direction at full thrust.
-
-    Returns the unit axis (3,), or None where the thrust cannot hold the line (``a`` below
-    ``g cos(fpa)``) or there is no velocity to brake."""
-    if speed_mps <= 1e-6:
-        return None
-    v_hat = np.asarray(v_rel, float) / speed_mps
-    s = dot(v_hat, up)  # sin of the path's angle above the horizontal (< 0 descending)
-    disc = accel_mps2 * accel_mps2 - g_mps2 * g_mps2 * (1.0 - s * s)
-    if disc <= 0.0:
-        return None
-    lam = g_mps2 * s + math.sqrt(disc)
-    d = g_mps2 * np.asarray(up, float) - lam * v_hat
-    return d / norm(d)
-
-
 def solve_throttle(miss_fn, lo: float, hi: float, guess: float | None, n: int = 9) -> float:
     """Root of a decreasing miss function on [lo, hi] by vectorised grid passes.
 
@@ -301,9 +263,6 @@ class Guidance:
         # the flight software each step: the turn's predictor flies the model's thrust
         # times this.
         self.thrust_scale = 1.0
-        # A turn short of thrust even at gt_throttle_short_max: it brakes along a
-        # straight line (see braking_direction) until the turn reaches the gate again.
-        self.short_braking = False
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -411,21 +370,7 @@ class Guidance:
                 # 480 kN of six against the ~490 kN the turn brakes with): spend control
                 # room rather than meet the gate at 20 m/s.
                 self._throttle = solve_throttle(miss, lo, short, self._throttle)
-            # Entered at the ceiling, left with BRAKING_RELEASE to spare: the braking is
-            # what brings the turn back within its ceiling, and without the margin the
-            # two would take turns at each update.
-            braking = self.short_braking
-            top = max(hi, short) - (BRAKING_RELEASE if braking else 0.0)
-            gate_speed = BRAKING_LEAVE_MPS if braking else BRAKING_ENTER_MPS
-            self.short_braking = cfg.gt_short_braking and not self.terminal and \
-                self._throttle >= top and \
-                float(miss(np.array([self._throttle]))[0]) + gate_v * gate_v > gate_speed ** 2
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
-        if self.short_braking:
-            thrust = throttle * thrust_full_n
-            d = braking_direction(v_rel, speed, up, g, thrust / mass_kg)
-            if d is not None:
-                return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
         thrust = throttle * thrust_full_n
         if self._dir is not None:
             d = np.empty(3)

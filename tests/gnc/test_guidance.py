@@ -162,32 +162,3 @@ def test_a_slow_vertical_descent_asks_for_no_less_than_its_floor(ratio):
         assert thrust == pytest.approx(max(own, held), rel=1e-9), (floor_n, ratio)
         assert thrust <= max(own, floor_n, 0.5 * (floor_n + weight)) * (1 + 1e-12)
     assert own < 0.4 * weight * 1.1  # the floor binds in every case above
-
-
-def test_the_braking_direction_keeps_thrust_plus_gravity_against_the_velocity():
-    """Against an independent statement of the law: the net acceleration (thrust along
-    the axis plus gravity) is anti-parallel to the velocity, its size the closed form
-    ``-g sin(fpa) + sqrt(a^2 - g^2 cos^2(fpa))``; no axis where the thrust cannot hold
-    the line."""
-    from gnc.guidance import braking_direction
-
-    rng = np.random.default_rng(4)
-    g = 3.711
-    for _ in range(200):
-        up = rng.normal(size=3)
-        up /= np.linalg.norm(up)
-        v = rng.normal(size=3) * 100.0
-        v -= (abs(v @ up) + 5.0) * up  # descending
-        a = rng.uniform(g, 4.0 * g)
-        d = braking_direction(v, float(np.linalg.norm(v)), up, g, a)
-        net = a * d - g * up
-        v_hat = v / np.linalg.norm(v)
-        assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-12)
-        assert np.linalg.norm(np.cross(net, v_hat)) < 1e-9 * a and net @ v_hat < 0.0
-        fpa_down = np.arcsin(-(v_hat @ up))  # the path's angle below the horizontal
-        lam = -g * np.sin(fpa_down) + np.sqrt(a * a - (g * np.cos(fpa_down)) ** 2)
-        assert -(net @ v_hat) == pytest.approx(lam, rel=1e-9)
-    # Level flight with the thrust acceleration below gravity: it cannot hold a line.
-    assert braking_direction(np.array([100.0, 0, 0]), 100.0, np.array([0, 0, 1.0]), g,
-                             0.9 * g) is None
-    assert braking_direction(np.zeros(3), 0.0, np.array([0, 0, 1.0]), g, 2 * g) is None

@@ -109,16 +109,15 @@ def _two_losses_in_the_turn(first, second, *sets):
 @pytest.mark.parametrize("first,second", [(2, 6), (1, 4), (8, 5)])
 def test_two_engines_lost_in_the_turn_brake_with_the_control_room(first, second):
     """Six engines from 30 s: at the turn's 0.8 ceiling they give 480 kN where the turn
-    brakes with about 490 kN, and every such pair met the gate at 27 m/s and crashed at
-    24 m/s (0 / 28 of the pairs). A turn short of thrust now spends control room up to
-    ``gt_throttle_short_max`` and brakes along a straight line at its ceiling (either
-    alone lands these); with both off the same flight still crashes."""
+    brakes with about 490 kN; the pairs whose six balance 517-600 kN met the gate at
+    27 m/s and crashed at 24 m/s (every pair crashed: 0 / 28). A turn short of thrust now
+    spends control room up to ``gt_throttle_short_max``; with it off the same flight
+    still crashes."""
     s = _two_losses_in_the_turn(first, second)
     assert s["landed"], s
     assert len(s["detection_times_s"]) == 2 and s["vd_start_speed_mps"] < 5.0
     assert sorted(s["locked_out_engines"]) == sorted([first, second])
-    off = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0",
-                                  "guidance.gt_short_braking=false")
+    off = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0")
     assert not off["landed"] and off["vd_start_speed_mps"] > 15.0
 
 
@@ -129,14 +128,3 @@ def test_a_short_ceiling_below_the_ordinary_one_is_refused():
                                           r"gt_throttle_max = 0.8: must be 0 \(off\) or in "
                                           r"\[0.8, 1\]"):
         load_scenario(None, ["guidance.gt_throttle_short_max=0.7"])
-
-
-def test_a_turn_short_of_thrust_even_so_brakes_along_a_straight_line():
-    """Engines 1 and 7 lost leave 433 kN balanced from 30 s: not enough to reach the gate
-    (a convex point-mass check finds it only with 2 % more thrust). Braking along a
-    straight line (thrust plus gravity against the velocity) keeps the flight path angle
-    where the gravity turn steepened it, and meets the gate at about half the speed."""
-    braking = _two_losses_in_the_turn(1, 7)
-    turn = _two_losses_in_the_turn(1, 7, "guidance.gt_short_braking=false")
-    assert braking["vd_start_speed_mps"] < 0.7 * turn["vd_start_speed_mps"]
-    assert braking["touchdown_speed_mps"] < 0.5 * turn["touchdown_speed_mps"]

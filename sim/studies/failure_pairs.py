@@ -1,13 +1,17 @@
-"""Two engines lost in one flight: every pair, and whether the six left can hover.
+"""Two engines lost in one flight: every pair, and whether the engines left can hover.
 
 ``python -m sim study failure-pairs [--first-s 15] [--second-s 53] [--methods ours,paper]``:
 for every pair of engines (i < j), engine i is lost at ``--first-s`` and engine j at
 ``--second-s``; each failure is detected (or announced), flown with its own maneuver and
 re-identified from the model the flight software has then. Beside each pair, whether the
-six engines left can hover at all: whether some set of them has a balanced (zero pitch and
-yaw moment) thrust range that holds the weight at the nominal touchdown (a linear program
-per set), so that a pair no method could land is told apart from a miss; and the balanced
-range with all six lit, which bounds what the gravity turn can ask of them.
+engines left (six of the paper's eight; the columns keep the name ``six_*`` on any layout)
+can hover at all: whether some set of them holds the weight at the nominal touchdown with
+zero pitch and yaw moment and can still add the steering margin
+(:func:`gnc.feasibility.steering_margin_nm`) both ways about both axes there (linear
+programs per set), so that a pair no method could land is told apart from a miss; and the
+balanced range with all of them lit, which bounds what the gravity turn can ask of them.
+A set that balances but cannot steer (two engines on a line: no moment about it) does not
+count: on the six-engine layout two adjacent engines lost leave only such a set.
 """
 
 from __future__ import annotations
@@ -94,11 +98,16 @@ class FailurePairsStudy:
                    locked_out=",".join(str(k) for k in s.get("locked_out_engines", [])))
         return row
 
+    def _n_left(self) -> int:
+        """Engines left after a pair is lost."""
+        return load_scenario(self.config, list(self.overrides)).vehicle.n_engines - 2
+
     def hover_table(self) -> pd.DataFrame:
-        """Per pair: the six engines' balanced thrust range with all six lit, and whether
-        some set of them (the vertical descent may shut some) balances the touchdown
-        weight inside its throttle range."""
-        from gnc.feasibility import balanced_range
+        """Per pair: the engines left's balanced thrust range with all of them lit, and
+        whether some set of them (the vertical descent may shut some) balances the
+        touchdown weight inside its throttle range and can steer there (see the module
+        docstring)."""
+        from gnc.feasibility import balanced_range, steering_margin_nm
         from gnc.vehicle import engine_geometry
         from sim.run import Simulation, planet_model
 
@@ -108,6 +117,9 @@ class FailurePairsStudy:
         nominal = Simulation(scn, history=False).run().summary
         mass = scn.vehicle.mass_kg - float(nominal["fuel_used_kg"])
         weight = mass * planet_model(scn).surface_gravity_mps2
+        margin = steering_margin_nm(geom)
+        steer = [np.array(m) for m in ((margin, 0.0), (-margin, 0.0), (0.0, margin),
+                                       (0.0, -margin))]
         rows = []
         for i, j in itertools.combinations(study_engines(self.engines, self.config,
                                                          self.overrides), 2):
@@ -117,7 +129,10 @@ class FailurePairsStudy:
             for r in range(2, len(six) + 1):
                 for sub in itertools.combinations(six, r):
                     a, b = balanced_range(q, sub, geom.throttle_min, geom.throttle_max)
-                    if np.isfinite(a) and a <= weight <= b:
+                    if np.isfinite(a) and a <= weight <= b and all(
+                            lo_m <= weight <= hi_m for lo_m, hi_m in (
+                                balanced_range(q, sub, geom.throttle_min, geom.throttle_max,
+                                               m) for m in steer)):
                         sets.append(sub)
             rows.append(dict(first=i, second=j, six_min_thrust_n=lo, six_max_thrust_n=hi,
                              touchdown_weight_n=weight, hover_sets=len(sets),
@@ -131,14 +146,17 @@ class FailurePairsStudy:
         df = df.merge(hover, on=["first", "second"], how="left")
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
         df.to_parquet(paths["results"], index=False)
+        left = {4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}.get(
+            self._n_left(), str(self._n_left()))
         lines = [f"Engine-loss pairs: {len(hover)} pairs, first lost at {self.first_s:g} s, "
-                 f"second at {self.second_s:g} s; six engines can hover with "
-                 f"{int(hover.six_can_hover.sum())} / {len(hover)} (touchdown weight "
+                 f"second at {self.second_s:g} s; the {left} engines left can hover "
+                 f"(and steer) with {int(hover.six_can_hover.sum())} / {len(hover)} "
+                 "(touchdown weight "
                  f"{hover.touchdown_weight_n.iloc[0] / 1e3:.1f} kN)", ""]
         for meth, g in df.groupby("method", sort=False):
             can = g.six_can_hover
             lines.append(f"  {meth:<8s} landed {int(g.landed.sum())}/{len(g)}; of the pairs "
-                         f"six engines can hover with {int((g.landed & can).sum())}/"
+                         f"the {left} can hover with {int((g.landed & can).sum())}/"
                          f"{int(can.sum())}")
         cols = ["first", "second", "six_min_thrust_n", "six_max_thrust_n", "hover_sets",
                 "six_can_hover"]

@@ -271,6 +271,22 @@ def test_failure_time_study_fails_every_engine_of_the_vehicle_it_flies(tmp_path)
                          times_s=(20.0,)).cases(opts)
 
 
+def test_a_pair_that_leaves_only_a_set_on_a_line_cannot_hover():
+    """On the six-engine layout two adjacent engines lost leave four on one side of the
+    centre: only the opposite pair among them balances, and two engines on a line give no
+    moment about it. The table counted that set and said all 15 pairs could hover while
+    those six tumbled (77-88 deg); a set must now also steer both ways about both axes at
+    the touchdown weight. Opposite engines lost leave sets that do."""
+    from sim.studies.failure_pairs import FailurePairsStudy
+
+    six = str(Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml")
+    table = FailurePairsStudy(methods=("ours",), engines=(1, 2, 4), config=six).hover_table()
+    rows = {(r.first, r.second): r for r in table.itertuples()}
+    assert not rows[(1, 2)].six_can_hover and rows[(1, 2)].hover_sets == 0
+    assert rows[(1, 4)].six_can_hover and rows[(1, 4)].hover_sets >= 1
+    assert rows[(2, 4)].six_can_hover
+
+
 def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, capsys):
     """Two pairs: each flight loses both engines at the given times, and the table says
     whether six engines can hover (both pairs can: a balanced set of the six holds the
@@ -280,7 +296,7 @@ def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, c
                "--workers", "2", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "six engines can hover with 3 / 3" in text and str(out / "summary.md") in text
+    assert "the six engines left can hover (and steer) with 3 / 3" in text and str(out / "summary.md") in text
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(zip(df["first"], df["second"], strict=True)) == [(1, 2), (1, 5), (2, 5)]
     assert (df.detections >= 1).all() and df.landed.all()

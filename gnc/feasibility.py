@@ -193,11 +193,16 @@ def steering_range(geom: EngineGeometry, stuck: int, lit, moment_margin_nm: floa
     intersection of the four corners' thrust ranges (eight linear programs).
     """
     i = stuck - 1
-    q = geom.arms * geom.max_thrust_n
-    idx = [i, *lit]
     lower = np.array(geom.throttle_min, float)
     lower[i] = geom.throttle_max[i]
-    bounds = [(lower[k], geom.throttle_max[k]) for k in idx]
+    return _corner_range(geom.arms * geom.max_thrust_n, [i, *lit], lower, geom.throttle_max,
+                         moment_margin_nm)
+
+
+def _corner_range(q, idx, lower, upper, moment_margin_nm: float) -> tuple[float, float]:
+    """:func:`steering_range`'s intersection of the four corner moments' thrust ranges
+    for the engines ``idx`` (0-based) of ``q`` (3, n) in ``[lower, upper]``."""
+    bounds = [(lower[k], upper[k]) for k in idx]
     lo, hi = -np.inf, np.inf
     for axis in (0, 1):
         for sign in (1.0, -1.0):
@@ -228,6 +233,39 @@ def steering_sets(geom: EngineGeometry, stuck: int, moment_margin_nm: float | No
 
 
 _FRONTS: dict = {}
+
+
+def steerable_set(geom: EngineGeometry, out, efficiency=None) -> tuple[int, ...] | None:
+    """A set of the engines not in ``out`` (0-based) that balances and can still add the
+    steering margin (:func:`steering_margin_nm`) both ways about both axes at some thrust,
+    as 0-based indices (the largest such set first); None if there is none, and then no
+    flight is controlled: on the six-engine layout two adjacent engines lost leave four on
+    one side of the centre, and the one pair of them that balances lies on a line through
+    it, with no moment about that line. ``efficiency`` (n,): the engines' thrust shares
+    (a partial failure), 1 by default."""
+    eff = np.ones(geom.n) if efficiency is None else np.asarray(efficiency, float)
+    margin = steering_margin_nm(geom)
+    rest = [k for k in range(geom.n) if k not in set(out)]
+    key = (tuple(rest), eff.tobytes(), margin, geom.arms.tobytes(),
+           np.asarray(geom.max_thrust_n).tobytes(), np.asarray(geom.throttle_min).tobytes(),
+           np.asarray(geom.throttle_max).tobytes())
+    if key not in _STEERABLE:
+        q = geom.arms * geom.max_thrust_n * eff
+        found = None
+        for r in range(len(rest), 1, -1):  # all of them first: nearly always the answer
+            for lit in itertools.combinations(rest, r):
+                lo, _ = _corner_range(q, list(lit), geom.throttle_min, geom.throttle_max,
+                                      margin)
+                if np.isfinite(lo):
+                    found = lit
+                    break
+            if found is not None:
+                break
+        _STEERABLE[key] = found
+    return _STEERABLE[key]
+
+
+_STEERABLE: dict = {}
 
 
 def _steering_front(geom: EngineGeometry, stuck: int, margin: float):

@@ -373,7 +373,29 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
         why = _no_landing(scn, geom, f.engine, failure_states[f.time_s], gravity_mps2)
         if why:
             return f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: {why}"
-    return None
+    return _no_steering(scn, geom)
+
+
+def _no_steering(scn: Scenario, geom):
+    """Why the engines the failures leave cannot fly the vehicle (no set of them balances
+    and steers both ways about both axes: :func:`gnc.feasibility.steerable_set`), or None.
+    Engines lost and stuck ones that shut are out; partial ones count at their share. An
+    engine that cannot shut is :func:`infeasible_reason`'s own bound."""
+    from gnc.feasibility import steerable_set
+
+    fs = scn.all_failures
+    if not fs or any(f.mode == "stuck" and not f.can_shut_down for f in fs):
+        return None
+    out = sorted(f.engine - 1 for f in fs if f.mode in ("loss", "stuck"))
+    eff = np.ones(geom.n)
+    for f in fs:
+        if f.mode == "partial":
+            eff[f.engine - 1] = f.efficiency
+    if steerable_set(geom, out, eff) is not None:
+        return None
+    return (f"engines {[k + 1 for k in out]} out: no set of the engines left balances and "
+            "can still steer both ways about both axes (a set on a line gives no moment "
+            "about it): no controlled flight, no landing exists")
 
 
 def infeasible_when_known(scn: Scenario, geom, known_states: dict, gravity_mps2: float):

@@ -508,3 +508,35 @@ def test_no_leg_set_change_close_to_the_ground_on_lagging_engines(engine):
     s = Simulation(load_scenario(None, sets), history=False).run().summary
     assert s["terminal_burn"] and s["leg_set_changes"] == 0
     assert s["landed"], s
+
+
+def test_a_steerable_set_is_left_unless_only_a_line_balances():
+    """Against an independent reading: on the six-engine layout two adjacent engines lost
+    leave four on one side, and every set of them that balances at all (an LP with zero
+    moment) has moment columns of rank 1 (a line through the centre); one engine lost, or
+    two opposite, leaves a set that steers. The eight-engine layout keeps one after any
+    pair."""
+    import itertools
+    from pathlib import Path
+
+    from gnc.feasibility import balanced_range, steerable_set
+    from gnc.vehicle import engine_geometry
+    from sim.config import load_scenario
+
+    six = engine_geometry(load_scenario(
+        Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml").vehicle)
+    q = six.arms * six.max_thrust_n
+    assert steerable_set(six, [0, 1]) is None and steerable_set(six, [2, 3]) is None
+    rest = [2, 3, 4, 5]
+    for r in range(2, 5):
+        for sub in itertools.combinations(rest, r):
+            lo, _ = balanced_range(q, sub, six.throttle_min, six.throttle_max)
+            if np.isfinite(lo):
+                assert np.linalg.matrix_rank(q[1:, list(sub)], tol=1e-6 * abs(q).max()) < 2
+    for out in ([2], [0, 3], [1, 4]):
+        lit = steerable_set(six, out)
+        assert lit is not None and not set(lit) & set(out)
+        assert np.linalg.matrix_rank(q[1:, list(lit)]) == 2
+    eight = engine_geometry(load_scenario(None).vehicle)
+    assert all(steerable_set(eight, list(p)) is not None
+               for p in itertools.combinations(range(8), 2))

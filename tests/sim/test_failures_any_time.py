@@ -128,3 +128,27 @@ def test_a_short_ceiling_below_the_ordinary_one_is_refused():
                                           r"gt_throttle_max = 0.8: must be 0 \(off\) or in "
                                           r"\[0.8, 1\]"):
         load_scenario(None, ["guidance.gt_throttle_short_max=0.7"])
+
+
+def test_a_pair_that_leaves_no_set_to_steer_with_says_so():
+    """Six engines, 1 and 2 lost: no set of the four left balances and steers, and the
+    flight tumbles; the summary says there is no landing (``infeasible_reason``). Two
+    opposite engines lost leave one, and the summary says nothing."""
+    from dataclasses import replace
+
+    from gnc.config import FailureConfig
+
+    def two(first, second):
+        scn = load_scenario(ROOT / "configs" / "six_engines.toml",
+                            ["allocation.backend=osqp", f"failure.engine={first}",
+                             "failure.mode=loss", "failure.time_s=15.0"])
+        scn = replace(scn, failures=(FailureConfig(engine=second, mode="loss",
+                                                   time_s=53.0),))
+        return Simulation(scn, history=False).run().summary
+
+    adjacent = two(1, 2)
+    assert not adjacent["landed"]
+    assert "engines [1, 2] out: no set of the engines left balances" in \
+        adjacent["infeasible_reason"]
+    opposite = two(1, 4)
+    assert opposite["landed"] and opposite["infeasible_reason"] is None

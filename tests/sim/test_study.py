@@ -296,7 +296,8 @@ def test_failure_pairs_study_flies_both_losses_and_tells_hover_apart(tmp_path, c
                "--workers", "2", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "the six engines left can hover (and steer) with 3 / 3" in text and str(out / "summary.md") in text
+    assert "the six engines left can hover (and steer) with 3 / 3" in text
+    assert str(out / "summary.md") in text
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(zip(df["first"], df["second"], strict=True)) == [(1, 2), (1, 5), (2, 5)]
     assert (df.detections >= 1).all() and df.landed.all()

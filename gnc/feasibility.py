@@ -109,14 +109,15 @@ def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, f
 
 
 def _balancing_sets(geom: EngineGeometry, stuck: int, controllable: bool,
-                    min_range_ratio: float):
-    """``(lit, lo, hi)`` for every subset ``lit`` (0-based) of the other engines, with its
-    balanced thrust range (:func:`subset_thrust_range`); ``controllable`` keeps only the
-    sets that can turn the vehicle about both axes (moment columns of rank 2) and whose
-    balanced thrust can rise to ``min_range_ratio`` times its minimum."""
+                    min_range_ratio: float, out=()):
+    """``(lit, lo, hi)`` for every subset ``lit`` (0-based) of the other engines (none of
+    ``out``, 0-based: engines already lost or shut), with its balanced thrust range
+    (:func:`subset_thrust_range`); ``controllable`` keeps only the sets that can turn the
+    vehicle about both axes (moment columns of rank 2) and whose balanced thrust can rise
+    to ``min_range_ratio`` times its minimum."""
     q = geom.arms * geom.max_thrust_n
     tol = 1e-6 * np.abs(q[1:]).max()
-    others = [k for k in range(geom.n) if k != stuck - 1]
+    others = [k for k in range(geom.n) if k != stuck - 1 and k not in set(out)]
     for r in range(1, len(others) + 1):
         for lit in itertools.combinations(others, r):
             if controllable and np.linalg.matrix_rank(q[1:, list(lit)], tol=tol) < 2:
@@ -150,9 +151,9 @@ def balanced_thrust(geom: EngineGeometry, stuck: int, controllable: bool = False
 
 
 def terminal_leg_set(geom: EngineGeometry, stuck: int, min_range_ratio: float = 1.5,
-                     slack: float = 1.1) -> tuple[tuple[int, ...], float]:
-    """The engines (1-based, the stuck one aside) a terminal burn's last leg flies on, and
-    their least balanced thrust [N].
+                     slack: float = 1.1, out=()) -> tuple[tuple[int, ...], float]:
+    """The engines (1-based, the stuck one aside, none of ``out``, 0-based: engines lost
+    before) a terminal burn's last leg flies on, and their least balanced thrust [N].
 
     Among the controllable sets (:func:`balanced_thrust`), those whose least balanced
     thrust is within ``slack`` of the smallest; of them the one with the most engines (then
@@ -161,8 +162,8 @@ def terminal_leg_set(geom: EngineGeometry, stuck: int, min_range_ratio: float = 
     and cannot right a tilt the other way; the opposite engine's neighbours share that
     load for a little more thrust and give back both signs.
     """
-    cands = [(lo, lit) for lit, lo, _ in _balancing_sets(geom, stuck, True, min_range_ratio)
-             if np.isfinite(lo)]
+    cands = [(lo, lit) for lit, lo, _ in _balancing_sets(geom, stuck, True, min_range_ratio,
+                                                         out) if np.isfinite(lo)]
     if not cands:
         return (), float("nan")
     least = min(lo for lo, _ in cands)
@@ -218,17 +219,19 @@ def _corner_range(q, idx, lower, upper, moment_margin_nm: float) -> tuple[float,
     return (lo, hi) if lo <= hi else (float("nan"), float("nan"))
 
 
-def steering_sets(geom: EngineGeometry, stuck: int, moment_margin_nm: float | None = None
-                  ) -> list[tuple[tuple[int, ...], float, float]]:
+def steering_sets(geom: EngineGeometry, stuck: int, moment_margin_nm: float | None = None,
+                  out=()) -> list[tuple[tuple[int, ...], float, float]]:
     """The sets that can fly engine ``stuck`` (1-based) held at full, as ``(lit, lo, hi)``
-    (1-based engines besides it, :func:`steering_range` in N): the Pareto front, by least
-    thrust, each set reaching higher than every set below it. A terminal leg picks from it
-    the set whose range best holds the thrust it needs (:func:`leg_set_for`)."""
+    (1-based engines besides it and besides ``out``, 0-based engines lost before;
+    :func:`steering_range` in N): the Pareto front, by least thrust, each set reaching
+    higher than every set below it. A terminal leg picks from it the set whose range best
+    holds the thrust it needs (:func:`leg_set_for`)."""
     margin = steering_margin_nm(geom) if moment_margin_nm is None else moment_margin_nm
-    key = (stuck, margin, geom.arms.tobytes(), np.asarray(geom.max_thrust_n).tobytes(),
+    out = tuple(sorted(set(out)))
+    key = (stuck, margin, out, geom.arms.tobytes(), np.asarray(geom.max_thrust_n).tobytes(),
            np.asarray(geom.throttle_min).tobytes(), np.asarray(geom.throttle_max).tobytes())
     if key not in _FRONTS:  # some 600 linear programs: once per vehicle and engine
-        _FRONTS[key] = _steering_front(geom, stuck, margin)
+        _FRONTS[key] = _steering_front(geom, stuck, margin, out)
     return list(_FRONTS[key])
 
 
@@ -268,9 +271,9 @@ def steerable_set(geom: EngineGeometry, out, efficiency=None) -> tuple[int, ...]
 _STEERABLE: dict = {}
 
 
-def _steering_front(geom: EngineGeometry, stuck: int, margin: float):
+def _steering_front(geom: EngineGeometry, stuck: int, margin: float, out=()):
     rows = []
-    for lit, lo, hi in _balancing_sets(geom, stuck, True, 1.0):
+    for lit, lo, hi in _balancing_sets(geom, stuck, True, 1.0, out):
         if not (np.isfinite(lo) and hi > lo):
             continue
         s_lo, s_hi = steering_range(geom, stuck, lit, margin)

@@ -590,7 +590,11 @@ class FlightSoftware:
         eff[i] = 1.0
         self.plant = PlantModel(eff, np.array(self._bias_before_failure, float))
         self._q_eff = self.plant.effectiveness(self.geom)
-        leg_lit, leg_min_n = terminal_leg_set(self.geom, i + 1, TERMINAL_RANGE_RATIO)
+        # Engines shut before (another failure) fly in no leg: a set with one of them in
+        # it was flown with a dead engine (engine 5 lost at 12 s, then engine 2 stuck and
+        # unshuttable at 40 s: 27 deg at touchdown).
+        out = tuple(int(k) for k in np.flatnonzero(self.locked_out) if k != i)
+        leg_lit, leg_min_n = terminal_leg_set(self.geom, i + 1, TERMINAL_RANGE_RATIO, out=out)
         weight = self.mass_kg * self.planet.surface_gravity_mps2
         if not np.isfinite(leg_min_n) or leg_min_n > (1.0 - HOVER_MARGIN) * weight:
             lit = [k for k in range(self.geom.n) if not self.locked_out[k] and k != i]
@@ -602,7 +606,7 @@ class FlightSoftware:
             # terminal_leg_set: both ways about both axes); until then on every engine lit.
             self.terminal_set = np.zeros(self.geom.n, bool)
             self.terminal_set[[i] + [k - 1 for k in leg_lit]] = True
-            self._steering_front = steering_sets(self.geom, i + 1)
+            self._steering_front = steering_sets(self.geom, i + 1, out=out)
             self.guidance.terminal_burn(
                 (now + b) / full + HOVER_MARGIN if np.isfinite(now) else 1.0,
                 leg_min_n if np.isfinite(leg_min_n) else full)

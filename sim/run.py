@@ -370,10 +370,18 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
     for f in scn.all_failures:
         if f.mode != "stuck" or f.can_shut_down or f.time_s not in failure_states:
             continue
-        why = _no_landing(scn, geom, f.engine, failure_states[f.time_s], gravity_mps2)
+        why = _no_landing(scn, geom, f.engine, failure_states[f.time_s], gravity_mps2,
+                          _lost_besides(scn, f.engine))
         if why:
             return f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: {why}"
     return _no_steering(scn, geom)
+
+
+def _lost_besides(scn: Scenario, engine: int) -> tuple[int, ...]:
+    """0-based engines the other failures take out (lost, or stuck and shut): no leg flies
+    on them. A partial engine counts at full thrust here."""
+    return tuple(sorted(f.engine - 1 for f in scn.all_failures if f.engine != engine and (
+        f.mode == "loss" or (f.mode == "stuck" and f.can_shut_down))))
 
 
 def _no_steering(scn: Scenario, geom):
@@ -405,17 +413,17 @@ def infeasible_when_known(scn: Scenario, geom, known_states: dict, gravity_mps2:
     command time to show that the engine does not stop; near the gate the gravity turn
     brakes hard meanwhile, and a landing that existed at the failure may be gone."""
     for engine, st in sorted(known_states.items()):
-        why = _no_landing(scn, geom, engine, st, gravity_mps2)
+        why = _no_landing(scn, geom, engine, st, gravity_mps2, _lost_besides(scn, engine))
         if why:
             return f"engine {engine} found unshuttable at {st['time_s']:.2f} s: {why}"
     return None
 
 
-def _no_landing(scn: Scenario, geom, engine: int, st: dict, gravity_mps2: float):
+def _no_landing(scn: Scenario, geom, engine: int, st: dict, gravity_mps2: float, out=()):
     from gnc.feasibility import steering_sets
 
     td = scn.touchdown
-    front = steering_sets(geom, engine)
+    front = steering_sets(geom, engine, out=out)
     if not front:
         return "no set of the others can steer around it"
     lit, least_n, _ = front[0]

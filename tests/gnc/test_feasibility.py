@@ -540,3 +540,16 @@ def test_a_steerable_set_is_left_unless_only_a_line_balances():
     eight = engine_geometry(load_scenario(None).vehicle)
     assert all(steerable_set(eight, list(p)) is not None
                for p in itertools.combinations(range(8), 2))
+
+
+def test_steering_sets_and_the_leg_leave_out_the_engines_already_lost():
+    from gnc.feasibility import steering_sets, terminal_leg_set
+
+    geom = engine_geometry(VehicleConfig())
+    every = steering_sets(geom, 2)
+    assert any(5 in lit for lit, _, _ in every)  # engine 5 (1-based) serves when it can
+    front = steering_sets(geom, 2, out=(4,))
+    assert front and all(5 not in lit and 2 not in lit for lit, _, _ in front)
+    leg, least = terminal_leg_set(geom, 2, out=(4,))
+    assert leg and 5 not in leg and np.isfinite(least)
+    assert steering_sets(geom, 2) == every  # the cache keeps the two apart

@@ -152,3 +152,21 @@ def test_a_pair_that_leaves_no_set_to_steer_with_says_so():
         adjacent["infeasible_reason"]
     opposite = two(1, 4)
     assert opposite["landed"] and opposite["infeasible_reason"] is None
+
+
+def test_a_stuck_engine_after_a_loss_flies_its_leg_without_the_lost_one():
+    """Engine 5 lost at 12 s, then engine 2 stuck at 40 s and unable to shut: the terminal
+    leg's set and its steering front were drawn from every engine but the stuck one, and
+    the leg flew with engine 5 in it (27 deg at touchdown). They are drawn from the engines
+    left now; the flight lands."""
+    from dataclasses import replace
+
+    from gnc.config import FailureConfig
+    from sim.studies.compare import _method_overrides
+
+    scn = load_scenario(None, [*_method_overrides(5, "loss", "ours"), "failure.time_s=12"])
+    scn = replace(scn, failures=(FailureConfig(engine=2, mode="stuck", time_s=40.0,
+                                               can_shut_down=False),))
+    s = Simulation(scn, history=False).run().summary
+    assert s["landed"], s
+    assert s["infeasible_reason"] is None and s["touchdown_pitch_deg"] < 2.0

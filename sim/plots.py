@@ -296,9 +296,9 @@ def plot_failure_time(df):
 
 
 def plot_failure_pairs(df):
-    """Outcome of every pair of engine losses: per method a matrix of first (rows) against
-    second (columns) engine lost, green where it landed, red where not, a cross where six
-    engines cannot hover.
+    """Outcome of every pair of engine failures: per method a matrix of first (rows)
+    against second (columns) engine, green where it landed, red where not, a cross where
+    the engines left cannot hover (losses) or no landing exists (a second engine stuck).
 
     Returns
     -------
@@ -312,12 +312,13 @@ def plot_failure_pairs(df):
         grid = np.full((len(engines), len(engines)), np.nan)
         for _, r in df[df.method == m].iterrows():
             grid[pos[r["first"]], pos[r["second"]]] = 1.0 if r["landed"] else 0.0
-            if not r.get("six_can_hover", True):
+            if not r.get("six_can_hover", True) or r.get("landing_exists") is False:
                 ax.plot(pos[r["second"]], pos[r["first"]], "kx")
         ax.imshow(grid, cmap="RdYlGn", vmin=0, vmax=1)
         ax.set_xticks(range(len(engines)), engines)
         ax.set_yticks(range(len(engines)), engines)
-        ax.set_xlabel("second engine lost")
+        second = str(df["second_mode"].iloc[0]) if "second_mode" in df else "loss"
+        ax.set_xlabel("second engine lost" if second == "loss" else f"second engine {second}")
         ax.set_ylabel("first engine lost")
         n = df[df.method == m]
         ax.set_title(f"{m}: {int(n.landed.sum())} / {len(n)} landed")

@@ -30,6 +30,8 @@ from sim.studies.compare import METHODS, _method_overrides, _row
 from sim.studies.failure_time import OWNED_KEYS
 from sim.studies.runner import StudyError, refuse_owned_overrides, study_engines
 
+SECOND_MODES = ("loss", "stuck", "stuck-noshut")
+
 
 @dataclass(frozen=True)
 class FailurePairsStudy:
@@ -45,6 +47,11 @@ class FailurePairsStudy:
         Engines the pairs are drawn from.
     config, overrides
         Scenario TOML and ``--set`` values every case starts from.
+    second_mode : str
+        How the second engine fails: ``loss`` (every unordered pair, beside the hover
+        table), or ``stuck`` / ``stuck-noshut`` (every ordered pair: which engine is out
+        when the other sticks matters; beside each, whether a landing exists,
+        ``infeasible_reason``).
     """
 
     name: ClassVar[str] = "failure-pairs"
@@ -54,10 +61,14 @@ class FailurePairsStudy:
     engines: tuple = ()  # () = every engine of the scenario's vehicle
     config: str | None = None
     overrides: tuple = ()
+    second_mode: str = "loss"
 
     def params(self) -> dict:
-        return dict(first_s=self.first_s, second_s=self.second_s, methods=list(self.methods),
-                    engines=list(self.engines), overrides=list(self.overrides))
+        out = dict(first_s=self.first_s, second_s=self.second_s, methods=list(self.methods),
+                   engines=list(self.engines), overrides=list(self.overrides))
+        if self.second_mode != "loss":  # the manifests of loss pairs stay as they were
+            out["second_mode"] = self.second_mode
+        return out
 
     def cases(self, options: ExecutionOptions) -> list[dict]:
         bad = [m for m in self.methods if m not in METHODS]
@@ -70,12 +81,19 @@ class FailurePairsStudy:
         engines = study_engines(self.engines, self.config, self.overrides)
         if len(engines) < 2:
             raise StudyError("--engines: needs at least two engines to pair")
+        if self.second_mode not in SECOND_MODES:
+            raise StudyError(f"--second-mode {self.second_mode}: must be one of "
+                             f"{', '.join(SECOND_MODES)}")
         refuse_owned_overrides(self.overrides, OWNED_KEYS, "failure-pairs")
+        loss = self.second_mode == "loss"
+        pairs = itertools.combinations(engines, 2) if loss else \
+            itertools.permutations(engines, 2)
+        tag = "" if loss else f"-{self.second_mode}"
         out = []
-        for i, j in itertools.combinations(engines, 2):
+        for i, j in pairs:
             for meth in self.methods:
                 out.append(dict(
-                    case_id=f"e{i}-e{j}-{meth}",
+                    case_id=f"e{i}-e{j}{tag}-{meth}",
                     overrides=[*_method_overrides(i, "loss", meth),
                                f"failure.time_s={self.first_s!r}", *self.overrides],
                     meta=dict(first=i, second=j, method=meth)))
@@ -88,11 +106,14 @@ class FailurePairsStudy:
 
         m = case["meta"]
         scn = load_scenario(config, case["overrides"])
-        scn = replace(scn, failures=(FailureConfig(engine=m["second"], mode="loss",
-                                                   time_s=self.second_s),))
+        mode = "stuck" if self.second_mode.startswith("stuck") else "loss"
+        scn = replace(scn, failures=(FailureConfig(
+            engine=m["second"], mode=mode, time_s=self.second_s,
+            can_shut_down=self.second_mode != "stuck-noshut"),))
         s = Simulation(scn, history=False).run().summary
         row = _row(m["first"], "loss", m["method"], s)
         row.update(case_id=case["case_id"], first=m["first"], second=m["second"],
+                   second_mode=self.second_mode,
                    detections=len(s.get("detection_times_s") or []),
                    maneuvers=s.get("maneuvers"),
                    locked_out=",".join(str(k) for k in s.get("locked_out_engines", [])))
@@ -142,6 +163,8 @@ class FailurePairsStudy:
     def summarise(self, df: pd.DataFrame, out: Path) -> StudyResult:
         df = df.copy()
         df["landed"] = df["landed"].fillna(False).astype(bool)
+        if self.second_mode != "loss":
+            return self._summarise_ordered(df, out)
         hover = self.hover_table()
         df = df.merge(hover, on=["first", "second"], how="left")
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
@@ -175,6 +198,35 @@ class FailurePairsStudy:
         paths["summary"].write_text(text)
         return StudyResult(df, paths, text)
 
+    def _summarise_ordered(self, df: pd.DataFrame, out: Path) -> StudyResult:
+        """The summary of ordered pairs whose second engine sticks: landed, and landed of
+        the pairs a landing exists for (``infeasible_reason`` empty)."""
+        paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
+        df.to_parquet(paths["results"], index=False)
+        reason = df.get("infeasible_reason")
+        df["landing_exists"] = True if reason is None else \
+            reason.isna() | (reason.astype(object) == "")
+        n_pairs = len(df[["first", "second"]].drop_duplicates())
+        lines = [f"Engine pairs: {n_pairs} ordered pairs, first lost at {self.first_s:g} s, "
+                 f"second {self.second_mode} at {self.second_s:g} s", ""]
+        for meth, g in df.groupby("method", sort=False):
+            ok = g.landing_exists
+            lines.append(f"  {meth:<8s} landed {int(g.landed.sum())}/{len(g)}; "
+                         f"{int((~ok).sum())} with no landing (infeasible_reason): landed "
+                         f"{int((g.landed & ok).sum())}/{int(ok.sum())} of the rest")
+        keys = ["first", "second"]
+        wide = df[keys + ["landing_exists"]].drop_duplicates(keys)
+        for meth, g in df.groupby("method", sort=False):
+            wide = wide.merge(g[keys + ["landed", "touchdown_vertical_speed_mps",
+                                        "touchdown_horizontal_speed_mps",
+                                        "touchdown_pitch_deg"]]
+                              .rename(columns=lambda c, m=meth: c if c in keys
+                                      else f"{m}_{c}"), on=keys, how="left")
+        lines += ["", wide.to_markdown(index=False, floatfmt=".3g"), ""]
+        text = "\n".join(lines)
+        paths["summary"].write_text(text)
+        return StudyResult(df, paths, text)
+
     def plot(self, df: pd.DataFrame, out: Path) -> dict:
         from sim.plots import plot_failure_pairs, save_figure
 
@@ -193,6 +245,10 @@ class FailurePairsStudy:
         p.add_argument("--engines", type=engines, default=None,
                        help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
                             "the vehicle)")
+        p.add_argument("--second-mode", choices=SECOND_MODES, default="loss",
+                       help="how the second engine fails: loss (every pair, beside whether "
+                            "the engines left can hover), stuck or stuck-noshut (every "
+                            "ordered pair, beside whether a landing exists) (default loss)")
         p.add_argument("--out", default="out/study_failure_pairs", help="output directory")
 
     @classmethod
@@ -201,4 +257,4 @@ class FailurePairsStudy:
 
         return cls(a.first_s, a.second_s, tuple(words(a.methods)),
                    tuple(a.engines or ()),
-                   a.config, tuple(a.set or ()))
+                   a.config, tuple(a.set or ()), a.second_mode)

@@ -271,6 +271,22 @@ def test_failure_time_study_fails_every_engine_of_the_vehicle_it_flies(tmp_path)
                          times_s=(20.0,)).cases(opts)
 
 
+def test_failure_pairs_with_a_second_engine_stuck_fly_every_ordered_pair(tmp_path, capsys):
+    """``--second-mode stuck-noshut``: which engine is out when the other sticks matters, so
+    both orders fly; the table says whether a landing exists. Engine 5 lost, then 2 stuck
+    and unable to shut, crashed at 27 deg before its leg left out the lost engine."""
+    out = tmp_path / "sp"
+    assert main(["study", "failure-pairs", "--second-mode", "stuck-noshut", "--first-s", "12",
+                 "--second-s", "40", "--engines", "2,5", "--methods", "ours", "--workers",
+                 "2", "--no-plots", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "2 ordered pairs, first lost at 12 s, second stuck-noshut at 40 s" in text
+    assert "landed 2/2; 0 with no landing (infeasible_reason): landed 2/2 of the rest" in text
+    df = pd.read_parquet(out / "results.parquet")
+    assert sorted(zip(df["first"], df["second"], strict=True)) == [(2, 5), (5, 2)]
+    assert df.landed.all() and (df.second_mode == "stuck-noshut").all()
+
+
 def test_a_pair_that_leaves_only_a_set_on_a_line_cannot_hover():
     """On the six-engine layout two adjacent engines lost leave four on one side of the
     centre: only the opposite pair among them balances, and two engines on a line give no

@@ -202,20 +202,29 @@ class FailurePairsStudy:
         """The summary of ordered pairs whose second engine sticks: landed, and landed of
         the pairs a landing exists for (``infeasible_reason`` empty)."""
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
+        def _none(col):
+            r = df.get(col)
+            return True if r is None else r.isna() | (r.astype(object) == "")
+
+        df["landing_exists"] = _none("infeasible_reason")
+        # A stuck engine commanded at full when it stuck shows nothing until the command
+        # drops (near the gate): the landing can be gone by the time it is known.
+        df["landing_exists_when_known"] = df.landing_exists & _none(
+            "infeasible_when_known_reason")
         df.to_parquet(paths["results"], index=False)
-        reason = df.get("infeasible_reason")
-        df["landing_exists"] = True if reason is None else \
-            reason.isna() | (reason.astype(object) == "")
         n_pairs = len(df[["first", "second"]].drop_duplicates())
         lines = [f"Engine pairs: {n_pairs} ordered pairs, first lost at {self.first_s:g} s, "
                  f"second {self.second_mode} at {self.second_s:g} s", ""]
         for meth, g in df.groupby("method", sort=False):
-            ok = g.landing_exists
+            ok, known = g.landing_exists, g.landing_exists_when_known
             lines.append(f"  {meth:<8s} landed {int(g.landed.sum())}/{len(g)}; "
                          f"{int((~ok).sum())} with no landing (infeasible_reason): landed "
-                         f"{int((g.landed & ok).sum())}/{int(ok.sum())} of the rest")
+                         f"{int((g.landed & ok).sum())}/{int(ok.sum())} of the rest; "
+                         f"{int((ok & ~known).sum())} of those with none left when the "
+                         "flight software knew (infeasible_when_known_reason): landed "
+                         f"{int((g.landed & known).sum())}/{int(known.sum())} of the rest")
         keys = ["first", "second"]
-        wide = df[keys + ["landing_exists"]].drop_duplicates(keys)
+        wide = df[keys + ["landing_exists", "landing_exists_when_known"]].drop_duplicates(keys)
         for meth, g in df.groupby("method", sort=False):
             wide = wide.merge(g[keys + ["landed", "touchdown_vertical_speed_mps",
                                         "touchdown_horizontal_speed_mps",

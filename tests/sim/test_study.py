@@ -281,10 +281,12 @@ def test_failure_pairs_with_a_second_engine_stuck_fly_every_ordered_pair(tmp_pat
                  "2", "--no-plots", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "2 ordered pairs, first lost at 12 s, second stuck-noshut at 40 s" in text
-    assert "landed 2/2; 0 with no landing (infeasible_reason): landed 2/2 of the rest" in text
+    assert "landed 2/2; 0 with no landing (infeasible_reason): landed 2/2 of the rest; 0 " \
+        "of those with none left when the flight software knew" in text
     df = pd.read_parquet(out / "results.parquet")
     assert sorted(zip(df["first"], df["second"], strict=True)) == [(2, 5), (5, 2)]
     assert df.landed.all() and (df.second_mode == "stuck-noshut").all()
+    assert df.landing_exists.all()
 
 
 def test_a_pair_that_leaves_only_a_set_on_a_line_cannot_hover():

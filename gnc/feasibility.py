@@ -196,13 +196,16 @@ def steering_range(geom: EngineGeometry, stuck: int, lit, moment_margin_nm: floa
     i = stuck - 1
     lower = np.array(geom.throttle_min, float)
     lower[i] = geom.throttle_max[i]
-    return _corner_range(geom.arms * geom.max_thrust_n, [i, *lit], lower, geom.throttle_max,
+    return steering_thrust_range(geom.arms * geom.max_thrust_n, [i, *lit], lower, geom.throttle_max,
                          moment_margin_nm)
 
 
-def _corner_range(q, idx, lower, upper, moment_margin_nm: float) -> tuple[float, float]:
-    """:func:`steering_range`'s intersection of the four corner moments' thrust ranges
-    for the engines ``idx`` (0-based) of ``q`` (3, n) in ``[lower, upper]``."""
+def steering_thrust_range(q, idx, lower, upper, moment_margin_nm: float
+                          ) -> tuple[float, float]:
+    """Least and largest total thrust [N] at which the engines ``idx`` (0-based) of ``q``
+    (3, n), throttles in ``[lower, upper]``, can add ``moment_margin_nm`` of either sign
+    about pitch and yaw (:func:`steering_range`'s intersection of the four corner
+    moments' thrust ranges, zero moment among them); NaN if none."""
     bounds = [(lower[k], upper[k]) for k in idx]
     lo, hi = -np.inf, np.inf
     for axis in (0, 1):
@@ -257,7 +260,7 @@ def steerable_set(geom: EngineGeometry, out, efficiency=None) -> tuple[int, ...]
         found = None
         for r in range(len(rest), 1, -1):  # all of them first: nearly always the answer
             for lit in itertools.combinations(rest, r):
-                lo, _ = _corner_range(q, list(lit), geom.throttle_min, geom.throttle_max,
+                lo, _ = steering_thrust_range(q, list(lit), geom.throttle_min, geom.throttle_max,
                                       margin)
                 if np.isfinite(lo):
                     found = lit

@@ -307,6 +307,7 @@ def plot_failure_pairs(df):
     methods = list(dict.fromkeys(df.method))
     engines = sorted(set(df["first"]) | set(df["second"]))
     pos = {e: k for k, e in enumerate(engines)}
+    second = str(df["second_mode"].iloc[0]) if "second_mode" in df else "loss"
     fig, axes = plt.subplots(1, len(methods), figsize=(4.0 * len(methods), 3.8), squeeze=False)
     for ax, m in zip(axes[0], methods, strict=True):
         grid = np.full((len(engines), len(engines)), np.nan)
@@ -317,7 +318,6 @@ def plot_failure_pairs(df):
         ax.imshow(grid, cmap="RdYlGn", vmin=0, vmax=1)
         ax.set_xticks(range(len(engines)), engines)
         ax.set_yticks(range(len(engines)), engines)
-        second = str(df["second_mode"].iloc[0]) if "second_mode" in df else "loss"
         ax.set_xlabel("second engine lost" if second == "loss" else f"second engine {second}")
         ax.set_ylabel("first engine lost")
         n = df[df.method == m]

@@ -377,9 +377,9 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
     return _no_steering(scn, geom)
 
 
-def _lost_besides(scn: Scenario, engine: int) -> tuple[int, ...]:
-    """0-based engines the other failures take out (lost, or stuck and shut): no leg flies
-    on them. A partial engine counts at full thrust here."""
+def _lost_besides(scn: Scenario, engine: int = 0) -> tuple[int, ...]:
+    """0-based engines the failures other than ``engine``'s (0: all of them) take out
+    (lost, or stuck and shut): no leg flies on them. A partial engine is not out."""
     return tuple(sorted(f.engine - 1 for f in scn.all_failures if f.engine != engine and (
         f.mode == "loss" or (f.mode == "stuck" and f.can_shut_down))))
 
@@ -394,7 +394,7 @@ def _no_steering(scn: Scenario, geom):
     fs = scn.all_failures
     if not fs or any(f.mode == "stuck" and not f.can_shut_down for f in fs):
         return None
-    out = sorted(f.engine - 1 for f in fs if f.mode in ("loss", "stuck"))
+    out = _lost_besides(scn)
     eff = np.ones(geom.n)
     for f in fs:
         if f.mode == "partial":

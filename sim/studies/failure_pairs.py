@@ -28,7 +28,7 @@ from sim.config import load_scenario
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.compare import METHODS, _method_overrides, _row
 from sim.studies.failure_time import OWNED_KEYS
-from sim.studies.runner import StudyError, refuse_owned_overrides, study_engines
+from sim.studies.runner import StudyError, no_text, refuse_owned_overrides, study_engines
 
 SECOND_MODES = ("loss", "stuck", "stuck-noshut")
 
@@ -128,7 +128,7 @@ class FailurePairsStudy:
         whether some set of them (the vertical descent may shut some) balances the
         touchdown weight inside its throttle range and can steer there (see the module
         docstring)."""
-        from gnc.feasibility import balanced_range, steering_margin_nm
+        from gnc.feasibility import balanced_range, steering_margin_nm, steering_thrust_range
         from gnc.vehicle import engine_geometry
         from sim.run import Simulation, planet_model
 
@@ -139,8 +139,6 @@ class FailurePairsStudy:
         mass = scn.vehicle.mass_kg - float(nominal["fuel_used_kg"])
         weight = mass * planet_model(scn).surface_gravity_mps2
         margin = steering_margin_nm(geom)
-        steer = [np.array(m) for m in ((margin, 0.0), (-margin, 0.0), (0.0, margin),
-                                       (0.0, -margin))]
         rows = []
         for i, j in itertools.combinations(study_engines(self.engines, self.config,
                                                          self.overrides), 2):
@@ -149,11 +147,10 @@ class FailurePairsStudy:
             sets = []
             for r in range(2, len(six) + 1):
                 for sub in itertools.combinations(six, r):
-                    a, b = balanced_range(q, sub, geom.throttle_min, geom.throttle_max)
-                    if np.isfinite(a) and a <= weight <= b and all(
-                            lo_m <= weight <= hi_m for lo_m, hi_m in (
-                                balanced_range(q, sub, geom.throttle_min, geom.throttle_max,
-                                               m) for m in steer)):
+                    # The thrusts at which it steers hold zero moment too (convexity).
+                    a, b = steering_thrust_range(q, sub, geom.throttle_min, geom.throttle_max,
+                                                 margin)
+                    if np.isfinite(a) and a <= weight <= b:
                         sets.append(sub)
             rows.append(dict(first=i, second=j, six_min_thrust_n=lo, six_max_thrust_n=hi,
                              touchdown_weight_n=weight, hover_sets=len(sets),
@@ -169,8 +166,9 @@ class FailurePairsStudy:
         df = df.merge(hover, on=["first", "second"], how="left")
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
         df.to_parquet(paths["results"], index=False)
-        left = {4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}.get(
-            self._n_left(), str(self._n_left()))
+        n_left = self._n_left()
+        left = {4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}.get(n_left,
+                                                                              str(n_left))
         lines = [f"Engine-loss pairs: {len(hover)} pairs, first lost at {self.first_s:g} s, "
                  f"second at {self.second_s:g} s; the {left} engines left can hover "
                  f"(and steer) with {int(hover.six_can_hover.sum())} / {len(hover)} "
@@ -202,15 +200,11 @@ class FailurePairsStudy:
         """The summary of ordered pairs whose second engine sticks: landed, and landed of
         the pairs a landing exists for (``infeasible_reason`` empty)."""
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
-        def _none(col):
-            r = df.get(col)
-            return True if r is None else r.isna() | (r.astype(object) == "")
-
-        df["landing_exists"] = _none("infeasible_reason")
+        df["landing_exists"] = no_text(df, "infeasible_reason")
         # A stuck engine commanded at full when it stuck shows nothing until the command
         # drops (near the gate): the landing can be gone by the time it is known.
-        df["landing_exists_when_known"] = df.landing_exists & _none(
-            "infeasible_when_known_reason")
+        df["landing_exists_when_known"] = df.landing_exists & no_text(
+            df, "infeasible_when_known_reason")
         df.to_parquet(paths["results"], index=False)
         n_pairs = len(df[["first", "second"]].drop_duplicates())
         lines = [f"Engine pairs: {n_pairs} ordered pairs, first lost at {self.first_s:g} s, "

@@ -18,7 +18,7 @@ import pandas as pd
 from sim.config import load_scenario
 from sim.studies import ExecutionOptions, StudyResult
 from sim.studies.compare import METHODS, compare_case
-from sim.studies.runner import StudyError, refuse_owned_overrides, study_engines
+from sim.studies.runner import StudyError, no_text, refuse_owned_overrides, study_engines
 
 OWNED_KEYS = ("failure.", "allocation.backend", "adaptation.enabled", "adaptation.method",
               "detection.method")
@@ -155,12 +155,8 @@ class FailureTimeStudy:
                 f"{self.before_touchdown_s:g} s before touchdown")
         lines = [f"Failure-time sweep: {len(df)} runs; {when}; partial efficiencies "
                  f"{', '.join(f'{e:g}' for e in self.efficiencies)}; gate {gate:g} m", ""]
-        def _none(col):
-            return df[col].isna() | (df[col].astype(object) == "") if col in df else \
-                pd.Series(True, index=df.index)
-
-        feasible = _none("infeasible_reason")
-        known = feasible & _none("infeasible_when_known_reason")
+        feasible = no_text(df, "infeasible_reason")
+        known = feasible & no_text(df, "infeasible_when_known_reason")
         for _, r in overall.iterrows():
             m = df.method == r["method"]
             n_inf = int((m & ~feasible).sum())
@@ -209,13 +205,11 @@ class FailureTimeStudy:
                        help="comma list of loss, stuck, partial, stuck-noshut (stuck and "
                             "unable to shut down) (default loss,stuck,partial)")
         p.add_argument("--methods", default="ours,paper")
-        from sim.cli_types import engines
+        from sim.cli_types import engines, floats
 
         p.add_argument("--engines", type=engines, default=None,
                        help="engines to fail, e.g. 1-8 or 1,4,5 (default: every engine of "
                             "the vehicle)")
-        from sim.cli_types import floats
-
         p.add_argument("--times-s", type=floats, default="",
                        help="comma list of failure times [s] instead of the --step-s grid")
         p.add_argument("--efficiencies", type=floats, default="0.5",

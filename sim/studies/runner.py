@@ -142,6 +142,14 @@ def append_row(path: Path, row: dict) -> None:
         os.close(fd)
 
 
+def no_text(df: pd.DataFrame, col: str) -> pd.Series:
+    """Rows whose text column ``col`` is empty or missing (all of them without the column):
+    a ``*_reason`` that was not given."""
+    if col not in df:
+        return pd.Series(True, index=df.index)
+    return df[col].isna() | (df[col].astype(object) == "")
+
+
 def study_engines(engines, config, overrides) -> tuple[int, ...]:
     """The engines a study fails: ``engines`` if given (each checked against the
     scenario's vehicle), else every engine of that vehicle."""

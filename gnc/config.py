@@ -320,6 +320,11 @@ class GuidanceConfig:
             "reaches the gate fast (two engines lost in the turn), the turn spends control "
             "room to brake, up to this and never above its lit set's balanced share "
             "(0 = off: the ceiling stays gt_throttle_max)")
+    gt_short_plan: bool = param(
+        True, doc="a turn short of thrust even at gt_throttle_short_max (and at its "
+                  "ceiling, with that off) flies the braking planned to the gate velocity as "
+                  "a second-order cone program (gnc.braking_plan), planned again at each "
+                  "update, instead of thrust against the velocity (false = off)")
     update_hz: float = param(2.0, lo=0.1, hi=100.0, unit="Hz",
                              doc="rate of the gravity-turn throttle prediction")
     crossrange_pos_gain: float = param(0.01, lo=0.0, unit="1/s^2")

@@ -904,6 +904,9 @@ class FlightSoftware:
             # The set's cached values stand for the model and the lit set (replaced, never
             # written, when either changes).
             self.guidance.thrust_scale = self.thrust_trim.update(self._lit_set_cache)
+        # A planned braking begins only outside an identification window: its turn of
+        # the thrust would move under the fit.
+        self.guidance.braking_hold = self.adaptation._running
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
                 cmd.phase == Phase.GRAVITY_TURN:
@@ -996,7 +999,10 @@ class FlightSoftware:
                                                     engine_lower, engine_upper)
         self._started = True
         self._held = flown
-        turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes
+        # A planned braking turns the vehicle: the moment that takes is not the model's
+        # error, which is what the held moment stands for.
+        turn = cmd.phase == Phase.GRAVITY_TURN and not leg and not res.unmet_axes and \
+            not self.guidance.braking
         self.held_moment.update(self._lit_set_cache, m_pitch, m_yaw, self.dt, turn)
         if self.plant is not self._nominal_plant and self._trimming_thrust():
             self.thrust_trim.flown((float(q_eff[0] @ flown) + self._axial_bias_n())

@@ -49,6 +49,17 @@ TRIM_MAX_G = 0.05  # the vertical descent's acceleration trim stays within this 
 # the loop let the same flight meet the ground at 3.03). A gate met at its speed never
 # comes near it.
 VD_OVERSPEED_MPS = 1.0
+# A planned braking (gt_short_plan) is planned on this share of the thrust it flies: the
+# engines give less than the model asks near their top (six at 0.75 of 600 kN gave 432 kN
+# balanced, not 450), and a plan on all of it fell behind at every update until the last
+# seconds asked for 70 deg of tilt.
+BRAKING_PLAN_SHARE = 0.9
+# ... and begun only where the turn at its short ceiling meets the gate faster than this
+# [m/s]: a gate met some 15 m/s fast is the vertical descent's to brake
+# (VD_OVERSPEED_MPS); a plan begun for one (six engines, engine 3 stuck and shut 6 s
+# before the gate, predicted at 10-20 m/s) turned the vehicle upright 60 m up and met the
+# ground at 9 m/s across. Two engines lost in the turn meet it at 60-90 m/s.
+BRAKING_PLAN_GATE_SPEED_MPS = 20.0
 
 
 class Phase(enum.IntEnum):
@@ -263,6 +274,15 @@ class Guidance:
         # the flight software each step: the turn's predictor flies the model's thrust
         # times this.
         self.thrust_scale = 1.0
+        # The braking of a turn short of thrust (gt_short_plan): the plan, when it was
+        # made, at which throttle, the horizontal it is planned along, how many made.
+        # The flight software holds it off while a maneuver or a fit window is open.
+        self._braking = None
+        self._braking_t0 = 0.0
+        self._braking_top = 1.0
+        self._braking_across = None
+        self.braking_plans = 0
+        self.braking_hold = False
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -284,6 +304,11 @@ class Guidance:
         """Solve the turn's throttle again at the next command (the model changed), not at
         the next scheduled update."""
         self._next_update_s = -np.inf
+
+    @property
+    def braking(self) -> bool:
+        """Flying a planned braking (a turn short of thrust: ``gt_short_plan``)."""
+        return self._braking is not None
 
     @property
     def in_terminal_leg(self) -> bool:
@@ -370,6 +395,17 @@ class Guidance:
                 # 480 kN of six against the ~490 kN the turn brakes with): spend control
                 # room rather than meet the gate at 20 m/s.
                 self._throttle = solve_throttle(miss, lo, short, self._throttle)
+            top = max(short, hi)
+            if self._braking is not None or (
+                    cfg.gt_short_plan and not self.terminal and not self.braking_hold
+                    and self._throttle >= top and miss(np.array([top]))[0]
+                    > BRAKING_PLAN_GATE_SPEED_MPS ** 2 - gate_v ** 2):
+                # Short even so: thrust against the velocity spends as much on the
+                # horizontal speed as on the vertical. Fly the braking planned to the gate
+                # velocity instead (gnc.braking_plan), planned again at each update.
+                self._plan_braking(nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r, top)
+        if self._braking is not None:
+            return self._braking_command(nav, mass_kg, thrust_full_n, v_rel, up, speed)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
         if self._dir is not None:
@@ -380,6 +416,69 @@ class Guidance:
         else:
             d = self._turn_direction(nav.r_m, v_rel, speed, nav.time_s, thrust / mass_kg)
         return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
+
+    def _plan_braking(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r, top):
+        """Plan the braking of a turn short of thrust at throttle ``top`` (see
+        :mod:`gnc.braking_plan`); the last plan stays when no new one is found."""
+        from gnc.braking_plan import plan_braking
+
+        g = self.planet.mu_m3ps2 / (r * r)
+        v_up = float(v_rel @ up)
+        v_h = v_rel - v_up * up
+        # The horizontal the plans are made along: the velocity's at the first plan, kept
+        # level (a direction taken afresh flips as the horizontal speed passes zero).
+        e = v_h if self._braking_across is None else \
+            self._braking_across - float(self._braking_across @ up) * up
+        if norm(e) < 1e-6:
+            return
+        self._braking_across = e / norm(e)
+        across = float(v_h @ self._braking_across)
+        thrust = BRAKING_PLAN_SHARE * top * thrust_full_n * self.thrust_scale
+        mdot = top * thrust_full_n / (isp_s * self.g0)
+        guess = None
+        if self._braking is not None:
+            guess = self._braking.t_f_s - (nav.time_s - self._braking_t0)
+        args = (h - self.cfg.gate_altitude_m, across, v_up, self.cfg.gate_speed_mps, g,
+                thrust / mass_kg, mdot / mass_kg)
+        plan = plan_braking(*args, t_guess_s=guess)
+        if plan is None and guess is not None:
+            plan = plan_braking(*args)  # the last plan's time no longer works: search all
+        if plan is None:
+            # No braking keeps above the gate plane now (seconds from it): the turn's own
+            # direction, not a plan made for a state long gone.
+            self._braking = None
+            return
+        self._braking, self._braking_t0 = plan, nav.time_s
+        self._braking_top = top
+        self.braking_plans += 1
+
+    def _braking_command(self, nav, mass_kg, thrust_full_n, v_rel, up, speed):
+        """The planned braking's command now: its interval's direction (the cross-range
+        law on top, as in the turn) and thrust, within the turn's throttle range."""
+        elapsed = nav.time_s - self._braking_t0
+        a = self._braking.accel_at(elapsed)
+        full = thrust_full_n * self.thrust_scale
+        # The plan kept a share of the thrust back: flown on all of it, the vehicle brakes
+        # ahead of the plan, and the next plan starts from there.
+        throttle = min(max(norm(a) * mass_kg / max(full, 1e-9) / BRAKING_PLAN_SHARE,
+                           self._min_throttle), self._braking_top)
+        d = a[0] * self._braking_across + a[1] * up
+        d = d / max(norm(d), 1e-12) if norm(d) > 1e-9 else up.copy()
+        thrust = throttle * thrust_full_n
+        d = self._cross_range(d, nav.r_m, v_rel, nav.time_s, thrust / mass_kg)
+        return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
+
+    def _cross_range(self, d, r_m, v_rel, time_s: float, a_t: float):
+        """Direction ``d`` tilted across the plane by the cross-range law (at most
+        ``crossrange_tilt_max_deg`` of the thrust acceleration ``a_t``)."""
+        cfg = self.cfg
+        n = self.plane_normal(time_s)
+        a_lat = -(cfg.crossrange_pos_gain * dot(r_m, n) + cfg.crossrange_vel_gain
+                  * dot(v_rel, n))
+        lim = a_t * self._tilt_gt
+        a_lat = max(-lim, min(lim, a_lat))
+        d = d + (a_lat / a_t - dot(d, n)) * n
+        return d / norm(d)
 
     def _turn_direction(self, r_m, v_rel, speed: float, time_s: float, a_t: float):
         """Against the relative velocity, tilted across the plane by the cross-range law
@@ -534,8 +633,11 @@ class Guidance:
         if self.vd_braking:
             a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
+        # A descent met from a planned braking (gt_short_plan) may meet the gate with a few
+        # m/s across: it has the terminal leg's seconds and tilt to take them out.
+        t_go = h / max(v_down, cfg.descent_speed_mps) if self.braking_plans else None
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up, h, mass_kg,
-                            thrust_full_n)
+                            thrust_full_n, t_go)
         # What the command should do to the velocity, to be compared with what it did.
         free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec

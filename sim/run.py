@@ -324,6 +324,7 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                bounded_refits=fsw.bounded_refits, leg_set_changes=fsw.leg_set_changes,
                relit_engines=fsw.relit_engines, restored_engines=fsw.restored_engines,
                rejected_estimates=fsw.rejected_estimates,
+               braking_plans=fsw.guidance.braking_plans,
                unconfirmed_lockouts=fsw.unconfirmed_lockouts,
                maneuver_restarts=ad.restarts, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]],

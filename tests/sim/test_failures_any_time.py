@@ -111,13 +111,14 @@ def test_two_engines_lost_in_the_turn_brake_with_the_control_room(first, second)
     """Six engines from 30 s: at the turn's 0.8 ceiling they give 480 kN where the turn
     brakes with about 490 kN; the pairs whose six balance 517-600 kN met the gate at
     27 m/s and crashed at 24 m/s (every pair crashed: 0 / 28). A turn short of thrust now
-    spends control room up to ``gt_throttle_short_max``; with it off the same flight
-    still crashes."""
+    spends control room up to ``gt_throttle_short_max``; with it off (and the planned
+    braking, which lands these too) the same flight still crashes."""
     s = _two_losses_in_the_turn(first, second)
     assert s["landed"], s
     assert len(s["detection_times_s"]) == 2 and s["vd_start_speed_mps"] < 5.0
     assert sorted(s["locked_out_engines"]) == sorted([first, second])
-    off = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0")
+    off = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0",
+                                  "guidance.gt_short_plan=false")
     assert not off["landed"] and off["vd_start_speed_mps"] > 15.0
 
 

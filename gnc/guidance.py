@@ -60,6 +60,7 @@ BRAKING_PLAN_SHARE = 0.9
 # before the gate, predicted at 10-20 m/s) turned the vehicle upright 60 m up and met the
 # ground at 9 m/s across. Two engines lost in the turn meet it at 60-90 m/s.
 BRAKING_PLAN_GATE_SPEED_MPS = 20.0
+BRAKED_ACROSS_MPS = 1.5  # see _vertical
 
 
 class Phase(enum.IntEnum):
@@ -634,8 +635,12 @@ class Guidance:
             a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
         # A descent met from a planned braking (gt_short_plan) may meet the gate with a few
-        # m/s across: it has the terminal leg's seconds and tilt to take them out.
-        t_go = h / max(v_down, cfg.descent_speed_mps) if self.braking_plans else None
+        # m/s across: while it has more than BRAKED_ACROSS_MPS of them, it has the
+        # terminal leg's seconds and tilt to take them out (below, its own tilt: at 1/s
+        # of gain the leg's let 1.3 m/s tilt it 20 deg, and it climbed away).
+        across = norm(v_rel + v_down * up)
+        t_go = h / max(v_down, cfg.descent_speed_mps) if (
+            self.braking_plans and across > BRAKED_ACROSS_MPS) else None
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up, h, mass_kg,
                             thrust_full_n, t_go)
         # What the command should do to the velocity, to be compared with what it did.

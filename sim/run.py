@@ -375,7 +375,75 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
                           _lost_besides(scn, f.engine))
         if why:
             return f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: {why}"
-    return _no_steering(scn, geom)
+    return _no_steering(scn, geom) or _no_stop(scn, geom, failure_states, gravity_mps2)
+
+
+def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
+    """Why the thrust a failure leaves cannot stop the fall in time, or None.
+
+    From the truth state when each failure began (engines that cannot shut aside: their
+    bound is :func:`_no_landing`'s), the vehicle brakes upright at the most the engines
+    still working give with zero pitch and yaw moment (each anywhere from shut to full:
+    :func:`gnc.feasibility.balanced_range`), its mass falling at that full flow at the
+    lowest specific impulse among them, under the gravity of the failure's height (the
+    least on the way down). No history does better on the vertical: any other spends
+    thrust across or less of it, and its mass is no smaller. If even this
+    meets the ground faster than the envelope's ``vertical_speed_max_mps``, no landing
+    exists (two engines lost on one side in the gravity turn: 343 kN of six at 1470 m and
+    118 m/s down meet the ground at 27 m/s)."""
+    from gnc.feasibility import balanced_range
+
+    td = scn.touchdown
+    if any(f.mode == "stuck" and not f.can_shut_down for f in scn.all_failures):
+        return None
+    g0 = scn.planet.g0_mps2
+    for f in sorted(scn.all_failures, key=lambda f: f.time_s):
+        st = failure_states.get(f.time_s)
+        if not f.engine or st is None:
+            continue
+        eff = np.ones(geom.n)
+        for e in scn.all_failures:
+            if e.time_s <= f.time_s and e.engine:
+                eff[e.engine - 1] = e.efficiency if e.mode == "partial" else 0.0
+        lit = np.flatnonzero(eff > 0.0)
+        if not len(lit):
+            return f"engine {f.engine} at {f.time_s:g} s: no engine left, no landing exists"
+        q = geom.arms * geom.max_thrust_n * eff
+        _, top = balanced_range(q, lit, np.zeros(geom.n), geom.throttle_max, lowest=False)
+        if not np.isfinite(top) or top <= 0.0:
+            continue  # nothing balances: _no_steering's to say
+        h = max(st["altitude_m"], 0.0)
+        g = gravity_mps2 * (scn.planet.radius_m / (scn.planet.radius_m + h)) ** 2
+        v_ground = _upright_braking_ground_speed(
+            h, st["vertical_speed_mps"], st["mass_kg"], top,
+            float(np.min(geom.isp_s[lit])) * g0, g, td.vertical_speed_max_mps)
+        if v_ground is not None:
+            return (f"engine {f.engine} at {f.time_s:g} s leaves {top / 1e3:.0f} kN "
+                    f"balanced: braking upright at all of it from {st['altitude_m']:.0f} m "
+                    f"and {st['vertical_speed_mps']:.1f} m/s down, the vehicle meets the "
+                    f"ground at {v_ground:.1f} m/s (the envelope: "
+                    f"{td.vertical_speed_max_mps:g}): no landing exists")
+    return None
+
+
+def _upright_braking_ground_speed(h_m: float, v_down_mps: float, mass_kg: float,
+                                  thrust_n: float, exhaust_mps: float, g_mps2: float,
+                                  v_max_mps: float, dt_s: float = 0.005):
+    """Speed down [m/s] at which braking upright at ``thrust_n`` from height ``h_m`` and
+    ``v_down_mps`` meets the ground, or None if it slows to ``v_max_mps`` above it (mass
+    falling at the full flow, gravity constant). The velocity is the rocket equation's
+    closed form; the height its integral on a fine grid (trapezoids)."""
+    mdot = thrust_n / exhaust_mps
+    t_end = 0.999 * mass_kg / mdot  # the mass never reaches zero
+    n = int(min(t_end, 600.0) / dt_s) + 1
+    t = np.arange(n) * dt_s
+    v = v_down_mps + g_mps2 * t + exhaust_mps * np.log1p(-mdot * t / mass_kg)
+    fallen = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt_s)])
+    slow = np.flatnonzero(v <= v_max_mps)
+    ground = np.flatnonzero(fallen >= h_m)
+    if not len(ground) or (len(slow) and slow[0] <= ground[0]):
+        return None
+    return float(v[ground[0]])
 
 
 def _lost_besides(scn: Scenario, engine: int = 0) -> tuple[int, ...]:

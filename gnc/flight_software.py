@@ -904,9 +904,6 @@ class FlightSoftware:
             # The set's cached values stand for the model and the lit set (replaced, never
             # written, when either changes).
             self.guidance.thrust_scale = self.thrust_trim.update(self._lit_set_cache)
-        # A planned braking begins only outside an identification window: its turn of
-        # the thrust would move under the fit.
-        self.guidance.braking_hold = self.adaptation._running
         cmd = self.guidance.command(nav, self.mass_kg, thrust_full, isp)
         if clock < self._hold_braking_until_s and not self.unshuttable.any() and \
                 cmd.phase == Phase.GRAVITY_TURN:

@@ -276,14 +276,15 @@ class Guidance:
         # times this.
         self.thrust_scale = 1.0
         # The braking of a turn short of thrust (gt_short_plan): the plan, when it was
-        # made, at which throttle, the horizontal it is planned along, how many made.
-        # The flight software holds it off while a maneuver or a fit window is open.
+        # made, at which throttle, the horizontal it is planned along, how many made. It
+        # begins at once, under an identification maneuver too: held off until the fit
+        # was done it began 2 s late, and pairs lost at 32 s met the ground at 38 m/s
+        # (begun at once they land, the fits as good: 0.0007-0.0009).
         self._braking = None
         self._braking_t0 = 0.0
         self._braking_top = 1.0
         self._braking_across = None
         self.braking_plans = 0
-        self.braking_hold = False
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -398,7 +399,7 @@ class Guidance:
                 self._throttle = solve_throttle(miss, lo, short, self._throttle)
             top = max(short, hi)
             if self._braking is not None or (
-                    cfg.gt_short_plan and not self.terminal and not self.braking_hold
+                    cfg.gt_short_plan and not self.terminal
                     and self._throttle >= top and miss(np.array([top]))[0]
                     > BRAKING_PLAN_GATE_SPEED_MPS ** 2 - gate_v ** 2):
                 # Short even so: thrust against the velocity spends as much on the

@@ -441,9 +441,13 @@ def _upright_braking_ground_speed(h_m: float, v_down_mps: float, mass_kg: float,
     fallen = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt_s)])
     slow = np.flatnonzero(v <= v_max_mps)
     ground = np.flatnonzero(fallen >= h_m)
+    if h_m <= 0.0:
+        return v_down_mps if v_down_mps > v_max_mps else None
     if not len(ground) or (len(slow) and slow[0] <= ground[0]):
         return None
-    return float(v[ground[0]])
+    i = int(ground[0])  # > 0: h > 0 at the start
+    f = (h_m - fallen[i - 1]) / max(fallen[i] - fallen[i - 1], 1e-12)
+    return float(v[i - 1] + f * (v[i] - v[i - 1]))
 
 
 def _lost_besides(scn: Scenario, engine: int = 0) -> tuple[int, ...]:

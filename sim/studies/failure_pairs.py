@@ -164,6 +164,9 @@ class FailurePairsStudy:
             return self._summarise_ordered(df, out)
         hover = self.hover_table()
         df = df.merge(hover, on=["first", "second"], how="left")
+        # Hovering at the touchdown weight is not enough: a loss late in the turn can
+        # leave too little thrust to stop the fall from where it happens (sim.run._no_stop).
+        df["landing_exists"] = no_text(df, "infeasible_reason")
         paths = {"results": out / "results.parquet", "summary": out / "summary.md"}
         df.to_parquet(paths["results"], index=False)
         n_left = self._n_left()
@@ -176,12 +179,16 @@ class FailurePairsStudy:
                  f"{hover.touchdown_weight_n.iloc[0] / 1e3:.1f} kN)", ""]
         for meth, g in df.groupby("method", sort=False):
             can = g.six_can_hover
+            ok = can & g.landing_exists
             lines.append(f"  {meth:<8s} landed {int(g.landed.sum())}/{len(g)}; of the pairs "
                          f"the {left} can hover with {int((g.landed & can).sum())}/"
-                         f"{int(can.sum())}")
+                         f"{int(can.sum())}; of those with a landing from the second loss "
+                         f"(infeasible_reason empty) {int((g.landed & ok).sum())}/"
+                         f"{int(ok.sum())}")
         cols = ["first", "second", "six_min_thrust_n", "six_max_thrust_n", "hover_sets",
                 "six_can_hover"]
-        wide = hover[cols].copy()
+        wide = hover[cols].merge(df[["first", "second", "landing_exists"]].drop_duplicates(
+            ["first", "second"]), on=["first", "second"], how="left")
         for meth, g in df.groupby("method", sort=False):
             wide = wide.merge(g[["first", "second", "landed", "touchdown_vertical_speed_mps",
                                  "touchdown_horizontal_speed_mps", "touchdown_pitch_deg"]]

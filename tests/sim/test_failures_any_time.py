@@ -1,6 +1,7 @@
 """Failures outside the paper's mid-gravity-turn case: in the vertical descent, just before
 the gate, in the last seconds, and one after another."""
 
+import math
 from pathlib import Path
 
 import pytest
@@ -93,17 +94,83 @@ def test_a_failure_twice_on_one_engine_is_refused():
                             "failures": [{"engine": 3, "mode": "stuck", "time_s": 30.0}]})
 
 
-def _two_losses_in_the_turn(first, second, *sets):
-    """``first`` lost at 15 s and ``second`` at 30 s, flown with our method."""
+def _two_losses_in_the_turn(first, second, *sets, times=(15.0, 30.0)):
+    """``first`` lost at ``times[0]`` and ``second`` at ``times[1]`` (15 and 30 s), flown
+    with our method."""
     from dataclasses import replace
 
     from gnc.config import FailureConfig
     from sim.studies.compare import _method_overrides
 
     scn = load_scenario(None, [*_method_overrides(first, "loss", "ours"),
-                               "failure.time_s=15.0", *sets])
-    scn = replace(scn, failures=(FailureConfig(engine=second, mode="loss", time_s=30.0),))
+                               f"failure.time_s={times[0]}", *sets])
+    scn = replace(scn, failures=(FailureConfig(engine=second, mode="loss",
+                                               time_s=times[1]),))
     return Simulation(scn, history=False).run().summary
+
+
+@pytest.mark.parametrize("first,second,times", [(1, 3, (15.0, 30.0)), (6, 8, (15.0, 30.0)),
+                                                (2, 4, (10.0, 25.0))])
+def test_two_engines_lost_in_the_turn_short_of_thrust_fly_a_planned_braking(first, second,
+                                                                           times):
+    """Six engines balancing 433 kN from the second loss: at its short ceiling the turn
+    still meets the gate at 60 m/s (thrust against the velocity spends as much on the
+    horizontal speed as on the vertical). The braking planned as an SOCP to the gate
+    velocity (gnc.braking_plan, ``gt_short_plan``) lands them; with it off they crash."""
+    s = _two_losses_in_the_turn(first, second, times=times)
+    assert s["landed"], s
+    assert s["braking_plans"] > 0 and sorted(s["locked_out_engines"]) == [first, second]
+    assert s["touchdown_horizontal_speed_mps"] < 0.5 and s["touchdown_pitch_deg"] < 2.0
+    off = _two_losses_in_the_turn(first, second, "guidance.gt_short_plan=false", times=times)
+    assert not off["landed"] and off["touchdown_vertical_speed_mps"] > 15.0
+    assert off["braking_plans"] == 0
+
+
+def test_upright_braking_ground_speed_is_the_rocket_equations():
+    """Against closed forms: with no flow, v_ground^2 = v0^2 - 2 (a - g) h; with flow, the
+    height where the rocket equation's speed (integrated by scipy's quad) is spent."""
+    from scipy.integrate import quad
+    from scipy.optimize import brentq
+
+    from sim.run import _upright_braking_ground_speed
+
+    h, v0, m, thrust, g = 900.0, 110.0, 42000.0, 343e3, 3.71
+    a = thrust / m
+    v = _upright_braking_ground_speed(h, v0, m, thrust, 1e12, g, 3.4)
+    assert v == pytest.approx(math.sqrt(v0 * v0 - 2 * (a - g) * h), rel=1e-4)
+    assert _upright_braking_ground_speed(2000.0, v0, m, thrust, 1e12, g, 3.4) is None
+    c = 360 * 9.80665
+    mdot = thrust / c
+
+    def speed(t):
+        return v0 + g * t + c * math.log(1 - mdot * t / m)
+
+    t_ground = brentq(lambda t: quad(speed, 0, t)[0] - h, 0.0, 30.0)
+    v = _upright_braking_ground_speed(h, v0, m, thrust, c, g, 3.4)
+    assert v == pytest.approx(speed(t_ground), abs=0.02)
+
+
+def test_a_loss_that_leaves_too_little_thrust_to_stop_says_so():
+    """Engines 1 and 2 lost (the four left give 400 kN balanced): at 400 m and 110 m/s
+    down no braking stops the fall (130 m of it left: the ground at 75 m/s); at 3 km the
+    bound has nothing to say. Engines that cannot shut keep their own bound."""
+    from sim.run import engine_geometry, infeasible_reason
+
+    def reason(h, v, *extra):
+        scn = load_scenario(None, ["failure.engine=1", "failure.mode=loss",
+                                   "failure.time_s=15", *extra])
+        from dataclasses import replace
+
+        from gnc.config import FailureConfig
+        scn = replace(scn, failures=(FailureConfig(engine=2, mode="loss", time_s=30.0),))
+        states = {15.0: dict(altitude_m=3500.0, vertical_speed_mps=150.0, mass_kg=44300.0),
+                  30.0: dict(altitude_m=h, vertical_speed_mps=v, mass_kg=42300.0)}
+        return infeasible_reason(scn, engine_geometry(scn.vehicle), states, 3.71)
+
+    text = reason(400.0, 110.0)
+    assert text is not None and "engine 2 at 30 s leaves 400 kN balanced" in text
+    assert "no landing exists" in text
+    assert reason(3000.0, 110.0) is None
 
 
 @pytest.mark.parametrize("first,second", [(2, 6), (1, 4), (8, 5)])

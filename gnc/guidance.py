@@ -61,6 +61,7 @@ BRAKING_PLAN_SHARE = 0.9
 # ground at 9 m/s across. Two engines lost in the turn meet it at 60-90 m/s.
 BRAKING_PLAN_GATE_SPEED_MPS = 20.0
 BRAKED_ACROSS_MPS = 1.5  # see _vertical
+BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
 
 
 class Phase(enum.IntEnum):
@@ -445,6 +446,13 @@ class Guidance:
         plan = plan_braking(*args, t_guess_s=guess)
         if plan is None and guess is not None:
             plan = plan_braking(*args)  # the last plan's time no longer works: search all
+        if plan is not None and plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
+            # Short on the share kept back: on all of it, if that meets the gate better
+            # (two engines lost on one side, four of the six left lit: 380 kN flown, a
+            # plan on 342 kN missed by 120 m/s).
+            full = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6])
+            if full is not None and full.gate_error_mps < plan.gate_error_mps:
+                plan = full
         if plan is None:
             # No braking keeps above the gate plane now (seconds from it): the turn's own
             # direction, not a plan made for a state long gone.

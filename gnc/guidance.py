@@ -298,6 +298,7 @@ class Guidance:
         descent. A vehicle below the gate flies the leg at once; the flight software
         chooses the leg's engines where it begins."""
         self.terminal = True
+        self._braking = None  # the burn's own gate speed now: no braking plan to the gate
         self._min_throttle = max(self.cfg.gt_throttle_min, float(min_throttle))
         self._leg_min_thrust_n = float(leg_min_thrust_n)
         self.phase = Phase.GRAVITY_TURN
@@ -399,10 +400,9 @@ class Guidance:
                 # room rather than meet the gate at 20 m/s.
                 self._throttle = solve_throttle(miss, lo, short, self._throttle)
             top = max(short, hi)
-            if self._braking is not None or (
-                    cfg.gt_short_plan and not self.terminal
-                    and self._throttle >= top and miss(np.array([top]))[0]
-                    > BRAKING_PLAN_GATE_SPEED_MPS ** 2 - gate_v ** 2):
+            if not self.terminal and (self._braking is not None or (
+                    cfg.gt_short_plan and self._throttle >= top and miss(np.array([top]))[0]
+                    > BRAKING_PLAN_GATE_SPEED_MPS ** 2 - gate_v ** 2)):
                 # Short even so: thrust against the velocity spends as much on the
                 # horizontal speed as on the vertical. Fly the braking planned to the gate
                 # velocity instead (gnc.braking_plan), planned again at each update.

@@ -60,7 +60,7 @@ BRAKING_PLAN_SHARE = 0.9
 # before the gate, predicted at 10-20 m/s) turned the vehicle upright 60 m up and met the
 # ground at 9 m/s across. Two engines lost in the turn meet it at 60-90 m/s.
 BRAKING_PLAN_GATE_SPEED_MPS = 20.0
-BRAKED_ACROSS_MPS = 1.5  # see _vertical
+BRAKED_VD_TILT_DEG = 10.0  # the tilt of a vertical descent met from one: see _vertical
 BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
 
 
@@ -568,7 +568,8 @@ class Guidance:
             return -float(f[1]) / max(slope, 1e-9)
         return hi - solve_throttle(miss, self._min_throttle, hi, self._throttle)
 
-    def _tan_tilt_max(self, h: float, leg_time_to_go_s: float | None = None) -> float:
+    def _tan_tilt_max(self, h: float, leg_time_to_go_s: float | None = None,
+                      top_deg: float | None = None) -> float:
         """Tangent of the tilt the vertical descent may ask for at height ``h``: its
         ``vd_tilt_max_deg``, shrinking in the last ``LEVEL_HEIGHT_M`` to ``LEVEL_TILT_DEG``
         on the ground. A little horizontal speed is inside the envelope; a vehicle still
@@ -580,7 +581,7 @@ class Guidance:
         levelling out to ``LEG_GROUND_TILT_DEG`` at ``LEG_LEVEL_S``. A schedule in height
         took the tilt away while the speed was still high and the ground seconds off (a
         failure 2 s before the gate met the ground at 2-3 m/s across)."""
-        top = math.acos(self._cos_vd)
+        top = math.acos(self._cos_vd) if top_deg is None else math.radians(top_deg)
         if leg_time_to_go_s is not None:
             low = math.radians(LEG_GROUND_TILT_DEG)
             f = min(max((leg_time_to_go_s - LEG_LEVEL_S) / (LEG_UPRIGHT_S - LEG_LEVEL_S),
@@ -618,11 +619,12 @@ class Guidance:
                              leg_time_to_go_s=t_go)
 
     def _upright(self, phase, a_up: float, a_h, up, h: float, mass_kg: float,
-                 thrust_full_n: float, leg_time_to_go_s: float | None = None
-                 ) -> GuidanceCommand:
+                 thrust_full_n: float, leg_time_to_go_s: float | None = None,
+                 top_deg: float | None = None) -> GuidanceCommand:
         """The command for acceleration ``a_up`` along ``up`` and ``a_h`` across it, the
-        tilt limited by :meth:`_tan_tilt_max` at height ``h``."""
-        tan_max = self._tan_tilt_max(h, leg_time_to_go_s)
+        tilt limited by :meth:`_tan_tilt_max` at height ``h`` (``top_deg``: instead of
+        ``vd_tilt_max_deg``)."""
+        tan_max = self._tan_tilt_max(h, leg_time_to_go_s, top_deg)
         ah = norm(a_h)
         if ah > a_up * tan_max:
             a_h = a_h * (a_up * tan_max / ah)
@@ -644,14 +646,12 @@ class Guidance:
             a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
         # A descent met from a planned braking (gt_short_plan) may meet the gate with a few
-        # m/s across: while it has more than BRAKED_ACROSS_MPS of them, it has the
-        # terminal leg's seconds and tilt to take them out (below, its own tilt: at 1/s
-        # of gain the leg's let 1.3 m/s tilt it 20 deg, and it climbed away).
-        across = norm(v_rel + v_down * up)
-        t_go = h / max(v_down, cfg.descent_speed_mps) if (
-            self.braking_plans and across > BRAKED_ACROSS_MPS) else None
+        # m/s across: it may tilt up to BRAKED_VD_TILT_DEG to take them out. (The terminal
+        # leg's 30 deg let 1.3 m/s tilt it 20 deg at the loop's 1/s, and it climbed away;
+        # switched off below a speed, the allowance jumped and the attitude cycled.)
+        top = BRAKED_VD_TILT_DEG if self.braking_plans else None
         cmd = self._upright(Phase.VERTICAL_DESCENT, max(a_up, 0.1), a_h, up, h, mass_kg,
-                            thrust_full_n, t_go)
+                            thrust_full_n, top_deg=top)
         # What the command should do to the velocity, to be compared with what it did.
         free = 0.25 < cmd.throttle < 0.95 and a_up > 0.1
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec

@@ -218,15 +218,20 @@ def test_a_turn_at_its_ceiling_balances_to_the_moment_the_loop_holds(engine, tim
     about 0.75, and the turn at that ceiling passed the gate at 19-23 m/s and met the
     ground at 12-17 m/s. Balanced instead to the moment the attitude loop holds against
     the model's error (``guidance.gt_ceiling_trim_time_s``), the same estimate reaches the
-    gate at its speed and lands; with the trim off it misses as before."""
-    s = _six_engines(engine, time_s)
+    gate at its speed and lands; with the trim off it misses as before. (Both without the
+    planned braking of a turn short of thrust, ``guidance.gt_short_plan``, which since
+    session 23 takes such a turn before the trim is needed: by default it lands too.)"""
+    plain = "guidance.gt_short_plan=false"
+    s = _six_engines(engine, time_s, plain)
     assert s["ceiling_trims"] > 0
     assert s["landed"] and s["vd_start_speed_mps"] < 4.0 and s["touchdown_speed_mps"] < 3.0
-    off = _six_engines(engine, time_s, "guidance.gt_ceiling_trim_time_s=0")
+    off = _six_engines(engine, time_s, "guidance.gt_ceiling_trim_time_s=0", plain)
     # Much the same estimate (the trims move the turn a little before the window).
     assert off["ceiling_trims"] == 0
     assert off["fit_error"] == pytest.approx(s["fit_error"], rel=0.05)
     assert not off["landed"] and off["vd_start_speed_mps"] > 15.0
+    planned = _six_engines(engine, time_s)
+    assert planned["landed"] and planned["braking_plans"] > 0
 
 
 def test_a_turn_on_a_model_short_of_thrust_flies_what_the_accelerometer_reads(monkeypatch):

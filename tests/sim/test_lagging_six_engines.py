@@ -249,7 +249,10 @@ def test_a_weak_engine_near_the_lockout_line_is_judged_as_shut(monkeypatch):
     import gnc.flight_software as fsw_module
 
     monkeypatch.setattr(fsw_module, "LOCKOUT_DOUBT", -1.0)
-    off = _six(1, "partial", 35.5, "failure.efficiency=0.3", *SLOWEST)
+    # Without the planned braking of a turn short of thrust (session 23), which takes
+    # over a gate met at 21 m/s and misses here by 2 m/s across instead.
+    off = _six(1, "partial", 35.5, "failure.efficiency=0.3", *SLOWEST,
+               "guidance.gt_short_plan=false")
     assert off["locked_out_engines"] == [1] and not off["landed"]
     assert off["vd_start_speed_mps"] > 10.0
 
@@ -322,7 +325,9 @@ def test_on_widely_dispersed_engines_each_engines_lag_is_found_and_the_turn_land
     import sysid.lag as lag_module
 
     monkeypatch.setattr(lag_module, "COARSE_LAGS", 0)
-    off = _six(6, "loss", 19.9, *DISPERSED)
+    # Without the planned braking (session 23), which lands this flight on the poor
+    # estimate too.
+    off = _six(6, "loss", 19.9, *DISPERSED, "guidance.gt_short_plan=false")
     assert not off["landed"] and off["vd_start_speed_mps"] > 10.0
 
 

@@ -4,7 +4,10 @@ Gravity turn (paper Sec. II): thrust anti-parallel to the planet-relative veloci
 the initial plane by a small cross-range tilt. Its magnitude is the constant throttle that,
 flown to the end, reaches the gate speed exactly at the gate altitude; it is found by
 shooting on a point-mass gravity-turn model (vectorised over candidate throttles) a few
-times a second and clamped to the 20-80 % band that leaves room for attitude control.
+times a second and clamped to the 20-80 % band that leaves room for attitude control. A
+turn short of thrust spends control room (``gt_throttle_short_max``) and, short even so,
+flies the braking planned to the gate velocity as a second-order cone program
+(``gt_short_plan``, :mod:`gnc.braking_plan`), planned again at each update.
 
 Vertical descent: a velocity loop on [0, 0, -descent speed] (local up), the thrust axis
 tilted at most ``vd_tilt_max_deg`` off vertical to remove horizontal speed.

@@ -411,7 +411,7 @@ class Guidance:
                 # velocity instead (gnc.braking_plan), planned again at each update.
                 self._plan_braking(nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r, top)
         if self._braking is not None:
-            return self._braking_command(nav, mass_kg, thrust_full_n, v_rel, up, speed)
+            return self._braking_command(nav, mass_kg, thrust_full_n, v_rel, up)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
         thrust = throttle * thrust_full_n
         if self._dir is not None:
@@ -425,7 +425,8 @@ class Guidance:
 
     def _plan_braking(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r, top):
         """Plan the braking of a turn short of thrust at throttle ``top`` (see
-        :mod:`gnc.braking_plan`); the last plan stays when no new one is found."""
+        :mod:`gnc.braking_plan`), from the last plan's final time when there is one; none
+        found, the turn flies its own direction again."""
         from gnc.braking_plan import plan_braking
 
         g = self.planet.mu_m3ps2 / (r * r)
@@ -465,7 +466,7 @@ class Guidance:
         self._braking_top = top
         self.braking_plans += 1
 
-    def _braking_command(self, nav, mass_kg, thrust_full_n, v_rel, up, speed):
+    def _braking_command(self, nav, mass_kg, thrust_full_n, v_rel, up):
         """The planned braking's command now: its interval's direction (the cross-range
         law on top, as in the turn) and thrust, within the turn's throttle range."""
         elapsed = nav.time_s - self._braking_t0

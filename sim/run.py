@@ -389,8 +389,8 @@ def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
     least on the way down). No history does better on the vertical: any other spends
     thrust across or less of it, and its mass is no smaller. If even this
     meets the ground faster than the envelope's ``vertical_speed_max_mps``, no landing
-    exists (two engines lost on one side in the gravity turn: 343 kN of six at 1470 m and
-    118 m/s down meet the ground at 27 m/s)."""
+    exists (engines 1 and 2 lost at 25 and 45 s: the four of the six left that balance
+    give 400 kN, and from 170 m at 47.5 m/s down they meet the ground at 10.8 m/s)."""
     from gnc.feasibility import balanced_range
 
     td = scn.touchdown
@@ -433,6 +433,8 @@ def _upright_braking_ground_speed(h_m: float, v_down_mps: float, mass_kg: float,
     ``v_down_mps`` meets the ground, or None if it slows to ``v_max_mps`` above it (mass
     falling at the full flow, gravity constant). The velocity is the rocket equation's
     closed form; the height its integral on a fine grid (trapezoids)."""
+    if h_m <= 0.0:
+        return v_down_mps if v_down_mps > v_max_mps else None
     mdot = thrust_n / exhaust_mps
     t_end = 0.999 * mass_kg / mdot  # the mass never reaches zero
     n = int(min(t_end, 600.0) / dt_s) + 1
@@ -441,8 +443,6 @@ def _upright_braking_ground_speed(h_m: float, v_down_mps: float, mass_kg: float,
     fallen = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt_s)])
     slow = np.flatnonzero(v <= v_max_mps)
     ground = np.flatnonzero(fallen >= h_m)
-    if h_m <= 0.0:
-        return v_down_mps if v_down_mps > v_max_mps else None
     if not len(ground) or (len(slow) and slow[0] <= ground[0]):
         return None
     i = int(ground[0])  # > 0: h > 0 at the start

@@ -56,14 +56,11 @@ class BrakingPlan:
         meets it; more: the thrust left is short).
     accel_mps2 : (n, 2)
         Thrust acceleration per interval [m/s^2]: along the horizontal velocity, up.
-    limit_mps2 : (n,)
-        The largest thrust acceleration the plan allowed per interval [m/s^2].
     """
 
     t_f_s: float
     gate_error_mps: float
     accel_mps2: np.ndarray
-    limit_mps2: np.ndarray
 
     def _interval(self, elapsed_s: float) -> int:
         n = len(self.accel_mps2)
@@ -89,8 +86,8 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
     gate velocity, or as near it as the thrust allows, never below the plane before,
     its last ``UPRIGHT_S`` upright; among equals the one of least propellant.
 
-    Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s], (n,) the
-    accelerations' bounds)``, or None when no history stays above the plane that long."""
+    Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s])``, or None
+    when no history stays above the plane that long."""
     import clarabel
 
     dt = t_f / n
@@ -153,7 +150,7 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None
     x = np.asarray(sol.x)
-    return float(sol.obj_val), x[:na].reshape(n, 2), float(x[ie]), r
+    return float(sol.obj_val), x[:na].reshape(n, 2), float(x[ie])
 
 
 def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float, g: float,
@@ -218,5 +215,5 @@ def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float,
                default=None)
     if best is None:
         return None
-    _, acc, err, limit = cache[best]
-    return BrakingPlan(best, err, acc, limit)
+    _, acc, err = cache[best]
+    return BrakingPlan(best, err, acc)

@@ -402,14 +402,16 @@ class Guidance:
                 # 480 kN of six against the ~490 kN the turn brakes with): spend control
                 # room rather than meet the gate at 20 m/s.
                 self._throttle = solve_throttle(miss, lo, short, self._throttle)
-            top = max(short, hi)
+            # The short ceiling is the ordinary one when it is off (never below it).
             if not self.terminal and (self._braking is not None or (
-                    cfg.gt_short_plan and self._throttle >= top and miss(np.array([top]))[0]
+                    cfg.gt_short_plan and self._throttle >= short
+                    and miss(np.array([short]))[0]
                     > BRAKING_PLAN_GATE_SPEED_MPS ** 2 - gate_v ** 2)):
                 # Short even so: thrust against the velocity spends as much on the
                 # horizontal speed as on the vertical. Fly the braking planned to the gate
                 # velocity instead (gnc.braking_plan), planned again at each update.
-                self._plan_braking(nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r, top)
+                self._plan_braking(nav, mass_kg, thrust_full_n, isp_s, v_rel, up, h, r,
+                                   short)
         if self._braking is not None:
             return self._braking_command(nav, mass_kg, thrust_full_n, v_rel, up)
         throttle = self._throttle if self._throttle is not None else cfg.gt_throttle_max
@@ -487,19 +489,6 @@ class Guidance:
         ``crossrange_tilt_max_deg`` of the thrust acceleration ``a_t``)."""
         cfg = self.cfg
         n = self.plane_normal(time_s)
-        a_lat = -(cfg.crossrange_pos_gain * dot(r_m, n) + cfg.crossrange_vel_gain
-                  * dot(v_rel, n))
-        lim = a_t * self._tilt_gt
-        a_lat = max(-lim, min(lim, a_lat))
-        d = d + (a_lat / a_t - dot(d, n)) * n
-        return d / norm(d)
-
-    def _turn_direction(self, r_m, v_rel, speed: float, time_s: float, a_t: float):
-        """Against the relative velocity, tilted across the plane by the cross-range law
-        (at most ``crossrange_tilt_max_deg`` of the thrust acceleration ``a_t``)."""
-        cfg = self.cfg
-        d0 = -v_rel / max(speed, 1e-9)
-        n = self.plane_normal(time_s)
         # Dot products in index order, as the compiled twin's: the cross-range offset is
         # a small difference of megametre components, and BLAS rounds it CPU by CPU.
         y_c = dot(r_m, n)
@@ -507,8 +496,13 @@ class Guidance:
         a_lat = -(cfg.crossrange_pos_gain * y_c + cfg.crossrange_vel_gain * v_c)
         lim = a_t * self._tilt_gt
         a_lat = max(-lim, min(lim, a_lat))
-        d = d0 + (a_lat / a_t - dot(d0, n)) * n
+        d = d + (a_lat / a_t - dot(d, n)) * n
         return d / norm(d)
+
+    def _turn_direction(self, r_m, v_rel, speed: float, time_s: float, a_t: float):
+        """Against the relative velocity, tilted across the plane by the cross-range law
+        (:meth:`_cross_range`)."""
+        return self._cross_range(-v_rel / max(speed, 1e-9), r_m, v_rel, time_s, a_t)
 
     def _turn_miss(self, nav, mass_kg, thrust_full_n, isp_s, v_rel, h, gate_v,
                    thrust_scale: float = 1.0):

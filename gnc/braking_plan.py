@@ -14,9 +14,11 @@ the thrust acceleration held over ``n`` equal intervals of a final time ``t_f``
 (zero-order hold), bounded per interval by the thrust over the mass at the interval's
 start with the mass falling at the full flow. Velocity and height are linear in the
 accelerations: for a given ``t_f`` the plan is a small second-order cone program (solved
-with Clarabel) that meets the gate plane at ``t_f``, stays above it before, flies its last
-``UPRIGHT_S`` upright and minimises the velocity error there, the propellant breaking ties.
-Over ``t_f`` (not convex) a geometric grid and a golden-section search take the best.
+with Clarabel) that meets the gate plane at ``t_f``, stays above it before (``PLANE_MARGIN_M``
+above until its last seconds), flies its last ``UPRIGHT_S`` upright and minimises the
+velocity error there, the propellant breaking ties. Over ``t_f`` (not convex) a geometric
+grid and a golden-section search take the best; :func:`least_share_plan` finds the least
+thrust with which a plan still meets the gate (the rest is the margin it is flown with).
 Flown as model-predictive guidance (:class:`gnc.guidance.Guidance`): planned again at each
 guidance update from the navigated state, the current interval's direction flown between.
 """
@@ -40,6 +42,13 @@ FUEL_WEIGHT = 0.01
 # begins upright (a plan free to the end took out the last 30 m/s across in its last two
 # seconds at 45-60 deg of tilt, and the descent's turn upright put 5 m/s back).
 UPRIGHT_S, UPRIGHT_TILT_DEG = 3.0, 5.0
+# Before its last seconds the plan keeps this far above the gate plane [m] (or as far as a
+# descent at the gate speed to it, or as high as it starts): the least-propellant plan
+# took out the vertical speed first and flew the last 25 m/s across 1.5 m above the
+# plane, and the vehicle, a little below the plan, met the gate altitude there and began
+# the vertical descent at that speed (pairs lost at 36-38 s: 3 / 24 landed, 18 / 24 with
+# this margin; 25 m lost one pair lost at 30 s).
+PLANE_MARGIN_M = 10.0
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
@@ -83,7 +92,8 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
                      gate_speed: float, g: float, accel0: float, mdot_over_m: float,
                      n: int = N_INTERVALS):
     """The braking of final time ``t_f`` [s] that meets the gate plane (height 0) at the
-    gate velocity, or as near it as the thrust allows, never below the plane before,
+    gate velocity, or as near it as the thrust allows, never below the plane before (nor
+    within ``PLANE_MARGIN_M`` of it before the descent at the gate speed would reach it),
     its last ``UPRIGHT_S`` upright; among equals the one of least propellant.
 
     Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s])``, or None
@@ -118,12 +128,13 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
     w = dt * dt * (n - k - 0.5)
     row([(2 * j + 1, w[j]) for j in k], -height - v_up * t_f + 0.5 * g * t_f * t_f)
     cones.append(clarabel.ZeroConeT(3))
-    # Nonnegative (s = b - A x >= 0): the height at each inner node >= 0, the last seconds
-    # upright, sigma_k <= r_k.
+    # Nonnegative (s = b - A x >= 0): the height at each inner node above its floor (see
+    # PLANE_MARGIN_M), the last seconds upright, sigma_k <= r_k.
     for m in range(1, n):
         t_m = m * dt
+        floor = min(PLANE_MARGIN_M, gate_speed * (t_f - t_m), max(height, 0.0))
         row([(2 * j + 1, -dt * dt * (m - j - 0.5)) for j in range(m)],
-            height + v_up * t_m - 0.5 * g * t_m * t_m)
+            height + v_up * t_m - 0.5 * g * t_m * t_m - floor)
     tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
     upright = [j for j in k if (j + 1) * dt > t_f - UPRIGHT_S]
     for j in upright:  # |a_across| <= tan(tilt) a_up
@@ -217,3 +228,24 @@ def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float,
         return None
     _, acc, err = cache[best]
     return BrakingPlan(best, err, acc)
+
+
+def least_share_plan(full: BrakingPlan, height: float, v_across: float, v_up: float,
+                     gate_speed: float, g: float, accel0: float, mdot_over_m: float,
+                     lo_share: float, steps: int, miss_mps: float) -> tuple[BrakingPlan, float]:
+    """The plan on the least share of the thrust that still meets the gate velocity
+    (within ``miss_mps``), and that share, by ``steps`` bisections of
+    ``[lo_share, 1]``; ``full``, the plan on all of it (``accel0``), meets it.
+
+    The least-propellant plan on all the thrust flies all of it; on the least share that
+    meets, what is left is the margin for what the engines fall short of. The share
+    returned meets; ``(1 - lo_share) / 2**steps`` less may not."""
+    lo, hi, best = lo_share, 1.0, full
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        got = plan_braking(height, v_across, v_up, gate_speed, g, accel0 * mid, mdot_over_m)
+        if got is not None and got.gate_error_mps <= miss_mps:
+            hi, best = mid, got
+        else:
+            lo = mid
+    return best, hi

@@ -65,6 +65,7 @@ BRAKING_PLAN_SHARE = 0.9
 BRAKING_PLAN_GATE_SPEED_MPS = 20.0
 BRAKED_VD_TILT_DEG = 10.0  # the tilt of a vertical descent met from one: see _vertical
 BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
+BRAKING_PLAN_SHARE_STEPS = 4  # bisections of the least share that meets: see _plan_braking
 
 
 class Phase(enum.IntEnum):
@@ -287,6 +288,7 @@ class Guidance:
         self._braking = None
         self._braking_t0 = 0.0
         self._braking_top = 1.0
+        self._braking_share = BRAKING_PLAN_SHARE
         self._braking_across = None
         self.braking_plans = 0
 
@@ -429,7 +431,7 @@ class Guidance:
         """Plan the braking of a turn short of thrust at throttle ``top`` (see
         :mod:`gnc.braking_plan`), from the last plan's final time when there is one; none
         found, the turn flies its own direction again."""
-        from gnc.braking_plan import plan_braking
+        from gnc.braking_plan import least_share_plan, plan_braking
 
         g = self.planet.mu_m3ps2 / (r * r)
         v_up = float(v_rel @ up)
@@ -452,6 +454,7 @@ class Guidance:
         plan = plan_braking(*args, t_guess_s=guess)
         if plan is None and guess is not None:
             plan = plan_braking(*args)  # the last plan's time no longer works: search all
+        share = BRAKING_PLAN_SHARE
         if plan is not None and plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
             # Short on the share kept back: on all of it, if that meets the gate better
             # (two engines lost on one side, four of the six left lit: 380 kN flown, a
@@ -459,13 +462,21 @@ class Guidance:
             full = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6])
             if full is not None and full.gate_error_mps < plan.gate_error_mps:
                 plan = full
+            if full is not None and full.gate_error_mps <= BRAKING_PLAN_MISS_MPS:
+                # All of it meets the gate: the least-propellant plan on it flies all of
+                # it from the start, and one the engines fall short of for a second (a
+                # 26 deg turn to the plan's direction cost 25 % of the thrust for 1.5 s)
+                # misses for good. The least share that meets keeps the rest in hand.
+                plan, share = least_share_plan(
+                    full, *args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
+                    BRAKING_PLAN_SHARE, BRAKING_PLAN_SHARE_STEPS, BRAKING_PLAN_MISS_MPS)
         if plan is None:
             # No braking keeps above the gate plane now (seconds from it): the turn's own
             # direction, not a plan made for a state long gone.
             self._braking = None
             return
         self._braking, self._braking_t0 = plan, nav.time_s
-        self._braking_top = top
+        self._braking_top, self._braking_share = top, share
         self.braking_plans += 1
 
     def _braking_command(self, nav, mass_kg, thrust_full_n, v_rel, up):
@@ -476,7 +487,7 @@ class Guidance:
         full = thrust_full_n * self.thrust_scale
         # The plan kept a share of the thrust back: flown on all of it, the vehicle brakes
         # ahead of the plan, and the next plan starts from there.
-        throttle = min(max(norm(a) * mass_kg / max(full, 1e-9) / BRAKING_PLAN_SHARE,
+        throttle = min(max(norm(a) * mass_kg / max(full, 1e-9) / self._braking_share,
                            self._min_throttle), self._braking_top)
         d = a[0] * self._braking_across + a[1] * up
         d = d / max(norm(d), 1e-12) if norm(d) > 1e-9 else up.copy()

@@ -9,9 +9,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from gnc.braking_plan import (
+    PLANE_MARGIN_M,
     UPRIGHT_S,
     UPRIGHT_TILT_DEG,
     _radii,
+    least_share_plan,
     plan_braking,
     solve_fixed_time,
 )
@@ -47,6 +49,10 @@ def test_the_plan_flown_meets_the_gate_at_the_gate_velocity():
     assert abs(y[1]) < 0.05  # at the gate plane
     assert abs(y[2]) < 0.01 and abs(y[3] + STATE["gate_speed"]) < 0.01
     assert heights.min() > -0.05  # never below it before
+    # ... nor near it before a descent at the gate speed would reach it (the plan's nodes).
+    t_nodes = np.arange(len(heights)) * plan.t_f_s / len(plan.accel_mps2)
+    floor = np.minimum(PLANE_MARGIN_M, STATE["gate_speed"] * (plan.t_f_s - t_nodes))
+    assert np.all(heights[1:-1] >= floor[1:-1] - 0.05)
     # Every interval within its disc; the last UPRIGHT_S upright.
     limit = _radii(plan.t_f_s, len(plan.accel_mps2), STATE["accel0"], STATE["mdot_over_m"])
     assert np.all(np.hypot(*plan.accel_mps2.T) <= limit * (1 + 1e-6))
@@ -71,7 +77,10 @@ def test_a_second_solver_finds_the_same_optimum(t_f):
     v_end = np.array([s["v_across"], s["v_up"] - G * t_f]) + dt * cp.sum(a, axis=0)
     z = [s["height"] + s["v_up"] * m * dt - 0.5 * G * (m * dt) ** 2
          + cp.sum(cp.multiply(dt * dt * (m - k[:m] - 0.5), a[:m, 1])) for m in range(1, n + 1)]
-    cons = [cp.norm(a, 2, axis=1) <= r, z[-1] == 0] + [zz >= 0 for zz in z[:-1]]
+    floor = [min(PLANE_MARGIN_M, s["gate_speed"] * (t_f - m * dt), s["height"])
+             for m in range(1, n)]
+    cons = [cp.norm(a, 2, axis=1) <= r, z[-1] == 0] + \
+        [zz >= f for zz, f in zip(z[:-1], floor, strict=True)]
     tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
     for j in k[(k + 1) * dt > t_f - UPRIGHT_S]:
         cons.append(cp.abs(a[j, 0]) <= tilt * a[j, 1])
@@ -117,3 +126,45 @@ def test_the_plan_is_held_per_interval():
     assert np.array_equal(plan.accel_at(0.0), plan.accel_mps2[0])
     assert np.array_equal(plan.accel_at(2.5 * dt), plan.accel_mps2[2])
     assert np.array_equal(plan.accel_at(10 * plan.t_f_s), plan.accel_mps2[-1])
+
+
+def test_the_plan_keeps_off_the_gate_plane_until_its_last_seconds(monkeypatch):
+    """Pair 1 / 3 lost at 37 s, the state 9 s into its braking: the least-propellant plan
+    free to touch the gate plane flies across it at 0 m (the vehicle, a little below the
+    plan, met the gate altitude there at 25 m/s across); kept PLANE_MARGIN_M above it, the
+    flown plan stays there until a descent at the gate speed would reach the plane."""
+    import gnc.braking_plan as bp
+
+    state = dict(height=81.0, v_across=76.4, v_up=-26.57, gate_speed=2.5, g=G, accel0=10.6,
+                 mdot_over_m=0.003)
+
+    def lowest_early(plan):
+        _, heights = _fly(plan, state["height"], state["v_across"], state["v_up"])
+        t = np.arange(len(heights)) * plan.t_f_s / len(plan.accel_mps2)
+        early = (t > 0.0) & (t < plan.t_f_s - PLANE_MARGIN_M / state["gate_speed"])
+        return heights[early].min()
+
+    plan = plan_braking(**state)
+    assert plan is not None and plan.gate_error_mps < 1e-3
+    assert lowest_early(plan) >= PLANE_MARGIN_M - 0.05
+    monkeypatch.setattr(bp, "PLANE_MARGIN_M", 0.0)
+    hugging = plan_braking(**state)
+    assert hugging is not None and lowest_early(hugging) < 0.5
+
+
+def test_the_least_share_that_meets_is_found_to_its_resolution():
+    """Pair 1 / 3 at its second loss at 40 s: 90 % of the thrust misses the gate
+    velocity by 50 m/s, all of it meets it. The bisection's share meets; one resolution
+    step less misses; the plan it returns is the plan on that share."""
+    args = (463.1, 68.31, -75.92, 2.5, 3.717)
+    full_accel, mdot = 10.59, 0.003
+    assert plan_braking(*args, 0.9 * full_accel, mdot).gate_error_mps > 10.0
+    full = plan_braking(*args, full_accel, mdot)
+    assert full.gate_error_mps < 0.5
+    plan, share = least_share_plan(full, *args, full_accel, mdot, 0.9, 5, 0.5)
+    step = 0.1 / 2 ** 5
+    assert 0.9 < share < 1.0 - step  # less than all of it: a margin kept
+    assert plan.gate_error_mps <= 0.5
+    again = plan_braking(*args, share * full_accel, mdot)
+    assert again.t_f_s == pytest.approx(plan.t_f_s) and again.gate_error_mps <= 0.5
+    assert plan_braking(*args, (share - step) * full_accel, mdot).gate_error_mps > 0.5

@@ -90,10 +90,10 @@ def _radii(t_f: float, n: int, accel0: float, mdot_over_m: float) -> np.ndarray:
 
 def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
                      gate_speed: float, g: float, accel0: float, mdot_over_m: float,
-                     n: int = N_INTERVALS):
+                     n: int = N_INTERVALS, margin_m: float = PLANE_MARGIN_M):
     """The braking of final time ``t_f`` [s] that meets the gate plane (height 0) at the
     gate velocity, or as near it as the thrust allows, never below the plane before (nor
-    within ``PLANE_MARGIN_M`` of it before the descent at the gate speed would reach it),
+    within ``margin_m`` of it before the descent at the gate speed would reach it),
     its last ``UPRIGHT_S`` upright; among equals the one of least propellant.
 
     Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s])``, or None
@@ -132,7 +132,7 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
     # PLANE_MARGIN_M), the last seconds upright, sigma_k <= r_k.
     for m in range(1, n):
         t_m = m * dt
-        floor = min(PLANE_MARGIN_M, gate_speed * (t_f - t_m), max(height, 0.0))
+        floor = min(margin_m, gate_speed * (t_f - t_m), max(height, 0.0))
         row([(2 * j + 1, -dt * dt * (m - j - 0.5)) for j in range(m)],
             height + v_up * t_m - 0.5 * g * t_m * t_m - floor)
     tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
@@ -166,7 +166,8 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
 
 def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float, g: float,
                  accel0: float, mdot_over_m: float, t_guess_s: float | None = None,
-                 n: int = N_INTERVALS, span_s: float = 60.0) -> BrakingPlan | None:
+                 n: int = N_INTERVALS, span_s: float = 60.0,
+                 margin_m: float = PLANE_MARGIN_M) -> BrakingPlan | None:
     """The braking to the gate velocity at the gate plane (see the module docstring).
 
     Parameters
@@ -185,6 +186,8 @@ def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float,
         Full mass flow over the mass now [1/s].
     t_guess_s : float, optional
         The last plan's final time less the time since: the search looks near it.
+    margin_m : float
+        Height kept above the gate plane before the last seconds [m] (``PLANE_MARGIN_M``).
 
     Returns
     -------
@@ -195,7 +198,7 @@ def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float,
     def cost(t):
         if t not in cache:
             cache[t] = solve_fixed_time(t, height, v_across, v_up, gate_speed, g, accel0,
-                                        mdot_over_m, n)
+                                        mdot_over_m, n, margin_m)
         got = cache[t]
         return math.inf if got is None else got[0]
 

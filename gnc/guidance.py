@@ -470,6 +470,16 @@ class Guidance:
                 plan, share = least_share_plan(
                     full, *args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
                     BRAKING_PLAN_SHARE, BRAKING_PLAN_SHARE_STEPS, BRAKING_PLAN_MISS_MPS)
+        if plan is None or plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
+            # None meets the gate with the margin above its plane: the nearest on all the
+            # thrust without it (kept off the plane, the plans of pairs lost at 40 s found
+            # none in the last 100 m, and the turn's own direction met the ground at 30
+            # m/s down; without, 2.5 m/s down, the speed across left as it was).
+            bare = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
+                                margin_m=0.0)
+            if bare is not None and (plan is None or
+                                     bare.gate_error_mps < plan.gate_error_mps):
+                plan, share = bare, BRAKING_PLAN_SHARE
         if plan is None:
             # No braking keeps above the gate plane now (seconds from it): the turn's own
             # direction, not a plan made for a state long gone.

@@ -128,13 +128,11 @@ def test_the_plan_is_held_per_interval():
     assert np.array_equal(plan.accel_at(10 * plan.t_f_s), plan.accel_mps2[-1])
 
 
-def test_the_plan_keeps_off_the_gate_plane_until_its_last_seconds(monkeypatch):
+def test_the_plan_keeps_off_the_gate_plane_until_its_last_seconds():
     """Pair 1 / 3 lost at 37 s, the state 9 s into its braking: the least-propellant plan
     free to touch the gate plane flies across it at 0 m (the vehicle, a little below the
     plan, met the gate altitude there at 25 m/s across); kept PLANE_MARGIN_M above it, the
     flown plan stays there until a descent at the gate speed would reach the plane."""
-    import gnc.braking_plan as bp
-
     state = dict(height=81.0, v_across=76.4, v_up=-26.57, gate_speed=2.5, g=G, accel0=10.6,
                  mdot_over_m=0.003)
 
@@ -147,8 +145,7 @@ def test_the_plan_keeps_off_the_gate_plane_until_its_last_seconds(monkeypatch):
     plan = plan_braking(**state)
     assert plan is not None and plan.gate_error_mps < 1e-3
     assert lowest_early(plan) >= PLANE_MARGIN_M - 0.05
-    monkeypatch.setattr(bp, "PLANE_MARGIN_M", 0.0)
-    hugging = plan_braking(**state)
+    hugging = plan_braking(**state, margin_m=0.0)
     assert hugging is not None and lowest_early(hugging) < 0.5
 
 

@@ -90,17 +90,19 @@ def _radii(t_f: float, n: int, accel0: float, mdot_over_m: float) -> np.ndarray:
 
 def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
                      gate_speed: float, g: float, accel0: float, mdot_over_m: float,
-                     n: int = N_INTERVALS, margin_m: float = PLANE_MARGIN_M):
+                     n: int = N_INTERVALS, margin_m: float | None = None):
     """The braking of final time ``t_f`` [s] that meets the gate plane (height 0) at the
     gate velocity, or as near it as the thrust allows, never below the plane before (nor
-    within ``margin_m`` of it before the descent at the gate speed would reach it),
-    its last ``UPRIGHT_S`` upright; among equals the one of least propellant.
+    within ``margin_m``, default ``PLANE_MARGIN_M``, of it before a descent at the gate
+    speed would reach it), its last ``UPRIGHT_S`` upright; among equals the one of least
+    propellant.
 
     Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s])``, or None
     when no history stays above the plane that long."""
     import clarabel
 
     dt = t_f / n
+    margin = PLANE_MARGIN_M if margin_m is None else margin_m
     r = _radii(t_f, n, accel0, mdot_over_m)
     k = np.arange(n)
     # Variables: a (2n: across, up per interval), sigma (n: |a_k|), e, ev (2): the gate
@@ -132,7 +134,7 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
     # PLANE_MARGIN_M), the last seconds upright, sigma_k <= r_k.
     for m in range(1, n):
         t_m = m * dt
-        floor = min(margin_m, gate_speed * (t_f - t_m), max(height, 0.0))
+        floor = min(margin, gate_speed * (t_f - t_m), max(height, 0.0))
         row([(2 * j + 1, -dt * dt * (m - j - 0.5)) for j in range(m)],
             height + v_up * t_m - 0.5 * g * t_m * t_m - floor)
     tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
@@ -167,7 +169,7 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
 def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float, g: float,
                  accel0: float, mdot_over_m: float, t_guess_s: float | None = None,
                  n: int = N_INTERVALS, span_s: float = 60.0,
-                 margin_m: float = PLANE_MARGIN_M) -> BrakingPlan | None:
+                 margin_m: float | None = None) -> BrakingPlan | None:
     """The braking to the gate velocity at the gate plane (see the module docstring).
 
     Parameters
@@ -186,8 +188,9 @@ def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float,
         Full mass flow over the mass now [1/s].
     t_guess_s : float, optional
         The last plan's final time less the time since: the search looks near it.
-    margin_m : float
-        Height kept above the gate plane before the last seconds [m] (``PLANE_MARGIN_M``).
+    margin_m : float, optional
+        Height kept above the gate plane before the last seconds [m] (default
+        ``PLANE_MARGIN_M``).
 
     Returns
     -------

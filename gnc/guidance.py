@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gnc import braking_plan
 from gnc.config import GuidanceConfig
 from gnc.fastmath import dot, norm
 from gnc.navigation import NavState
@@ -431,7 +432,7 @@ class Guidance:
         """Plan the braking of a turn short of thrust at throttle ``top`` (see
         :mod:`gnc.braking_plan`), from the last plan's final time when there is one; none
         found, the turn flies its own direction again."""
-        from gnc.braking_plan import least_share_plan, plan_braking
+        least_share_plan, plan_braking = braking_plan.least_share_plan, braking_plan.plan_braking
 
         g = self.planet.mu_m3ps2 / (r * r)
         v_up = float(v_rel @ up)
@@ -496,8 +497,15 @@ class Guidance:
         a = self._braking.accel_at(elapsed)
         full = thrust_full_n * self.thrust_scale
         # The plan kept a share of the thrust back: flown on all of it, the vehicle brakes
-        # ahead of the plan, and the next plan starts from there.
-        throttle = min(max(norm(a) * mass_kg / max(full, 1e-9) / self._braking_share,
+        # ahead of the plan, and the next plan starts from there. Not in its descent to the
+        # gate plane (the last PLANE_MARGIN_M at the gate speed), far below the top: there
+        # the extra thrust floated the vehicle 20 m above the gate and took the speed
+        # across through zero (5 m/s the other way at the gate, 1.75 on the ground).
+        share = self._braking_share
+        descent_s = braking_plan.PLANE_MARGIN_M / max(self.cfg.gate_speed_mps, 0.1)
+        if self._braking.t_f_s - elapsed < descent_s:
+            share = 1.0
+        throttle = min(max(norm(a) * mass_kg / max(full, 1e-9) / share,
                            self._min_throttle), self._braking_top)
         d = a[0] * self._braking_across + a[1] * up
         d = d / max(norm(d), 1e-12) if norm(d) > 1e-9 else up.copy()

@@ -126,6 +126,26 @@ def test_two_engines_lost_in_the_turn_short_of_thrust_fly_a_planned_braking(firs
     assert off["braking_plans"] == 0
 
 
+@pytest.mark.parametrize("first,second", [(1, 3), (3, 5)])
+def test_a_late_second_loss_brakes_off_the_gate_plane_with_thrust_in_hand(first, second,
+                                                                          monkeypatch):
+    """The second engine lost at 37 s, 18 s before the gate: only the whole 433 kN meets
+    the gate velocity from there. The plan on the least share that meets it
+    (``least_share_plan``), kept 10 m above the gate plane until its last seconds
+    (``PLANE_MARGIN_M``), lands them; with neither (flown on all the thrust, free to touch
+    the plane, as session 23's plan was) they meet the ground more than 3 m/s across."""
+    import gnc.braking_plan
+    import gnc.guidance
+
+    s = _two_losses_in_the_turn(first, second, times=(15.0, 37.0))
+    assert s["landed"], s
+    assert s["braking_plans"] > 0 and s["touchdown_horizontal_speed_mps"] < 0.5
+    monkeypatch.setattr(gnc.braking_plan, "PLANE_MARGIN_M", 0.0)
+    monkeypatch.setattr(gnc.guidance, "BRAKING_PLAN_SHARE_STEPS", 0)
+    before = _two_losses_in_the_turn(first, second, times=(15.0, 37.0))
+    assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 3.0
+
+
 def test_upright_braking_ground_speed_is_the_rocket_equations():
     """Against closed forms: with no flow, v_ground^2 = v0^2 - 2 (a - g) h; with flow, the
     height where the rocket equation's speed (integrated by scipy's quad) is spent."""

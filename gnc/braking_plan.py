@@ -46,8 +46,8 @@ UPRIGHT_S, UPRIGHT_TILT_DEG = 3.0, 5.0
 # descent at the gate speed to it, or as high as it starts): the least-propellant plan
 # took out the vertical speed first and flew the last 25 m/s across 1.5 m above the
 # plane, and the vehicle, a little below the plan, met the gate altitude there and began
-# the vertical descent at that speed (pairs lost at 36-38 s: 3 / 24 landed, 18 / 24 with
-# this margin; 25 m lost one pair lost at 30 s).
+# the vertical descent at that speed (433 kN pairs lost at 36-38 s: 3 / 24 landed, 18 / 24
+# with this margin and the least share of gnc.guidance; 25 m lost one pair lost at 30 s).
 PLANE_MARGIN_M = 10.0
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 

@@ -473,9 +473,9 @@ class Guidance:
                     BRAKING_PLAN_SHARE, BRAKING_PLAN_SHARE_STEPS, BRAKING_PLAN_MISS_MPS)
         if plan is None or plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
             # None meets the gate with the margin above its plane: the nearest on all the
-            # thrust without it (kept off the plane, the plans of pairs lost at 40 s found
-            # none in the last 100 m, and the turn's own direction met the ground at 30
-            # m/s down; without, 2.5 m/s down, the speed across left as it was).
+            # thrust without it (kept off the plane, the doomed pairs lost at 40 s found
+            # none at times in their last 65 m, and the turn's own direction met the
+            # ground at 28-36 m/s down; without, some meet it at 2.5 m/s down).
             bare = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
                                 margin_m=0.0)
             if bare is not None and (plan is None or
@@ -499,8 +499,8 @@ class Guidance:
         # The plan kept a share of the thrust back: flown on all of it, the vehicle brakes
         # ahead of the plan, and the next plan starts from there. Not in its descent to the
         # gate plane (the last PLANE_MARGIN_M at the gate speed), far below the top: there
-        # the extra thrust floated the vehicle 20 m above the gate and took the speed
-        # across through zero (5 m/s the other way at the gate, 1.75 on the ground).
+        # the extra thrust floated the vehicle 19 m above the gate and took the speed
+        # across through zero (5 m/s the other way there, 1.75 on the ground).
         share = self._braking_share
         descent_s = braking_plan.PLANE_MARGIN_M / max(self.cfg.gate_speed_mps, 0.1)
         if self._braking.t_f_s - elapsed < descent_s:

@@ -455,13 +455,17 @@ class Guidance:
         plan = plan_braking(*args, t_guess_s=guess)
         if plan is None and guess is not None:
             plan = plan_braking(*args)  # the last plan's time no longer works: search all
+        # The share of the thrust the plan is flown over (see _braking_command): a plan on
+        # all of it that still misses keeps BRAKING_PLAN_SHARE, flown ahead of it as
+        # session 23's was.
         share = BRAKING_PLAN_SHARE
-        if plan is not None and plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
+        if plan is None or plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
             # Short on the share kept back: on all of it, if that meets the gate better
             # (two engines lost on one side, four of the six left lit: 380 kN flown, a
             # plan on 342 kN missed by 120 m/s).
             full = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6])
-            if full is not None and full.gate_error_mps < plan.gate_error_mps:
+            if full is not None and (plan is None or
+                                     full.gate_error_mps < plan.gate_error_mps):
                 plan = full
             if full is not None and full.gate_error_mps <= BRAKING_PLAN_MISS_MPS:
                 # All of it meets the gate: the least-propellant plan on it flies all of

@@ -249,8 +249,16 @@ def _run_local(todo: list[dict], workers: int, config, case_fn) -> Iterator[dict
             broken = False
             while (pending or running) and not broken:
                 while pending and len(running) < workers:
-                    case = pending.pop()
-                    running[ex.submit(_safe, case_fn, case, config)] = case
+                    try:
+                        fut = ex.submit(_safe, case_fn, pending[-1], config)
+                    except BrokenProcessPool:
+                        # A worker died since the last wait: the case never ran; it waits
+                        # for the next pool (the ones in flight are the suspects).
+                        broken = True
+                        break
+                    running[fut] = pending.pop()
+                if broken:
+                    break
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     case = running.pop(fut)

@@ -102,6 +102,56 @@ def test_a_case_that_kills_its_worker_is_isolated_and_recorded(tmp_path):
     assert (err.drop("c1") == "").all()  # the cases in flight beside it were re-run
 
 
+class _PoolThatBreaksOnSubmit:
+    """A process pool stand-in that runs each case at once and, the first time it is made,
+    finds itself broken at its third submit: a worker died between the runner's wait and
+    its next submit (the race CI met at d2d68c0, where a real pool's death at that moment
+    raised from ``submit`` and ended the study)."""
+
+    made = 0
+
+    def __init__(self, *args, **kwargs):
+        type(self).made += 1
+        self.breaks = type(self).made == 1
+        self.submits = 0
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        self.submits += 1
+        if self.breaks and self.submits == 3:
+            raise BrokenProcessPool("a child process terminated abruptly")
+        fut = Future()
+        fut.set_result(fn(*args))
+        return fut
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.shutdown()
+
+
+def test_a_pool_found_broken_at_submit_runs_the_case_on_the_next_one(tmp_path, monkeypatch):
+    import sim.studies.runner as runner
+
+    monkeypatch.setattr(_PoolThatBreaksOnSubmit, "made", 0)
+    monkeypatch.setattr(runner, "_pool", _PoolThatBreaksOnSubmit)
+    df = run_study("t", CASES, tmp_path, {}, workers=2, case_fn=_every_case_runs,
+                   progress=False)
+    assert list(df.case_id) == [c["case_id"] for c in CASES]  # each once, none lost
+    assert (df.error == "").all()
+    assert _PoolThatBreaksOnSubmit.made == 2
+
+
+def _every_case_runs(case, config=None):
+    return {"case_id": case["case_id"], "landed": True, "error": "", "x": case["meta"]["x"]}
+
+
 def test_existing_rows_need_resume_and_resume_needs_the_same_parameters(tmp_path):
     run_study("t", CASES[:2], tmp_path, {"a": 1}, workers=1, case_fn=_raise_on_case_1,
               progress=False)

@@ -432,7 +432,7 @@ class Guidance:
         """Plan the braking of a turn short of thrust at throttle ``top`` (see
         :mod:`gnc.braking_plan`), from the last plan's final time when there is one; none
         found, the turn flies its own direction again."""
-        least_share_plan, plan_braking = braking_plan.least_share_plan, braking_plan.plan_braking
+        plan_braking = braking_plan.plan_braking
 
         g = self.planet.mu_m3ps2 / (r * r)
         v_up = float(v_rel @ up)
@@ -452,6 +452,8 @@ class Guidance:
             guess = self._braking.t_f_s - (nav.time_s - self._braking_t0)
         args = (h - self.cfg.gate_altitude_m, across, v_up, self.cfg.gate_speed_mps, g,
                 thrust / mass_kg, mdot / mass_kg)
+        # The same problem on all of the thrust.
+        on_all = (*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6])
         plan = plan_braking(*args, t_guess_s=guess)
         if plan is None and guess is not None:
             plan = plan_braking(*args)  # the last plan's time no longer works: search all
@@ -463,7 +465,7 @@ class Guidance:
             # Short on the share kept back: on all of it, if that meets the gate better
             # (two engines lost on one side, four of the six left lit: 380 kN flown, a
             # plan on 342 kN missed by 120 m/s).
-            full = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6])
+            full = plan_braking(*on_all)
             if full is not None and (plan is None or
                                      full.gate_error_mps < plan.gate_error_mps):
                 plan = full
@@ -472,16 +474,15 @@ class Guidance:
                 # it from the start, and one the engines fall short of for a second (a
                 # 26 deg turn to the plan's direction cost 25 % of the thrust for 1.5 s)
                 # misses for good. The least share that meets keeps the rest in hand.
-                plan, share = least_share_plan(
-                    full, *args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
-                    BRAKING_PLAN_SHARE, BRAKING_PLAN_SHARE_STEPS, BRAKING_PLAN_MISS_MPS)
+                plan, share = braking_plan.least_share_plan(
+                    full, *on_all, BRAKING_PLAN_SHARE, BRAKING_PLAN_SHARE_STEPS,
+                    BRAKING_PLAN_MISS_MPS)
         if plan is None or plan.gate_error_mps > BRAKING_PLAN_MISS_MPS:
             # None meets the gate with the margin above its plane: the nearest on all the
             # thrust without it (kept off the plane, the doomed pairs lost at 40 s found
             # none at times in their last 65 m, and the turn's own direction met the
             # ground at 28-36 m/s down; without, some meet it at 2.5 m/s down).
-            bare = plan_braking(*args[:5], args[5] / BRAKING_PLAN_SHARE, args[6],
-                                margin_m=0.0)
+            bare = plan_braking(*on_all, margin_m=0.0)
             if bare is not None and (plan is None or
                                      bare.gate_error_mps < plan.gate_error_mps):
                 plan, share = bare, BRAKING_PLAN_SHARE

@@ -15,7 +15,8 @@ the thrust acceleration held over ``n`` equal intervals of a final time ``t_f``
 start with the mass falling at the full flow. Velocity and height are linear in the
 accelerations: for a given ``t_f`` the plan is a small second-order cone program (solved
 with Clarabel) that meets the gate plane at ``t_f``, stays above it before (``PLANE_MARGIN_M``
-above until its last seconds), flies its last ``UPRIGHT_S`` upright and minimises the
+above until its last seconds), flies its last ``UPRIGHT_S`` upright (and comes upright
+no faster than ``UPRIGHT_RATE_DEG_S`` before them) and minimises the
 velocity error there, the propellant breaking ties. Over ``t_f`` (not convex) a geometric
 grid and a golden-section search take the best; :func:`least_share_plan` finds the least
 thrust with which a plan still meets the gate (the rest is the margin it is flown with).
@@ -49,6 +50,14 @@ UPRIGHT_S, UPRIGHT_TILT_DEG = 3.0, 5.0
 # the vertical descent at that speed (433 kN pairs lost at 36-38 s: 3 / 24 landed, 18 / 24
 # with this margin and the least share of gnc.guidance; 25 m lost one pair lost at 30 s).
 PLANE_MARGIN_M = 10.0
+# Before its last seconds the plan comes upright no faster than this [deg/s]: its tilt
+# bound grows from UPRIGHT_TILT_DEG at UPRIGHT_S before the end by this much per second
+# further back. A plan free to come upright in one interval braked the last 60 m/s across
+# at 75 deg of tilt, 10 m above the gate plane, and asked to be upright an interval later:
+# the turn upright took seconds, braking all the while, and put 5-9 m/s back the other
+# way (433 kN pairs lost at 38 s: 4 / 8 landed; 8 / 8 with this, the slew limit and the
+# stall rule of gnc.guidance).
+UPRIGHT_RATE_DEG_S = 15.0
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
@@ -88,14 +97,28 @@ def _radii(t_f: float, n: int, accel0: float, mdot_over_m: float) -> np.ndarray:
     return accel0 / np.maximum(1.0 - mdot_over_m * t, 1e-3)
 
 
+TILT_FREE_DEG = 85.0  # a bound this wide binds no braking: left out of the program
+
+
+def tilt_bounds_deg(t_f: float, n: int = N_INTERVALS) -> np.ndarray:
+    """The tilt from the vertical each of the ``n`` intervals of a plan of final time
+    ``t_f`` [s] may fly [deg]: ``UPRIGHT_TILT_DEG`` in the intervals that end within the
+    last ``UPRIGHT_S``, growing by ``UPRIGHT_RATE_DEG_S`` per second further back (no bound
+    from ``TILT_FREE_DEG`` on)."""
+    to_go = t_f - (np.arange(n) + 1) * (t_f / n)  # from each interval's end
+    grow = UPRIGHT_RATE_DEG_S * np.maximum(to_go - UPRIGHT_S, 0.0)
+    deg = np.where(to_go < UPRIGHT_S, UPRIGHT_TILT_DEG, UPRIGHT_TILT_DEG + grow)
+    return np.minimum(deg, TILT_FREE_DEG)
+
+
 def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
                      gate_speed: float, g: float, accel0: float, mdot_over_m: float,
                      n: int = N_INTERVALS, margin_m: float | None = None):
     """The braking of final time ``t_f`` [s] that meets the gate plane (height 0) at the
     gate velocity, or as near it as the thrust allows, never below the plane before (nor
     within ``margin_m``, default ``PLANE_MARGIN_M``, of it before a descent at the gate
-    speed would reach it), its last ``UPRIGHT_S`` upright; among equals the one of least
-    propellant.
+    speed would reach it), within :func:`tilt_bounds_deg` (its last ``UPRIGHT_S``
+    upright); among equals the one of least propellant.
 
     Returns ``(cost, (n, 2) accelerations, velocity error at the gate [m/s])``, or None
     when no history stays above the plane that long."""
@@ -137,9 +160,10 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
         floor = min(margin, gate_speed * (t_f - t_m), max(height, 0.0))
         row([(2 * j + 1, -dt * dt * (m - j - 0.5)) for j in range(m)],
             height + v_up * t_m - 0.5 * g * t_m * t_m - floor)
-    tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
-    upright = [j for j in k if (j + 1) * dt > t_f - UPRIGHT_S]
+    tilts = tilt_bounds_deg(t_f, n)
+    upright = [j for j in k if tilts[j] < TILT_FREE_DEG]
     for j in upright:  # |a_across| <= tan(tilt) a_up
+        tilt = math.tan(math.radians(tilts[j]))
         row([(2 * j, 1.0), (2 * j + 1, -tilt)], 0.0)
         row([(2 * j, -1.0), (2 * j + 1, -tilt)], 0.0)
     for j in k:  # sigma_k <= r_k

@@ -31,6 +31,11 @@ from gnc.planet import PlanetModel
 # than this [m/s]) below this many gate altitudes.
 STALL_GATE_FACTOR = 4.0
 STALL_DESCENT_MPS = 0.1
+# Not while a planned braking still has more than this to take out across [m/s]: a plan
+# that must stop the fall first hovers above the gate plane to brake what is left across
+# (433 kN pairs lost at 38 s: stopped 10 m above the gate at 45-67 m/s across, where the
+# vertical descent began and met the ground at that speed).
+STALL_ACROSS_MPS = 2.0
 # A terminal burn's last leg decelerates at this multiple of the least the balanced thrust
 # gives (plus 0.2 m/s^2), so that a thrust a little above the minimum still lands.
 TERMINAL_DECEL_MARGIN = 1.25
@@ -58,6 +63,13 @@ VD_OVERSPEED_MPS = 1.0
 # balanced, not 450), and a plan on all of it fell behind at every update until the last
 # seconds asked for 70 deg of tilt.
 BRAKING_PLAN_SHARE = 0.9
+# A planned braking's direction turns no faster than this [deg/s], from the thrust axis
+# where it begins. Planned again every update, the first interval's direction jumped by
+# 25-30 deg; a set with little moment to one side (the six left by 6 and 8) could not
+# follow, the loop asked seven times the moment there was, and the vehicle tumbled (at
+# 10 deg/s pairs lost at 30 s fell behind their plans and climbed 900 m).
+BRAKING_SLEW_DEG_S = 20.0
+BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
 # ... and begun only where the turn at its short ceiling meets the gate faster than this
 # [m/s]: a gate met some 15 m/s fast is the vertical descent's to brake
 # (VD_OVERSPEED_MPS); a plan begun for one (six engines, engine 3 stuck and shut 6 s
@@ -90,6 +102,12 @@ class Phase(enum.IntEnum):
 
 PHASE_LABELS = tuple(p.label for p in Phase)
 
+
+
+def _flow(thrust_n: float, isp_s: float, g0: float) -> float:
+    """Mass flow [kg/s] of ``thrust_n`` at ``isp_s``: none without thrust (no engine lit,
+    every one locked out, whose specific impulse the model gives as 0)."""
+    return thrust_n / (isp_s * g0) if isp_s > 0.0 else 0.0
 
 class GuidanceCommand(NamedTuple):
     """What guidance asks of control and allocation.
@@ -291,6 +309,7 @@ class Guidance:
         self._braking_top = 1.0
         self._braking_share = BRAKING_PLAN_SHARE
         self._braking_across = None
+        self._braking_dir = None  # (direction commanded, time) on the last braking step
         self.braking_plans = 0
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
@@ -365,7 +384,8 @@ class Guidance:
         if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
                 h <= cfg.gate_altitude_m or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
-                and float(v_rel @ up) >= -STALL_DESCENT_MPS)):
+                and float(v_rel @ up) >= -STALL_DESCENT_MPS
+                and not self._braking_across_left(v_rel, up))):
             # At the gate, or stopped (or climbing) near it: a vehicle that stops above the
             # gate must still descend; gravity-turn guidance, which points against the
             # velocity, would turn it over once the velocity reverses.
@@ -446,7 +466,7 @@ class Guidance:
         self._braking_across = e / norm(e)
         across = float(v_h @ self._braking_across)
         thrust = BRAKING_PLAN_SHARE * top * thrust_full_n * self.thrust_scale
-        mdot = top * thrust_full_n / (isp_s * self.g0)
+        mdot = top * _flow(thrust_full_n, isp_s, self.g0)
         guess = None
         if self._braking is not None:
             guess = self._braking.t_f_s - (nav.time_s - self._braking_t0)
@@ -495,6 +515,14 @@ class Guidance:
         self._braking_top, self._braking_share = top, share
         self.braking_plans += 1
 
+    def _braking_across_left(self, v_rel, up) -> bool:
+        """Whether a planned braking flies and the horizontal speed is still above
+        ``STALL_ACROSS_MPS`` (the plan descends to the gate plane once it has taken it
+        out; the gate altitude ends the turn there)."""
+        if self._braking is None:
+            return False
+        return norm(v_rel - dot(v_rel, up) * up) > STALL_ACROSS_MPS
+
     def _braking_command(self, nav, mass_kg, thrust_full_n, v_rel, up):
         """The planned braking's command now: its interval's direction (the cross-range
         law on top, as in the turn) and thrust, within the turn's throttle range."""
@@ -516,7 +544,28 @@ class Guidance:
         d = d / max(norm(d), 1e-12) if norm(d) > 1e-9 else up.copy()
         thrust = throttle * thrust_full_n
         d = self._cross_range(d, nav.r_m, v_rel, nav.time_s, thrust / mass_kg)
-        return GuidanceCommand(Phase.GRAVITY_TURN, d, thrust, throttle)
+        return GuidanceCommand(Phase.GRAVITY_TURN, self._slewed(d, nav), thrust, throttle)
+
+    def _slewed(self, d, nav):
+        """Unit direction ``d`` reached from the last braking command's by turning at most
+        ``BRAKING_SLEW_DEG_S`` since (from the thrust axis, body +x, on a braking's first
+        command or one more than ``BRAKING_SLEW_GAP_S`` after the last)."""
+        last = self._braking_dir
+        if last is None or not 0.0 <= nav.time_s - last[1] <= BRAKING_SLEW_GAP_S:
+            axis = np.asarray(nav.dcm, float)[:, 0]
+            last = (axis / norm(axis), nav.time_s)
+        start, t0 = last
+        step = math.radians(BRAKING_SLEW_DEG_S) * (nav.time_s - t0)
+        c = max(-1.0, min(1.0, dot(start, d)))
+        if math.acos(c) > step:
+            across = d - c * start  # the turn's plane: from start towards d
+            size = norm(across)
+            if size > 1e-12:  # (d opposite start: no plane, keep start this step)
+                d = math.cos(step) * start + math.sin(step) * (across / size)
+            else:
+                d = start.copy()
+        self._braking_dir = (d, nav.time_s)
+        return d
 
     def _cross_range(self, d, r_m, v_rel, time_s: float, a_t: float):
         """Direction ``d`` tilted across the plane by the cross-range law (at most
@@ -528,9 +577,15 @@ class Guidance:
         y_c = dot(r_m, n)
         v_c = dot(v_rel, n)
         a_lat = -(cfg.crossrange_pos_gain * y_c + cfg.crossrange_vel_gain * v_c)
-        lim = a_t * self._tilt_gt
-        a_lat = max(-lim, min(lim, a_lat))
-        d = d + (a_lat / a_t - dot(d, n)) * n
+        if a_t > 0.0:
+            lim = a_t * self._tilt_gt
+            a_lat = max(-lim, min(lim, a_lat))
+            share = a_lat / a_t
+        else:
+            # No thrust (every engine locked out): the clipped share's limit as the thrust
+            # falls to zero, not a division by it.
+            share = math.copysign(self._tilt_gt, a_lat) if a_lat != 0.0 else 0.0
+        d = d + (share - dot(d, n)) * n
         return d / norm(d)
 
     def _turn_direction(self, r_m, v_rel, speed: float, time_s: float, a_t: float):
@@ -547,7 +602,7 @@ class Guidance:
         g = self.planet.mu_m3ps2 / (r * r)
         speed = norm(v_rel)
         fpa_down = -flight_path_angle(nav.r_m, v_rel)
-        mdot_full = thrust_full_n / (isp_s * self.g0)
+        mdot_full = _flow(thrust_full_n, isp_s, self.g0)
         height = h - self.cfg.gate_altitude_m
 
         thrust = thrust_full_n * thrust_scale

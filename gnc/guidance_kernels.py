@@ -121,9 +121,13 @@ def _turn_direction_into(r, v_rel, speed, normal0, angle, pos_gain, vel_gain, a_
     y_c = r[0] * n[0] + r[1] * n[1] + r[2] * n[2]
     v_c = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2]
     a_lat = -(pos_gain * y_c + vel_gain * v_c)
-    lim = a_t * tilt
-    a_lat = max(-lim, min(lim, a_lat))
-    k = a_lat / a_t - (d0[0] * n[0] + d0[1] * n[1] + d0[2] * n[2])
+    if a_t > 0.0:
+        lim = a_t * tilt
+        a_lat = max(-lim, min(lim, a_lat))
+        share = a_lat / a_t
+    else:  # no thrust: the clipped share's limit (see Guidance._cross_range)
+        share = math.copysign(tilt, a_lat) if a_lat != 0.0 else 0.0
+    k = share - (d0[0] * n[0] + d0[1] * n[1] + d0[2] * n[2])
     for i in range(3):
         d[i] = d0[i] + k * n[i]
     dn = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])

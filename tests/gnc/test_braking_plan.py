@@ -10,12 +10,14 @@ from scipy.integrate import solve_ivp
 
 from gnc.braking_plan import (
     PLANE_MARGIN_M,
+    UPRIGHT_RATE_DEG_S,
     UPRIGHT_S,
     UPRIGHT_TILT_DEG,
     _radii,
     least_share_plan,
     plan_braking,
     solve_fixed_time,
+    tilt_bounds_deg,
 )
 
 G = 3.71
@@ -81,9 +83,12 @@ def test_a_second_solver_finds_the_same_optimum(t_f):
              for m in range(1, n)]
     cons = [cp.norm(a, 2, axis=1) <= r, z[-1] == 0] + \
         [zz >= f for zz, f in zip(z[:-1], floor, strict=True)]
-    tilt = math.tan(math.radians(UPRIGHT_TILT_DEG))
-    for j in k[(k + 1) * dt > t_f - UPRIGHT_S]:
-        cons.append(cp.abs(a[j, 0]) <= tilt * a[j, 1])
+    for j in k:  # upright in the last UPRIGHT_S, coming upright at UPRIGHT_RATE_DEG_S
+        to_go = t_f - (j + 1) * dt
+        deg = UPRIGHT_TILT_DEG + (0.0 if to_go < UPRIGHT_S else
+                                  UPRIGHT_RATE_DEG_S * (to_go - UPRIGHT_S))
+        if deg < 85.0:
+            cons.append(cp.abs(a[j, 0]) <= math.tan(math.radians(deg)) * a[j, 1])
     from gnc.braking_plan import FUEL_WEIGHT
     cost = cp.norm(v_end - np.array([0.0, -s["gate_speed"]])) + \
         FUEL_WEIGHT * dt * cp.sum(cp.norm(a, 2, axis=1))
@@ -165,3 +170,36 @@ def test_the_least_share_that_meets_is_found_to_its_resolution():
     again = plan_braking(*args, share * full_accel, mdot)
     assert again.t_f_s == pytest.approx(plan.t_f_s) and again.gate_error_mps <= 0.5
     assert plan_braking(*args, (share - step) * full_accel, mdot).gate_error_mps > 0.5
+
+
+# A 433 kN pair lost at 38 s, its fall stopped first: 10.3 m above the gate plane, 60.8 m/s
+# across, sinking at 1 m/s, on all of the thrust (10.96 m/s^2).
+HOVERING = dict(height=10.3, v_across=60.84, v_up=-0.99, gate_speed=2.5, g=G,
+                accel0=10.96, mdot_over_m=0.0033)
+
+
+def test_the_plan_comes_upright_no_faster_than_its_rate(monkeypatch):
+    """Braking 60 m/s across from a hover takes 70 deg of tilt. The plan comes upright
+    within ``tilt_bounds_deg`` (5 deg in its last 3 s, 15 deg more per second before);
+    free of the rate, it went from 63 deg to upright in one interval (135 deg/s), which
+    the vehicle then spent seconds turning through, braking all the while."""
+    import gnc.braking_plan as bp
+
+    bounds = tilt_bounds_deg(12.0, 20)
+    to_go = 12.0 - (np.arange(20) + 1) * 0.6
+    want = np.where(to_go < UPRIGHT_S, UPRIGHT_TILT_DEG,
+                    np.minimum(UPRIGHT_TILT_DEG + UPRIGHT_RATE_DEG_S * (to_go - UPRIGHT_S),
+                               85.0))
+    np.testing.assert_allclose(bounds, want, atol=1e-9)
+    plan = plan_braking(**HOVERING)
+    assert plan is not None and plan.gate_error_mps < 1e-3
+    tilt = np.degrees(np.arctan2(np.abs(plan.accel_mps2[:, 0]), plan.accel_mps2[:, 1]))
+    assert tilt.max() > 65.0  # it does brake tilted
+    assert np.all(tilt <= tilt_bounds_deg(plan.t_f_s) + 1e-3)
+    y, heights = _fly(plan, HOVERING["height"], HOVERING["v_across"], HOVERING["v_up"])
+    assert abs(y[1]) < 0.05 and abs(y[2]) < 0.01 and abs(y[3] + 2.5) < 0.01
+    monkeypatch.setattr(bp, "UPRIGHT_RATE_DEG_S", 1e6)
+    free = plan_braking(**HOVERING)
+    free_tilt = np.degrees(np.arctan2(np.abs(free.accel_mps2[:, 0]), free.accel_mps2[:, 1]))
+    dt = free.t_f_s / len(free_tilt)
+    assert np.abs(np.diff(free_tilt)).max() / dt > 5 * UPRIGHT_RATE_DEG_S

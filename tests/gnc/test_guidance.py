@@ -162,3 +162,104 @@ def test_a_slow_vertical_descent_asks_for_no_less_than_its_floor(ratio):
         assert thrust == pytest.approx(max(own, held), rel=1e-9), (floor_n, ratio)
         assert thrust <= max(own, floor_n, 0.5 * (floor_n + weight)) * (1 + 1e-12)
     assert own < 0.4 * weight * 1.1  # the floor binds in every case above
+
+
+def test_a_turn_with_no_thrust_left_answers_instead_of_dividing_by_zero():
+    """Every engine locked out (false alarms cascading in a flight gone wrong: the lit
+    set's full thrust and specific impulse both 0): the turn's spare throttle and its
+    command are still answers, a free fall's (a ZeroDivisionError ended the flight in the
+    mass flow of the turn's predictor)."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance, Phase
+    from gnc.navigation import NavState
+    from gnc.planet import PlanetModel
+
+    mu, radius = 4.2828e13, 3.3962e6
+    mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
+    # 900 m up, 45 m/s down and 60 m/s across: far above the gate, in the turn.
+    nav = NavState(0.0, np.array([radius + 900.0, 0.0, 0.0]), np.array([-45.0, 60.0, 0.0]),
+                   (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
+    plain, compiled = (Guidance(GuidanceConfig(), mars, np.array([0.0, 0.0, 1.0]),
+                                compiled=c) for c in (False, True))
+    directions = []
+    for g in (plain, compiled):
+        spare = g.turn_spare_throttle(nav, 3.6e4, 0.0, 0.0, 1.0)
+        assert spare < 0.0  # short: nothing to spare
+        cmd = g.command(nav, 3.6e4, 0.0, 0.0)
+        assert cmd.phase == Phase.GRAVITY_TURN
+        assert cmd.thrust_n == 0.0 and np.isfinite(cmd.direction).all()
+        directions.append(cmd.direction)
+    np.testing.assert_array_equal(*directions)  # the kernel takes the same limit
+
+
+def _mars_guidance():
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance
+    from gnc.planet import PlanetModel
+
+    mu, radius = 4.2828e13, 3.3962e6
+    mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
+    return Guidance(GuidanceConfig(), mars, np.array([0.0, 0.0, 1.0])), radius
+
+
+def test_a_planned_braking_turns_no_faster_than_its_slew_limit():
+    """From the thrust axis where it begins, the braking's direction turns at most
+    ``BRAKING_SLEW_DEG_S`` a second towards the plan's, reaches it and then follows it;
+    a command after a gap starts from the thrust axis again."""
+    from gnc.guidance import BRAKING_SLEW_DEG_S, BRAKING_SLEW_GAP_S
+    from gnc.navigation import NavState
+
+    g, radius = _mars_guidance()
+    axis = np.array([1.0, 0.0, 0.0])  # body +x = inertial x: the thrust axis now
+    want = np.array([math.cos(math.radians(50.0)), math.sin(math.radians(50.0)), 0.0])
+
+    def nav(t):
+        return NavState(t, np.array([radius + 500.0, 0.0, 0.0]), np.zeros(3),
+                        (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
+
+    def angle(a, b):
+        return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b)))))
+
+    dt, t, last = 0.02, 0.0, None
+    d = g._slewed(want, nav(t))
+    np.testing.assert_allclose(d, axis, atol=1e-12)  # no time has passed: where it points
+    while t < 3.0:
+        t += dt
+        last, d = d, g._slewed(want, nav(t))
+        assert abs(np.linalg.norm(d) - 1.0) < 1e-12
+        assert angle(last, d) <= BRAKING_SLEW_DEG_S * dt * (1 + 1e-9) + 1e-9
+        assert angle(d, axis) + angle(d, want) == pytest.approx(50.0, abs=1e-6)  # no detour
+        if t < 50.0 / BRAKING_SLEW_DEG_S - dt:
+            assert angle(d, axis) == pytest.approx(BRAKING_SLEW_DEG_S * t, abs=1e-6)
+    np.testing.assert_allclose(d, want, atol=1e-12)  # reached, and held
+    d = g._slewed(want, nav(t + 2 * BRAKING_SLEW_GAP_S))
+    np.testing.assert_allclose(d, axis, atol=1e-12)
+
+
+def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():
+    """The stall rule (stopped below four gate altitudes: the vertical descent) waits while
+    a planned braking has more than ``STALL_ACROSS_MPS`` across to take out: a 433 kN pair
+    lost at 38 s stopped its fall 10 m above the gate plane at 60 m/s across, and the
+    descent begun there met the ground at 53 m/s across. With the speed taken out, or no
+    plan flying, the rule starts the descent as before."""
+    from gnc.braking_plan import plan_braking
+    from gnc.guidance import STALL_ACROSS_MPS, Phase
+    from gnc.navigation import NavState
+
+    def command(across_mps, plan):
+        g, radius = _mars_guidance()
+        h = g.cfg.gate_altitude_m + 10.3
+        nav = NavState(0.0, np.array([radius + h, 0.0, 0.0]),
+                       np.array([0.0, across_mps, 0.0]), (0.0, 0.0, 0.0, 1.0), np.zeros(3),
+                       np.eye(3))
+        if plan:
+            g._braking = plan_braking(10.3, across_mps, 0.0, g.cfg.gate_speed_mps, 3.71,
+                                      10.96, 0.0033)
+            assert g._braking is not None
+            g._braking_across, g._braking_top = np.array([0.0, 1.0, 0.0]), 0.72
+        cmd = g.command(nav, 3.95e4, 6.0e5, 330.0)
+        return cmd.phase
+
+    assert command(60.0, plan=True) == Phase.GRAVITY_TURN
+    assert command(STALL_ACROSS_MPS * 0.75, plan=True) == Phase.VERTICAL_DESCENT
+    assert command(60.0, plan=False) == Phase.VERTICAL_DESCENT

@@ -146,6 +146,26 @@ def test_a_late_second_loss_brakes_off_the_gate_plane_with_thrust_in_hand(first,
     assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 3.0
 
 
+@pytest.mark.parametrize("first,second", [(1, 3), (6, 8)])
+def test_a_late_second_loss_hovers_to_brake_across_before_the_descent(first, second,
+                                                                       monkeypatch):
+    """The second engine lost at 38 s, 17 s before the gate: the plan must stop the fall
+    first, then brake 60 m/s across 10 m above the gate plane at 70 deg of tilt. The stall
+    rule waits for the speed across to be taken out (``STALL_ACROSS_MPS``), the plan
+    comes upright in time (``UPRIGHT_RATE_DEG_S``) and its direction turns no faster than
+    the six left by 6 and 8 can follow (``BRAKING_SLEW_DEG_S``; tests/gnc hold each).
+    With the stall rule as before, the descent begins at the stop and meets the ground
+    at 40-70 m/s across."""
+    import gnc.guidance
+
+    s = _two_losses_in_the_turn(first, second, times=(15.0, 38.0))
+    assert s["landed"], s
+    assert s["braking_plans"] > 0 and s["touchdown_horizontal_speed_mps"] < 0.5
+    monkeypatch.setattr(gnc.guidance, "STALL_ACROSS_MPS", math.inf)
+    before = _two_losses_in_the_turn(first, second, times=(15.0, 38.0))
+    assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 10.0
+
+
 def test_upright_braking_ground_speed_is_the_rocket_equations():
     """Against closed forms: with no flow, v_ground^2 = v0^2 - 2 (a - g) h; with flow, the
     height where the rocket equation's speed (integrated by scipy's quad) is spent."""

@@ -270,6 +270,7 @@ class FlightSoftware:
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
         self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
         self._balanced_key = None  # (q_eff, plant, lit + stuck bytes) the balanced share is for
+        self._descent_key = None  # (q_eff, descent set + lit + stuck bytes) of descent_floor_n
         self.vd_off = np.zeros(n, bool)
         self.vd_off[[e - 1 for e in vehicle.engines_off_in_vertical]] = True
         self._phase = Phase.GRAVITY_TURN
@@ -1057,6 +1058,14 @@ class FlightSoftware:
             self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
             self.guidance.balanced_floor_n = self._balanced_floor(lit, q_eff)
             self._ceiling_trim_next_s = -math.inf
+        if self.guidance.braking:
+            # The vertical descent's set's floor, for guidance's stall rule (which reads
+            # it only while a planned braking flies).
+            descent = ~self.locked_out & ~self.vd_off
+            k = self._descent_key
+            if k is None or k[0] is not q_eff or k[1] != descent.tobytes() + sets:
+                self._descent_key = (q_eff, descent.tobytes() + sets)
+                self.guidance.descent_floor_n = self._balanced_floor(descent, q_eff)
         if self.held_moment.ready_for(self._lit_set_cache) and not self._terminal_leg and \
                 self.nav.time_s >= self._ceiling_trim_next_s and \
                 self.guidance.near_ceiling(CEILING_TRIM_NEAR):

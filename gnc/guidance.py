@@ -36,6 +36,12 @@ STALL_DESCENT_MPS = 0.1
 # (433 kN pairs lost at 38 s: stopped 10 m above the gate at 45-67 m/s across, where the
 # vertical descent began and met the ground at that speed).
 STALL_ACROSS_MPS = 2.0
+# ... and only if the vertical descent's engines can sink from a hover: their least
+# balanced thrust below this share of the weight. Four of six engines left at their
+# least give 0.96 of it: stopped to brake across, the vehicle climbed 2 m/s into the
+# descent, which took 35 s to turn it round, and the propellant ran out 200 m up (the
+# same flight begun on the stall landed).
+STALL_FLOOR_SHARE = 0.9
 # A terminal burn's last leg decelerates at this multiple of the least the balanced thrust
 # gives (plus 0.2 m/s^2), so that a thrust a little above the minimum still lands.
 TERMINAL_DECEL_MARGIN = 1.25
@@ -66,9 +72,11 @@ BRAKING_PLAN_SHARE = 0.9
 # A planned braking's direction turns no faster than this [deg/s], from the thrust axis
 # where it begins. Planned again every update, the first interval's direction jumped by
 # 25-30 deg; a set with little moment to one side (the six left by 6 and 8) could not
-# follow, the loop asked seven times the moment there was, and the vehicle tumbled (at
-# 10 deg/s pairs lost at 30 s fell behind their plans and climbed 900 m).
-BRAKING_SLEW_DEG_S = 20.0
+# follow, the loop asked seven times the moment there was, and the vehicle tumbled. At
+# 10 deg/s pairs lost at 30 s fell behind their plans and climbed 900 m; at 20, six
+# engines on lagging engines (0.13 s) met the gate at 5 m/s and braked to 0.7-1.2 m/s on
+# the ground (session 20's six_new: 3 / 252 lost; 30 lands them).
+BRAKING_SLEW_DEG_S = 30.0
 BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
 # ... and begun only where the turn at its short ceiling meets the gate faster than this
 # [m/s]: a gate met some 15 m/s fast is the vertical descent's to brake
@@ -289,6 +297,9 @@ class Guidance:
         # The least thrust [N] the lit engines give with zero moment (0: not known), set
         # by the flight software with balanced_share; the vertical descent's floor.
         self.balanced_floor_n = 0.0
+        # The same for the engines the vertical descent will fly (0: not known): whether
+        # it can sink from a hover (see STALL_FLOOR_SHARE).
+        self.descent_floor_n = 0.0
         self._cos_vd = math.cos(math.radians(cfg.vd_tilt_max_deg))
         self.vd_trim_mps2 = 0.0  # vertical acceleration error the descent adds back [m/s^2]
         # Set by the flight software when the last allocation left an axis unmet: the gap
@@ -385,7 +396,7 @@ class Guidance:
                 h <= cfg.gate_altitude_m or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
                 and float(v_rel @ up) >= -STALL_DESCENT_MPS
-                and not self._braking_across_left(v_rel, up))):
+                and not self._braking_across_left(v_rel, up, mass_kg, r))):
             # At the gate, or stopped (or climbing) near it: a vehicle that stops above the
             # gate must still descend; gravity-turn guidance, which points against the
             # velocity, would turn it over once the velocity reverses.
@@ -515,11 +526,15 @@ class Guidance:
         self._braking_top, self._braking_share = top, share
         self.braking_plans += 1
 
-    def _braking_across_left(self, v_rel, up) -> bool:
-        """Whether a planned braking flies and the horizontal speed is still above
+    def _braking_across_left(self, v_rel, up, mass_kg: float, r: float) -> bool:
+        """Whether a planned braking flies, the horizontal speed is still above
         ``STALL_ACROSS_MPS`` (the plan descends to the gate plane once it has taken it
-        out; the gate altitude ends the turn there)."""
+        out; the gate altitude ends the turn there) and the vertical descent's engines
+        can sink from a hover (``STALL_FLOOR_SHARE``)."""
         if self._braking is None:
+            return False
+        weight = mass_kg * self.planet.mu_m3ps2 / (r * r)
+        if not self.descent_floor_n < STALL_FLOOR_SHARE * weight:
             return False
         return norm(v_rel - dot(v_rel, up) * up) > STALL_ACROSS_MPS
 

@@ -240,14 +240,16 @@ def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():
     """The stall rule (stopped below four gate altitudes: the vertical descent) waits while
     a planned braking has more than ``STALL_ACROSS_MPS`` across to take out: a 433 kN pair
     lost at 38 s stopped its fall 10 m above the gate plane at 60 m/s across, and the
-    descent begun there met the ground at 53 m/s across. With the speed taken out, or no
-    plan flying, the rule starts the descent as before."""
+    descent begun there met the ground at 53 m/s across. With the speed taken out, no
+    plan flying, or a descent that could not sink from the hover, the rule starts the
+    descent as before."""
     from gnc.braking_plan import plan_braking
     from gnc.guidance import STALL_ACROSS_MPS, Phase
     from gnc.navigation import NavState
 
-    def command(across_mps, plan):
+    def command(across_mps, plan, floor_share=0.5):
         g, radius = _mars_guidance()
+        g.descent_floor_n = floor_share * 3.95e4 * 3.71  # the descent's least thrust
         h = g.cfg.gate_altitude_m + 10.3
         nav = NavState(0.0, np.array([radius + h, 0.0, 0.0]),
                        np.array([0.0, across_mps, 0.0]), (0.0, 0.0, 0.0, 1.0), np.zeros(3),
@@ -263,3 +265,7 @@ def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():
     assert command(60.0, plan=True) == Phase.GRAVITY_TURN
     assert command(STALL_ACROSS_MPS * 0.75, plan=True) == Phase.VERTICAL_DESCENT
     assert command(60.0, plan=False) == Phase.VERTICAL_DESCENT
+    # A descent whose engines cannot sink from a hover (their least thrust 0.96 of the
+    # weight, STALL_FLOOR_SHARE 0.9): stopping to brake would strand the vehicle above
+    # the gate; the stall begins the descent as before.
+    assert command(60.0, plan=True, floor_share=0.96) == Phase.VERTICAL_DESCENT

@@ -111,11 +111,11 @@ class Phase(enum.IntEnum):
 PHASE_LABELS = tuple(p.label for p in Phase)
 
 
-
 def _flow(thrust_n: float, isp_s: float, g0: float) -> float:
     """Mass flow [kg/s] of ``thrust_n`` at ``isp_s``: none without thrust (no engine lit,
     every one locked out, whose specific impulse the model gives as 0)."""
     return thrust_n / (isp_s * g0) if isp_s > 0.0 else 0.0
+
 
 class GuidanceCommand(NamedTuple):
     """What guidance asks of control and allocation.

@@ -77,6 +77,13 @@ BRAKING_PLAN_SHARE = 0.9
 # engines on lagging engines (0.13 s) met the gate at 5 m/s and braked to 0.7-1.2 m/s on
 # the ground (session 20's six_new: 3 / 252 lost; 30 lands them).
 BRAKING_SLEW_DEG_S = 30.0
+# The nearest plan without the margin (no plan keeps it) is made to a plane this far
+# below the gate [m], and the gate altitude waits for it as the stall rule does while it
+# has speed across to take out: to the gate plane itself it stopped the fall there and
+# braked across at it, and the vehicle, a little below its plan, began the vertical
+# descent at 60 m/s across (433 kN pairs lost at 39 s: 4 / 8 landed, 6 / 8 with this;
+# at 40 s 0 / 8 and 2 / 8). The descent then begins at 5.5 m or higher.
+BARE_BELOW_M = 7.0
 BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
 # ... and begun only where the turn at its short ceiling meets the gate faster than this
 # [m/s]: a gate met some 15 m/s fast is the vertical descent's to brake
@@ -393,7 +400,9 @@ class Guidance:
             h = self.planet.altitude(nav.r_m)
             speed, r = norm(v_rel), norm(nav.r_m)
         if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
-                h <= cfg.gate_altitude_m or (
+                (h <= cfg.gate_altitude_m and not (
+                    h > cfg.gate_altitude_m - BARE_BELOW_M
+                    and self._braking_across_left(v_rel, up, mass_kg, r))) or (
                 h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
                 and float(v_rel @ up) >= -STALL_DESCENT_MPS
                 and not self._braking_across_left(v_rel, up, mass_kg, r))):
@@ -513,7 +522,7 @@ class Guidance:
             # thrust without it (kept off the plane, the doomed pairs lost at 40 s found
             # none at times in their last 65 m, and the turn's own direction met the
             # ground at 28-36 m/s down; without, some meet it at 2.5 m/s down).
-            bare = plan_braking(*on_all, margin_m=0.0)
+            bare = plan_braking(on_all[0] + BARE_BELOW_M, *on_all[1:], margin_m=0.0)
             if bare is not None and (plan is None or
                                      bare.gate_error_mps < plan.gate_error_mps):
                 plan, share = bare, BRAKING_PLAN_SHARE

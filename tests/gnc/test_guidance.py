@@ -244,19 +244,20 @@ def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():
     plan flying, or a descent that could not sink from the hover, the rule starts the
     descent as before."""
     from gnc.braking_plan import plan_braking
-    from gnc.guidance import STALL_ACROSS_MPS, Phase
+    from gnc.guidance import BARE_BELOW_M, STALL_ACROSS_MPS, Phase
     from gnc.navigation import NavState
 
-    def command(across_mps, plan, floor_share=0.5):
+    def command(across_mps, plan, floor_share=0.5, above_gate_m=10.3):
         g, radius = _mars_guidance()
         g.descent_floor_n = floor_share * 3.95e4 * 3.71  # the descent's least thrust
-        h = g.cfg.gate_altitude_m + 10.3
+        h = g.cfg.gate_altitude_m + above_gate_m
         nav = NavState(0.0, np.array([radius + h, 0.0, 0.0]),
                        np.array([0.0, across_mps, 0.0]), (0.0, 0.0, 0.0, 1.0), np.zeros(3),
                        np.eye(3))
         if plan:
-            g._braking = plan_braking(10.3, across_mps, 0.0, g.cfg.gate_speed_mps, 3.71,
-                                      10.96, 0.0033)
+            g._braking = plan_braking(above_gate_m + BARE_BELOW_M, across_mps, 0.0,
+                                      g.cfg.gate_speed_mps, 3.71, 10.96, 0.0033,
+                                      margin_m=0.0)
             assert g._braking is not None
             g._braking_across, g._braking_top = np.array([0.0, 1.0, 0.0]), 0.72
         cmd = g.command(nav, 3.95e4, 6.0e5, 330.0)
@@ -269,3 +270,11 @@ def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():
     # weight, STALL_FLOOR_SHARE 0.9): stopping to brake would strand the vehicle above
     # the gate; the stall begins the descent as before.
     assert command(60.0, plan=True, floor_share=0.96) == Phase.VERTICAL_DESCENT
+    # Below the gate, the plan to the plane BARE_BELOW_M under it brakes on above that
+    # plane (no plan kept the margin: the gate plane itself stopped the fall at 60 m/s
+    # across); at it, the descent begins.
+    assert command(60.0, plan=True, above_gate_m=-0.5 * BARE_BELOW_M) == Phase.GRAVITY_TURN
+    assert command(60.0, plan=True, above_gate_m=-1.1 * BARE_BELOW_M) == \
+        Phase.VERTICAL_DESCENT
+    assert command(60.0, plan=False, above_gate_m=-0.5 * BARE_BELOW_M) == \
+        Phase.VERTICAL_DESCENT

@@ -142,6 +142,11 @@ def test_a_late_second_loss_brakes_off_the_gate_plane_with_thrust_in_hand(first,
     assert s["braking_plans"] > 0 and s["touchdown_horizontal_speed_mps"] < 0.5
     monkeypatch.setattr(gnc.braking_plan, "PLANE_MARGIN_M", 0.0)
     monkeypatch.setattr(gnc.guidance, "BRAKING_PLAN_SHARE_STEPS", 0)
+    # Session 23's plan had neither, nor session 25's hover below the gate (with no
+    # margin the plan's own plane is the gate's: the bare plan's lower plane and the gate
+    # altitude's wait for it would stand in for the margin).
+    monkeypatch.setattr(gnc.guidance, "BARE_BELOW_M", 0.0)
+    monkeypatch.setattr(gnc.guidance, "STALL_ACROSS_MPS", math.inf)
     before = _two_losses_in_the_turn(first, second, times=(15.0, 37.0))
     assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 3.0
 

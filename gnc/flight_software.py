@@ -1048,7 +1048,8 @@ class FlightSoftware:
     def _update_balanced_share(self, lit, q_eff, thrust_full: float) -> None:
         """Tell guidance the share of the lit engines' full thrust they give with zero
         pitch and yaw moment (a linear program, solved again only when the lit set or the
-        model changes): an unbalanced set cannot be flown at its sum."""
+        model changes): an unbalanced set cannot be flown at its sum; and, while a planned
+        braking flies, the least thrust of the vertical descent's set."""
         # The model's arrays are replaced, never written in place (see _lit_set_values):
         # its identity stands for its values and bias.
         sets = lit.tobytes() + self.unshuttable.tobytes()

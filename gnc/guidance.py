@@ -69,22 +69,6 @@ VD_OVERSPEED_MPS = 1.0
 # balanced, not 450), and a plan on all of it fell behind at every update until the last
 # seconds asked for 70 deg of tilt.
 BRAKING_PLAN_SHARE = 0.9
-# A planned braking's direction turns no faster than this [deg/s], from the thrust axis
-# where it begins. Planned again every update, the first interval's direction jumped by
-# 25-30 deg; a set with little moment to one side (the six left by 6 and 8) could not
-# follow, the loop asked seven times the moment there was, and the vehicle tumbled. At
-# 10 deg/s pairs lost at 30 s fell behind their plans and climbed 900 m; at 20, six
-# engines on lagging engines (0.13 s) met the gate at 5 m/s and braked to 0.7-1.2 m/s on
-# the ground (session 20's six_new: 3 / 252 lost; 30 lands them).
-BRAKING_SLEW_DEG_S = 30.0
-# The nearest plan without the margin (no plan keeps it) is made to a plane this far
-# below the gate [m], and the gate altitude waits for it as the stall rule does while it
-# has speed across to take out: to the gate plane itself it stopped the fall there and
-# braked across at it, and the vehicle, a little below its plan, began the vertical
-# descent at 60 m/s across (433 kN pairs lost at 39 s: 4 / 8 landed, 6 / 8 with this;
-# at 40 s 0 / 8 and 2 / 8). The descent then begins at 5.5 m or higher.
-BARE_BELOW_M = 7.0
-BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
 # ... and begun only where the turn at its short ceiling meets the gate faster than this
 # [m/s]: a gate met some 15 m/s fast is the vertical descent's to brake
 # (VD_OVERSPEED_MPS); a plan begun for one (six engines, engine 3 stuck and shut 6 s
@@ -94,6 +78,22 @@ BRAKING_PLAN_GATE_SPEED_MPS = 20.0
 BRAKED_VD_TILT_DEG = 10.0  # the tilt of a vertical descent met from one: see _vertical
 BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
 BRAKING_PLAN_SHARE_STEPS = 4  # bisections of the least share that meets: see _plan_braking
+# A planned braking's direction turns no faster than this [deg/s], from the thrust axis
+# where it begins. Planned again every update, the first interval's direction jumped by
+# 25-30 deg; a set with little moment to one side (the six left by 6 and 8) could not
+# follow, the loop asked seven times the moment there was, and the vehicle tumbled. At
+# 10 deg/s pairs lost at 30 s fell behind their plans and climbed 900 m; at 20, six
+# engines on lagging engines (0.13 s) met the gate at 5 m/s and braked to 0.7-1.2 m/s on
+# the ground (session 20's six_new: 3 / 252 lost; 30 lands them).
+BRAKING_SLEW_DEG_S = 30.0
+BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
+# The nearest plan without the margin (no plan keeps it) is made to a plane this far
+# below the gate [m], and the gate altitude waits for it as the stall rule does while it
+# has speed across to take out: to the gate plane itself it stopped the fall there and
+# braked across at it, and the vehicle, a little below its plan, began the vertical
+# descent at 60 m/s across (433 kN pairs lost at 39 s: 4 / 8 landed, 6 / 8 with this;
+# at 40 s 0 / 8 and 2 / 8). The descent then begins at 5.5 m or higher.
+BARE_BELOW_M = 7.0
 
 
 class Phase(enum.IntEnum):
@@ -390,7 +390,6 @@ class Guidance:
         isp_s : float
             Effective specific impulse of the lit engines.
         """
-        cfg = self.cfg
         if self._kin is not None:
             up, v_rel = np.empty(3), np.empty(3)
             h, speed, r = self._kin(nav.r_m, nav.v_mps, *self._kin_args, up, v_rel)
@@ -399,16 +398,8 @@ class Guidance:
             v_rel = self.planet.relative_velocity(nav.r_m, nav.v_mps)
             h = self.planet.altitude(nav.r_m)
             speed, r = norm(v_rel), norm(nav.r_m)
-        if self.phase == Phase.GRAVITY_TURN and not self.terminal and (
-                (h <= cfg.gate_altitude_m and not (
-                    h > cfg.gate_altitude_m - BARE_BELOW_M
-                    and self._braking_across_left(v_rel, up, mass_kg, r))) or (
-                h <= STALL_GATE_FACTOR * cfg.gate_altitude_m
-                and float(v_rel @ up) >= -STALL_DESCENT_MPS
-                and not self._braking_across_left(v_rel, up, mass_kg, r))):
-            # At the gate, or stopped (or climbing) near it: a vehicle that stops above the
-            # gate must still descend; gravity-turn guidance, which points against the
-            # velocity, would turn it over once the velocity reverses.
+        if self.phase == Phase.GRAVITY_TURN and not self.terminal and \
+                self._descent_begins(h, v_rel, up, mass_kg, r):
             self.phase = Phase.VERTICAL_DESCENT
         if self.phase == Phase.GRAVITY_TURN:
             return self._gravity_turn(nav, mass_kg, thrust_full_n, isp_s, up, v_rel, h, speed,
@@ -534,6 +525,21 @@ class Guidance:
         self._braking, self._braking_t0 = plan, nav.time_s
         self._braking_top, self._braking_share = top, share
         self.braking_plans += 1
+
+    def _descent_begins(self, h: float, v_rel, up, mass_kg: float, r: float) -> bool:
+        """Whether the turn ends in the vertical descent now: at the gate, or stopped (or
+        climbing) near it, since a vehicle that stops above the gate must still descend
+        (gravity-turn guidance, which points against the velocity, would turn it over once
+        the velocity reverses); neither while a planned braking still brakes across
+        (:meth:`_braking_across_left`), down to ``BARE_BELOW_M`` under the gate."""
+        gate = self.cfg.gate_altitude_m
+        at_gate = h <= gate
+        stalled = h <= STALL_GATE_FACTOR * gate and float(v_rel @ up) >= -STALL_DESCENT_MPS
+        if not (at_gate or stalled):
+            return False
+        if at_gate and h <= gate - BARE_BELOW_M:
+            return True
+        return not self._braking_across_left(v_rel, up, mass_kg, r)
 
     def _braking_across_left(self, v_rel, up, mass_kg: float, r: float) -> bool:
         """Whether a planned braking flies, the horizontal speed is still above

@@ -274,6 +274,44 @@ def steerable_set(geom: EngineGeometry, out, efficiency=None) -> tuple[int, ...]
 _STEERABLE: dict = {}
 
 
+def most_thrust_set(q, healthy, lower, upper, margin_nm: float, gain: float,
+                    max_off: int = 2) -> tuple[int, ...]:
+    """The engines of ``healthy`` (0-based) to fly with for the most steering thrust:
+    the set, ``healthy`` itself or it less up to ``max_off`` engines, whose largest
+    thrust that can still add ``margin_nm`` both ways about both axes
+    (:func:`steering_thrust_range`, engines of ``q`` (3, n) in ``[lower, upper]``) is
+    highest, if that is at least ``1 + gain`` times the whole set's; else ``healthy``.
+
+    A lit engine runs at least at its least throttle, and one beside a gap in the ring
+    must be balanced by throttling its opposite down: two engines lost side by side on
+    the eight-engine ring leave six whose steering thrust is 335 kN, while the four of
+    them opposite in pairs reach 391 kN. Elsewhere a set less one engine gains at most
+    7 % (one engine lost: 1.4 % on eight, 5.4 % on six). The answer is kept per problem
+    (some 200 linear programs for seven engines).
+    """
+    healthy = tuple(int(k) for k in healthy)
+    q = np.asarray(q, float)
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    key = (healthy, q.tobytes(), lower.tobytes(), upper.tobytes(), float(margin_nm),
+           float(gain), int(max_off))
+    if key not in _MOST_THRUST:
+        _, whole = steering_thrust_range(q, list(healthy), lower, upper, margin_nm)
+        best, best_hi = healthy, whole
+        for r in range(1, min(max_off, len(healthy) - 3) + 1):
+            for off in itertools.combinations(healthy, r):
+                sub = [k for k in healthy if k not in off]
+                _, hi = steering_thrust_range(q, sub, lower, upper, margin_nm)
+                if np.isfinite(hi) and not hi <= best_hi:
+                    best, best_hi = tuple(sub), hi
+        gained = np.isfinite(best_hi) and (not np.isfinite(whole) or
+                                           best_hi >= (1.0 + gain) * whole)
+        _MOST_THRUST[key] = best if gained else healthy
+    return _MOST_THRUST[key]
+
+
+_MOST_THRUST: dict = {}
+
+
 def _steering_front(geom: EngineGeometry, stuck: int, margin: float, out=()):
     rows = []
     for lit, lo, hi in _balancing_sets(geom, stuck, True, 1.0, out):

@@ -27,6 +27,8 @@ from gnc.fastmath import dcm, from_rotvec, norm
 from gnc.feasibility import (
     balanced_range,
     leg_set_for,
+    most_thrust_set,
+    steering_margin_nm,
     steering_sets,
     subset_thrust_range,
     terminal_leg_set,
@@ -108,6 +110,14 @@ MISNAMED_WITHIN_S = 1.0
 # measured engine (beyond 3 standard errors) for the named engine, unmeasured, to get its
 # former efficiency back (FlightSoftware._restore_misnamed).
 MISNAMED_SHARE = 0.5
+# The gravity turn flies the healthy engines less up to TURN_SET_MAX_OFF of them when that
+# steers at least TURN_SET_GAIN more thrust (gnc.feasibility.most_thrust_set): two engines
+# lost side by side, the turn short of thrust, 391 kN against 335. The choice is made on
+# the model's efficiencies to TURN_SET_EFF_STEP (a set is a matter of the ring's shape;
+# the estimate's last digits would make every flight solve it anew).
+TURN_SET_GAIN = 0.10
+TURN_SET_MAX_OFF = 2
+TURN_SET_EFF_STEP = 0.05
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -268,6 +278,7 @@ class FlightSoftware:
         self.unshuttable = np.zeros(n, bool)
         self._none_stuck = self.unshuttable.tobytes()  # no engine stuck lit
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
+        self.turn_off = np.zeros(n, bool)  # healthy engines the turn shuts (_choose_turn_set)
         self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
         self._balanced_key = None  # (q_eff, plant, lit + stuck bytes) the balanced share is for
         self._descent_key = None  # (q_eff, descent set + lit + stuck bytes) of descent_floor_n
@@ -433,6 +444,7 @@ class FlightSoftware:
             self.plant = PlantModel(np.where(self.locked_out, 0.0, eff), self.plant.bias)
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
+        self._choose_turn_set()
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant, holdoff_s=holdoff_s)
 
@@ -562,6 +574,9 @@ class FlightSoftware:
         self.plant = PlantModel(self._isolation_efficiency(det),
                                 np.array(self.plant.bias, float))
         self._q_eff = self.plant.effectiveness(self.geom)
+        # On the isolation's turn set: two engines lost side by side, four of the six fly
+        # the maneuver at 400 kN where all six balance 343 (and the named one, pinned).
+        self._choose_turn_set()
         # The named engine is held at its throttle, inside the excitation's room: a model
         # that gives it no thrust would let an allocator put it anywhere (the
         # pseudo-inverse at 0, clipped to its minimum, with the excitation clipped away).
@@ -585,6 +600,7 @@ class FlightSoftware:
         """
         self.unshuttable[i] = True
         self.locked_out[i] = False
+        self.turn_off[:] = False  # the terminal burn's sets from here (_choose_turn_set)
         self.adaptation.stop_listening()
         self.adaptation.known[i] = 1.0  # its wrench is known: see the model below
         eff = np.array(self.plant.efficiency, float)
@@ -665,6 +681,7 @@ class FlightSoftware:
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
         self._choose_vertical_set()
+        self._choose_turn_set()
         fit = getattr(self.adaptation, "lag_fit", None)
         if fit is not None and fit.status != "not identifiable":
             self._adopt_lag(fit)
@@ -869,16 +886,38 @@ class FlightSoftware:
                                           self.locked_out, self.vd_off,
                                           self.planet.surface_gravity_mps2)
 
+    def _choose_turn_set(self) -> None:
+        """The engines the gravity turn shuts for thrust (see ``TURN_SET_GAIN``): none
+        unless fewer of the healthy ones steer more. Only engines the model gives thrust
+        are weighed (an isolation's named engine, pinned through its maneuver, stays as
+        it is). An engine that cannot shut flies its own sets (the terminal burn's), and
+        the turn shuts none then."""
+        n = self.geom.n
+        step = TURN_SET_EFF_STEP
+        eff = np.round(np.where(self.locked_out, 0.0, self.plant.efficiency) / step) * step
+        healthy = np.flatnonzero(eff > 0.0)
+        self.turn_off = np.zeros(n, bool)
+        if self.unshuttable.any() or len(healthy) < 4:
+            return
+        q = PlantModel(eff, np.zeros(3)).effectiveness(self.geom)
+        chosen = most_thrust_set(q, healthy, self.geom.throttle_min, self.geom.throttle_max,
+                                 steering_margin_nm(self.geom), TURN_SET_GAIN,
+                                 TURN_SET_MAX_OFF)
+        self.turn_off[healthy] = True
+        self.turn_off[list(chosen)] = False
+
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
         """Engines the flight software keeps lit in the current phase.
 
-        In vertical descent the vertical-descent set is lit (chosen again from the
-        estimate whenever the model changes).
+        In vertical descent the vertical-descent set is lit, in the gravity turn the
+        turn's (both chosen again from the estimate whenever the model changes).
         """
         lit = ~self.locked_out
         if self._phase == Phase.VERTICAL_DESCENT:
             lit &= ~self.vd_off
+        elif self._phase == Phase.GRAVITY_TURN:
+            lit &= ~self.turn_off
         if getattr(self.guidance, "in_terminal_leg", False):
             lit &= self.terminal_set
         return lit

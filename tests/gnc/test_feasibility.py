@@ -1,6 +1,8 @@
 """Balanced thrust with a stuck engine that cannot shut (gnc.feasibility), against the
 closed form of the ring layout, and the run's infeasible_reason."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -553,3 +555,70 @@ def test_steering_sets_and_the_leg_leave_out_the_engines_already_lost():
     leg, least = terminal_leg_set(geom, 2, out=(4,))
     assert leg and 5 not in leg and np.isfinite(least)
     assert steering_sets(geom, 2) == every  # the cache keeps the two apart
+
+
+@pytest.mark.parametrize("out", [(0, 1), (3, 4), (7, 0)])
+def test_the_turn_flies_four_of_six_when_two_side_by_side_are_lost(out):
+    """Two engines lost side by side: the six left steer at most 331-335 kN (the two
+    beside the gap at their least throttle must be balanced by throttling their opposites
+    down). The set chosen is the four opposite in pairs, whose moments cancel at full
+    throttle (400 kN; their steering thrust 388-391 kN), and no set less up to two engines steers
+    more. One engine lost, or two apart, gains under 10 %: every engine stays lit."""
+    from gnc.feasibility import most_thrust_set, steering_margin_nm, steering_thrust_range
+
+    geom = engine_geometry(VehicleConfig())
+    lo, hi = geom.throttle_min, geom.throttle_max
+    margin = steering_margin_nm(geom)
+
+    def steer_hi(q, idx):
+        return steering_thrust_range(q, list(idx), lo, hi, margin)[1]
+
+    eff = np.ones(8)
+    eff[list(out)] = 0.0
+    q = geom.arms * geom.max_thrust_n * eff
+    healthy = [k for k in range(8) if k not in out]
+    chosen = most_thrust_set(q, healthy, lo, hi, margin, 0.10)
+    assert len(chosen) == 4
+    # The four balance at full throttle: zero pitch and yaw moment, 400 kN along +x.
+    assert np.abs(q[1:, list(chosen)].sum(axis=1)).max() < 1e-6 * np.abs(q[1:]).max()
+    assert q[0, list(chosen)].sum() == pytest.approx(400e3)
+    assert steer_hi(q, chosen) == pytest.approx(390e3, rel=0.01)
+    assert steer_hi(q, healthy) == pytest.approx(333e3, rel=0.01)
+    for r in (1, 2):
+        for off in itertools.combinations(healthy, r):
+            sub = [k for k in healthy if k not in off]
+            other = steer_hi(q, sub)
+            assert not other > steer_hi(q, chosen) * (1 + 1e-9)
+    for gone in ((0,), (0, 2), (0, 3), (0, 4)):
+        eff = np.ones(8)
+        eff[list(gone)] = 0.0
+        rest = [k for k in range(8) if k not in gone]
+        assert most_thrust_set(geom.arms * geom.max_thrust_n * eff, rest, lo, hi, margin,
+                               0.10) == tuple(rest)
+    # A gain asked for beyond the set's keeps them all.
+    assert most_thrust_set(q, healthy, lo, hi, margin, 0.2) == tuple(healthy)
+
+
+def test_the_gravity_turn_lights_the_turn_set_and_the_descent_its_own(nominal_fsw):
+    """The flight software chooses the turn's engines from the model: with engines 1 and
+    2 out, 3, 4, 7, 8 in the turn (guidance told they give all their thrust balanced, not
+    the six's 57 %); the vertical descent keeps its own set; an engine that cannot shut
+    lights every engine again (the terminal burn's sets take over)."""
+    from gnc.guidance import Phase
+    from gnc.vehicle import PlantModel
+
+    fsw = nominal_fsw
+    fsw.step()
+    fsw.locked_out[[0, 1]] = True
+    fsw.plant = PlantModel(np.where(fsw.locked_out, 0.0, 1.0), np.zeros(3))
+    fsw._q_eff = fsw.plant.effectiveness(fsw.geom)
+    fsw._choose_vertical_set()
+    fsw._choose_turn_set()
+    assert np.flatnonzero(fsw.lit_engines()).tolist() == [2, 3, 6, 7]
+    fsw.step()
+    assert fsw.guidance.balanced_share == pytest.approx(1.0, abs=1e-6)
+    fsw._phase = Phase.VERTICAL_DESCENT
+    assert fsw.lit_engines().tolist() == (~fsw.locked_out & ~fsw.vd_off).tolist()
+    fsw._phase = Phase.GRAVITY_TURN
+    fsw._adopt_unshuttable(4)
+    assert not fsw.turn_off.any()

@@ -171,6 +171,44 @@ def test_a_late_second_loss_hovers_to_brake_across_before_the_descent(first, sec
     assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 10.0
 
 
+@pytest.mark.parametrize("first,second", [(1, 2), (6, 5)])
+def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second, monkeypatch):
+    """Two engines lost side by side at 10 and 25 s: the six left steer 335 kN, the four
+    opposite in pairs 391 kN (``gnc.flight_software.TURN_SET_GAIN``); the turn and its
+    planned braking fly the four and land. On all six they met the ground at 70-80 m/s
+    down (session 25's tables)."""
+    import gnc.flight_software
+
+    s = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
+    assert s["landed"], s
+    assert sorted(s["locked_out_engines"]) == sorted([first, second])
+    monkeypatch.setattr(gnc.flight_software, "TURN_SET_GAIN", math.inf)
+    before = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
+    assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
+
+
+@pytest.mark.parametrize("first,second", [(4, 5), (1, 8)])
+def test_a_side_by_side_loss_at_30_s_flies_its_maneuver_on_four(first, second, monkeypatch):
+    """The second of two neighbours lost at 30 s, 1.5 km up at 118 m/s down and 155 m/s
+    across: the identification maneuver flies on the detector's isolation for 2 s, and on
+    the six that was 343 kN (the plan on it met the ground at 55-70 m/s). On the
+    isolation's turn set (the four, the named engine pinned) it lands; with the set
+    chosen only once the estimate is in, it does not."""
+    from gnc.flight_software import FlightSoftware
+
+    s = _two_losses_in_the_turn(first, second)
+    assert s["landed"], s
+    fly = FlightSoftware._fly_maneuver_on_isolation
+
+    def on_all(self, det):
+        fly(self, det)
+        self.turn_off[:] = False
+
+    monkeypatch.setattr(FlightSoftware, "_fly_maneuver_on_isolation", on_all)
+    before = _two_losses_in_the_turn(first, second)
+    assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
+
+
 def test_upright_braking_ground_speed_is_the_rocket_equations():
     """Against closed forms: with no flow, v_ground^2 = v0^2 - 2 (a - g) h; with flow, the
     height where the rocket equation's speed (integrated by scipy's quad) is spent."""

@@ -325,6 +325,11 @@ class GuidanceConfig:
                   "ceiling, with that off) flies the braking planned to the gate velocity as "
                   "a second-order cone program (gnc.braking_plan), planned again at each "
                   "update, instead of thrust against the velocity (false = off)")
+    gt_turn_set: bool = param(
+        True, doc="the turn flies the healthy engines less up to two of them when those "
+                  "steer at least 10 % more thrust (two engines lost side by side: four of "
+                  "the six, 391 kN against 335; gnc.feasibility.most_thrust_set), chosen "
+                  "from the model at every change (false = every healthy engine lit)")
     update_hz: float = param(2.0, lo=0.1, hi=100.0, unit="Hz",
                              doc="rate of the gravity-turn throttle prediction")
     crossrange_pos_gain: float = param(0.01, lo=0.0, unit="1/s^2")

@@ -887,8 +887,8 @@ class FlightSoftware:
                                           self.planet.surface_gravity_mps2)
 
     def _choose_turn_set(self) -> None:
-        """The engines the gravity turn shuts for thrust (see ``TURN_SET_GAIN``): none
-        unless fewer of the healthy ones steer more. Only engines the model gives thrust
+        """The engines the gravity turn shuts for thrust (``guidance.gt_turn_set``, see
+        ``TURN_SET_GAIN``): none unless fewer of the healthy ones steer more. Only engines the model gives thrust
         are weighed (an isolation's named engine, pinned through its maneuver, stays as
         it is). An engine that cannot shut flies its own sets (the terminal burn's), and
         the turn shuts none then."""
@@ -897,7 +897,7 @@ class FlightSoftware:
         eff = np.round(np.where(self.locked_out, 0.0, self.plant.efficiency) / step) * step
         healthy = np.flatnonzero(eff > 0.0)
         self.turn_off = np.zeros(n, bool)
-        if self.unshuttable.any() or len(healthy) < 4:
+        if not self.guidance.cfg.gt_turn_set or self.unshuttable.any() or len(healthy) < 4:
             return
         q = PlantModel(eff, np.zeros(3)).effectiveness(self.geom)
         chosen = most_thrust_set(q, healthy, self.geom.throttle_min, self.geom.throttle_max,

@@ -603,7 +603,10 @@ def test_the_gravity_turn_lights_the_turn_set_and_the_descent_its_own(nominal_fs
     """The flight software chooses the turn's engines from the model: with engines 1 and
     2 out, 3, 4, 7, 8 in the turn (guidance told they give all their thrust balanced, not
     the six's 57 %); the vertical descent keeps its own set; an engine that cannot shut
-    lights every engine again (the terminal burn's sets take over)."""
+    lights every engine again (the terminal burn's sets take over); with
+    ``guidance.gt_turn_set`` off (the paper's method) every healthy engine is lit."""
+    from dataclasses import replace
+
     from gnc.guidance import Phase
     from gnc.vehicle import PlantModel
 
@@ -620,5 +623,12 @@ def test_the_gravity_turn_lights_the_turn_set_and_the_descent_its_own(nominal_fs
     fsw._phase = Phase.VERTICAL_DESCENT
     assert fsw.lit_engines().tolist() == (~fsw.locked_out & ~fsw.vd_off).tolist()
     fsw._phase = Phase.GRAVITY_TURN
+    cfg = fsw.guidance.cfg
+    fsw.guidance.cfg = replace(cfg, gt_turn_set=False)  # the paper's method: all lit
+    fsw._choose_turn_set()
+    assert not fsw.turn_off.any()
+    fsw.guidance.cfg = cfg
+    fsw._choose_turn_set()
+    assert fsw.turn_off.any()
     fsw._adopt_unshuttable(4)
     assert not fsw.turn_off.any()

@@ -172,18 +172,16 @@ def test_a_late_second_loss_hovers_to_brake_across_before_the_descent(first, sec
 
 
 @pytest.mark.parametrize("first,second", [(1, 2), (6, 5)])
-def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second, monkeypatch):
+def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
     """Two engines lost side by side at 10 and 25 s: the six left steer 335 kN, the four
-    opposite in pairs 391 kN (``gnc.flight_software.TURN_SET_GAIN``); the turn and its
-    planned braking fly the four and land. On all six they met the ground at 70-80 m/s
-    down (session 25's tables)."""
-    import gnc.flight_software
-
+    opposite in pairs 391 kN (``guidance.gt_turn_set``); the turn and its planned braking
+    fly the four and land. On all six they meet the ground at 70-80 m/s down (session
+    25's tables)."""
     s = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
     assert s["landed"], s
     assert sorted(s["locked_out_engines"]) == sorted([first, second])
-    monkeypatch.setattr(gnc.flight_software, "TURN_SET_GAIN", math.inf)
-    before = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
+    before = _two_losses_in_the_turn(first, second, "guidance.gt_turn_set=false",
+                                     times=(10.0, 25.0))
     assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
 
 

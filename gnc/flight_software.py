@@ -888,10 +888,10 @@ class FlightSoftware:
 
     def _choose_turn_set(self) -> None:
         """The engines the gravity turn shuts for thrust (``guidance.gt_turn_set``, see
-        ``TURN_SET_GAIN``): none unless fewer of the healthy ones steer more. Only engines the model gives thrust
-        are weighed (an isolation's named engine, pinned through its maneuver, stays as
-        it is). An engine that cannot shut flies its own sets (the terminal burn's), and
-        the turn shuts none then."""
+        ``TURN_SET_GAIN``): none unless fewer of the healthy ones steer more. Only engines
+        the model gives thrust are weighed (an isolation's named engine, pinned through its
+        maneuver, stays as it is). An engine that cannot shut flies its own sets (the
+        terminal burn's), and the turn shuts none then."""
         n = self.geom.n
         step = TURN_SET_EFF_STEP
         eff = np.round(np.where(self.locked_out, 0.0, self.plant.efficiency) / step) * step

@@ -428,7 +428,10 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     and shut it: two adjacent engines out, the turn crashed at 129 m/s. With no alarm for
     engine 8 (the detector is suspended over a repeat) and the estimate before reading it
     healthy, the window is solved again with it held there (``unconfirmed_lockouts``):
-    every engine at 0.99-1.02, and the vehicle lands upright."""
+    every engine at 0.99-1.02, and the vehicle lands upright. (Since session 26 a turn
+    with two neighbours out flies the four of the six that steer the most,
+    ``guidance.gt_turn_set``, and the flight with engine 8 wrongly shut lands too; without
+    that set it crashes as before.)"""
     args = (7, "stuck", 8.8, *DISPERSED)
     on = _eight(*args)
     assert on["unconfirmed_lockouts"] == 1 and on["locked_out_engines"] == [7]
@@ -437,5 +440,7 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     from gnc.flight_software import FlightSoftware
 
     monkeypatch.setattr(FlightSoftware, "_unconfirmed", lambda self, repeated, new: {})
-    off = _eight(*args)
+    off = _eight(*args, "guidance.gt_turn_set=false")
     assert off["locked_out_engines"] == [7, 8] and not off["landed"]
+    on_four = _eight(*args)
+    assert on_four["locked_out_engines"] == [7, 8] and on_four["landed"]

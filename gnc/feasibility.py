@@ -200,25 +200,28 @@ def steering_range(geom: EngineGeometry, stuck: int, lit, moment_margin_nm: floa
                          moment_margin_nm)
 
 
-def steering_thrust_range(q, idx, lower, upper, moment_margin_nm: float
-                          ) -> tuple[float, float]:
+def steering_thrust_range(q, idx, lower, upper, moment_margin_nm: float,
+                          lowest: bool = True) -> tuple[float, float]:
     """Least and largest total thrust [N] at which the engines ``idx`` (0-based) of ``q``
     (3, n), throttles in ``[lower, upper]``, can add ``moment_margin_nm`` of either sign
     about pitch and yaw (:func:`steering_range`'s intersection of the four corner
-    moments' thrust ranges, zero moment among them); NaN if none."""
+    moments' thrust ranges, zero moment among them); NaN if none. ``lowest=False``: the
+    largest only (four linear programs, not eight; NaN for the least)."""
     bounds = [(lower[k], upper[k]) for k in idx]
     lo, hi = -np.inf, np.inf
     for axis in (0, 1):
         for sign in (1.0, -1.0):
             m = np.zeros(2)
             m[axis] = sign * moment_margin_nm
-            for cost_sign in (1.0, -1.0):
+            for cost_sign in (1.0, -1.0) if lowest else (-1.0,):
                 res = linprog(cost_sign * q[0, idx], A_eq=q[1:, idx], b_eq=m, bounds=bounds,
                               method="highs")
                 if res.status != 0:
                     return float("nan"), float("nan")
                 t = float(q[0, idx] @ res.x)
                 lo, hi = (max(lo, t), hi) if cost_sign > 0 else (lo, min(hi, t))
+    if not lowest:
+        return float("nan"), hi
     return (lo, hi) if lo <= hi else (float("nan"), float("nan"))
 
 
@@ -286,8 +289,7 @@ def most_thrust_set(q, healthy, lower, upper, margin_nm: float, gain: float,
     must be balanced by throttling its opposite down: two engines lost side by side on
     the eight-engine ring leave six whose steering thrust is 335 kN, while the four of
     them opposite in pairs reach 391 kN. Elsewhere a set less one engine gains at most
-    7 % (one engine lost: 1.4 % on eight, 5.4 % on six). The answer is kept per problem
-    (some 200 linear programs for seven engines).
+    7 % (one engine lost: 1.4 % on eight, 5.4 % on six). The answer is kept per problem.
     """
     healthy = tuple(int(k) for k in healthy)
     q = np.asarray(q, float)
@@ -295,21 +297,46 @@ def most_thrust_set(q, healthy, lower, upper, margin_nm: float, gain: float,
     key = (healthy, q.tobytes(), lower.tobytes(), upper.tobytes(), float(margin_nm),
            float(gain), int(max_off))
     if key not in _MOST_THRUST:
-        _, whole = steering_thrust_range(q, list(healthy), lower, upper, margin_nm)
-        best, best_hi = healthy, whole
-        for r in range(1, min(max_off, len(healthy) - 3) + 1):
-            for off in itertools.combinations(healthy, r):
-                sub = [k for k in healthy if k not in off]
-                _, hi = steering_thrust_range(q, sub, lower, upper, margin_nm)
-                if np.isfinite(hi) and not hi <= best_hi:
-                    best, best_hi = tuple(sub), hi
-        gained = np.isfinite(best_hi) and (not np.isfinite(whole) or
-                                           best_hi >= (1.0 + gain) * whole)
-        _MOST_THRUST[key] = best if gained else healthy
+        _MOST_THRUST[key] = _most_thrust_search(q, healthy, lower, upper, margin_nm, gain,
+                                                max_off)
     return _MOST_THRUST[key]
 
 
 _MOST_THRUST: dict = {}
+
+
+def _most_thrust_search(q, healthy, lower, upper, margin_nm, gain, max_off):
+    """:func:`most_thrust_set`'s answer, worked out. The candidates are ranked by their
+    largest steering thrust alone (four linear programs each, not eight); the one chosen
+    is then checked to steer at all (its whole range: at some thrust all four corner
+    moments at once)."""
+    def top(idx):
+        return steering_thrust_range(q, list(idx), lower, upper, margin_nm, lowest=False)[1]
+
+    whole = top(healthy)
+    # No set less an engine steers more than its engines' full thrust: where that cannot
+    # reach the gain the search is not needed (one engine lost on eight: 600 kN at most
+    # against 1.1 x 586). It would cost some 100 linear programs, and an IMU study's
+    # estimates round to a new problem one flight in five. (Tested on the largest thrust
+    # alone, a whole set whose corners cannot all be met at one thrust is kept here, as
+    # every flight before the search kept it.)
+    full = q[0, list(healthy)] * upper[list(healthy)]
+    if np.isfinite(whole) and float(full.sum() - full.min()) < (1.0 + gain) * whole:
+        return healthy
+    ranked = []
+    for r in range(1, min(max_off, len(healthy) - 3) + 1):
+        for off in itertools.combinations(healthy, r):
+            sub = tuple(k for k in healthy if k not in off)
+            hi = top(sub)
+            if np.isfinite(hi):
+                ranked.append((-hi, sub))
+    _, whole_hi = steering_thrust_range(q, list(healthy), lower, upper, margin_nm)
+    for neg_hi, sub in sorted(ranked):
+        if np.isfinite(whole_hi) and -neg_hi < (1.0 + gain) * whole_hi:
+            break
+        if np.isfinite(steering_thrust_range(q, list(sub), lower, upper, margin_nm)[1]):
+            return sub
+    return healthy
 
 
 def _steering_front(geom: EngineGeometry, stuck: int, margin: float, out=()):

@@ -285,10 +285,11 @@ def most_thrust_set(q, healthy, lower, upper, margin_nm: float, gain: float,
     (:func:`steering_thrust_range`, engines of ``q`` (3, n) in ``[lower, upper]``) is
     highest, if that is at least ``1 + gain`` times the whole set's; else ``healthy``.
 
-    A lit engine runs at least at its least throttle, and one beside a gap in the ring
-    must be balanced by throttling its opposite down: two engines lost side by side on
-    the eight-engine ring leave six whose steering thrust is 335 kN, while the four of
-    them opposite in pairs reach 391 kN. Elsewhere a set less one engine gains at most
+    A lit engine runs at least at its least throttle, and one across from a gap in the
+    ring, with no partner opposite, must be balanced by throttling the others down: two
+    engines lost side by side on the eight-engine ring leave six whose steering thrust
+    is 335 kN, while the four of them opposite in pairs (the two across the gap shut)
+    reach 391 kN. Elsewhere a set less one engine gains at most
     7 % (one engine lost: 1.4 % on eight, 5.4 % on six). The answer is kept per problem.
     """
     healthy = tuple(int(k) for k in healthy)
@@ -297,6 +298,8 @@ def most_thrust_set(q, healthy, lower, upper, margin_nm: float, gain: float,
     key = (healthy, q.tobytes(), lower.tobytes(), upper.tobytes(), float(margin_nm),
            float(gain), int(max_off))
     if key not in _MOST_THRUST:
+        if len(_MOST_THRUST) >= _BALANCED_MAX:
+            _MOST_THRUST.clear()
         _MOST_THRUST[key] = _most_thrust_search(q, healthy, lower, upper, margin_nm, gain,
                                                 max_off)
     return _MOST_THRUST[key]

@@ -153,6 +153,7 @@ SUMMARY_ROWS = [
     ("radar_refused_beams", "  radar beams refused", ""),
     ("control_compensated_lag_s", "engine lag compensated", "s"),
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
+    ("turn_engines_off", "healthy, shut in the turn for thrust", ""),
     ("leg_set_changes", "  terminal-leg set changes", ""),
     ("vd_overspeed_braking", "descent met fast, braked to ground", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),

@@ -329,6 +329,7 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                maneuver_restarts=ad.restarts, locked_out_engines=[
         int(i) + 1 for i in np.nonzero(fsw.locked_out)[0]],
                unshuttable_engines=[int(i) + 1 for i in np.nonzero(fsw.unshuttable)[0]],
+               turn_engines_off=[int(i) + 1 for i in np.nonzero(fsw.turn_off)[0]],
                terminal_burn=bool(getattr(fsw.guidance, "terminal", False)),
                vd_overspeed_braking=bool(getattr(fsw.guidance, "vd_braking", False)))
     fit = getattr(ad, "lag_fit", None)

@@ -560,10 +560,10 @@ def test_steering_sets_and_the_leg_leave_out_the_engines_already_lost():
 @pytest.mark.parametrize("out", [(0, 1), (3, 4), (7, 0)])
 def test_the_turn_flies_four_of_six_when_two_side_by_side_are_lost(out):
     """Two engines lost side by side: the six left steer at most 331-335 kN (the two
-    beside the gap at their least throttle must be balanced by throttling their opposites
-    down). The set chosen is the four opposite in pairs, whose moments cancel at full
-    throttle (400 kN; their steering thrust 388-391 kN), and no set less up to two engines steers
-    more. One engine lost, or two apart, gains under 10 %: every engine stays lit."""
+    across from the gap, at their least throttle, must be balanced by throttling the
+    others down). The set chosen is the four opposite in pairs, whose moments cancel at
+    full throttle (400 kN; their steering thrust 388-391 kN), and no set less up to two
+    engines steers more. One engine lost, or two apart, gains under 10 %: every engine stays lit."""
     from gnc.feasibility import most_thrust_set, steering_margin_nm, steering_thrust_range
 
     geom = engine_geometry(VehicleConfig())

@@ -180,8 +180,11 @@ def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
     s = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
     assert s["landed"], s
     assert sorted(s["locked_out_engines"]) == sorted([first, second])
+    # The two across from the gap, shut for thrust (1 / 2 lost: 5, 6; 5 / 6 lost: 1, 2).
+    assert s["turn_engines_off"] == sorted((k - 1 + 4) % 8 + 1 for k in (first, second))
     before = _two_losses_in_the_turn(first, second, "guidance.gt_turn_set=false",
                                      times=(10.0, 25.0))
+    assert before["turn_engines_off"] == []
     assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
 
 

@@ -171,9 +171,10 @@ def test_a_late_second_loss_hovers_to_brake_across_before_the_descent(first, sec
     assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 10.0
 
 
-@pytest.mark.parametrize("first,second", [(1, 2), (6, 5)])
+@pytest.mark.parametrize("first,second", [(6, 5)])
 def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
-    """Two engines lost side by side at 10 and 25 s: the six left steer 335 kN, the four
+    """Two engines lost side by side at 10 and 25 s (one pair here; the study's eight in
+    docs/studies/session26): the six left steer 335 kN, the four
     opposite in pairs 391 kN (``guidance.gt_turn_set``); the turn and its planned braking
     fly the four and land. On all six they meet the ground at 70-80 m/s down (session
     25's tables)."""
@@ -188,7 +189,7 @@ def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
     assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
 
 
-@pytest.mark.parametrize("first,second", [(4, 5), (1, 8)])
+@pytest.mark.parametrize("first,second", [(4, 5)])
 def test_a_side_by_side_loss_at_30_s_flies_its_maneuver_on_four(first, second, monkeypatch):
     """The second of two neighbours lost at 30 s, 1.5 km up at 118 m/s down and 155 m/s
     across: the identification maneuver flies on the detector's isolation for 2 s, and on

@@ -279,6 +279,7 @@ class FlightSoftware:
         self._none_stuck = self.unshuttable.tobytes()  # no engine stuck lit
         self.terminal_set = np.ones(n, bool)  # engines lit in a terminal burn's last leg
         self.turn_off = np.zeros(n, bool)  # healthy engines the turn shuts (_choose_turn_set)
+        self._turn_shuts = False  # whether turn_off shuts any: lit_engines runs every step
         self._steering_front: list = []  # the sets a terminal leg may fly (steering_sets)
         self._balanced_key = None  # (q_eff, plant, lit + stuck bytes) the balanced share is for
         self._descent_key = None  # (q_eff, descent set + lit + stuck bytes) of descent_floor_n
@@ -443,8 +444,7 @@ class FlightSoftware:
             self.locked_out[i] = True
             self.plant = PlantModel(np.where(self.locked_out, 0.0, eff), self.plant.bias)
         self._q_eff = self.plant.effectiveness(self.geom)
-        self._choose_vertical_set()
-        self._choose_turn_set()
+        self._choose_sets()
         self.adopted_from_isolation += 1
         self.detector.rearm(self.plant, holdoff_s=holdoff_s)
 
@@ -601,6 +601,7 @@ class FlightSoftware:
         self.unshuttable[i] = True
         self.locked_out[i] = False
         self.turn_off[:] = False  # the terminal burn's sets from here (_choose_turn_set)
+        self._turn_shuts = False
         self.adaptation.stop_listening()
         self.adaptation.known[i] = 1.0  # its wrench is known: see the model below
         eff = np.array(self.plant.efficiency, float)
@@ -680,8 +681,7 @@ class FlightSoftware:
         self.plant = plant
         self.locked_out |= failed
         self._q_eff = self.plant.effectiveness(self.geom)
-        self._choose_vertical_set()
-        self._choose_turn_set()
+        self._choose_sets()
         fit = getattr(self.adaptation, "lag_fit", None)
         if fit is not None and fit.status != "not identifiable":
             self._adopt_lag(fit)
@@ -886,6 +886,11 @@ class FlightSoftware:
                                           self.locked_out, self.vd_off,
                                           self.planet.surface_gravity_mps2)
 
+    def _choose_sets(self) -> None:
+        """The descent's and the turn's engines, again from a new model."""
+        self._choose_vertical_set()
+        self._choose_turn_set()
+
     def _choose_turn_set(self) -> None:
         """The engines the gravity turn shuts for thrust (``guidance.gt_turn_set``, see
         ``TURN_SET_GAIN``): none unless fewer of the healthy ones steer more. Only engines
@@ -897,6 +902,7 @@ class FlightSoftware:
         eff = np.round(np.where(self.locked_out, 0.0, self.plant.efficiency) / step) * step
         healthy = np.flatnonzero(eff > 0.0)
         self.turn_off = np.zeros(n, bool)
+        self._turn_shuts = False
         if not self.guidance.cfg.gt_turn_set or self.unshuttable.any() or len(healthy) < 4:
             return
         q = PlantModel(eff, np.zeros(3)).effectiveness(self.geom)
@@ -905,6 +911,7 @@ class FlightSoftware:
                                  TURN_SET_MAX_OFF)
         self.turn_off[healthy] = True
         self.turn_off[list(chosen)] = False
+        self._turn_shuts = bool(self.turn_off.any())
 
     # -- flight-software rate -------------------------------------------------------------
     def lit_engines(self) -> np.ndarray:
@@ -916,8 +923,8 @@ class FlightSoftware:
         lit = ~self.locked_out
         if self._phase == Phase.VERTICAL_DESCENT:
             lit &= ~self.vd_off
-        elif self._phase == Phase.GRAVITY_TURN:
-            lit &= ~self.turn_off
+        elif self._turn_shuts and self._phase == Phase.GRAVITY_TURN:
+            lit &= ~self.turn_off  # (a microsecond a step: only when it shuts one)
         if getattr(self.guidance, "in_terminal_leg", False):
             lit &= self.terminal_set
         return lit

@@ -615,8 +615,7 @@ def test_the_gravity_turn_lights_the_turn_set_and_the_descent_its_own(nominal_fs
     fsw.locked_out[[0, 1]] = True
     fsw.plant = PlantModel(np.where(fsw.locked_out, 0.0, 1.0), np.zeros(3))
     fsw._q_eff = fsw.plant.effectiveness(fsw.geom)
-    fsw._choose_vertical_set()
-    fsw._choose_turn_set()
+    fsw._choose_sets()
     assert np.flatnonzero(fsw.lit_engines()).tolist() == [2, 3, 6, 7]
     fsw.step()
     assert fsw.guidance.balanced_share == pytest.approx(1.0, abs=1e-6)

@@ -176,7 +176,7 @@ def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
     """Two engines lost side by side at 10 and 25 s (one pair here; the study's eight in
     docs/studies/session26): the six left steer 335 kN, the four opposite in pairs 391 kN
     (``guidance.gt_turn_set``); the turn and its planned braking fly the four and land.
-    On all six they meet the ground at 70-80 m/s down (session 25's tables)."""
+    On all six they meet the ground at 75-90 m/s down (session 25's tables)."""
     s = _two_losses_in_the_turn(first, second, times=(10.0, 25.0))
     assert s["landed"], s
     assert sorted(s["locked_out_engines"]) == sorted([first, second])

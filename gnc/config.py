@@ -315,7 +315,7 @@ class GuidanceConfig:
     gt_throttle_max: float = param(0.8, lo=0.0, hi=1.0,
                                    doc="highest mean throttle (room left for control)")
     gt_throttle_short_max: float = param(
-        0.95, lo=0.0, hi=1.0,
+        1.0, lo=0.0, hi=1.0,
         doc="highest mean throttle of a turn short of thrust: when even gt_throttle_max "
             "reaches the gate fast (two engines lost in the turn), the turn spends control "
             "room to brake, up to this and never above its lit set's balanced share "
@@ -335,6 +335,17 @@ class GuidanceConfig:
     crossrange_pos_gain: float = param(0.01, lo=0.0, unit="1/s^2")
     crossrange_vel_gain: float = param(0.2, lo=0.0, unit="1/s")
     crossrange_tilt_max_deg: float = param(5.0, lo=0.0, hi=30.0, unit="deg")
+    vd_high_decel_mps2: float = param(
+        1.0, lo=0.0, hi=5.0, unit="m/s^2",
+        doc="a vertical descent begun above the gate altitude (a hover that braked the "
+            "speed across, a stall, a climb out of either) sinks at the speed from which "
+            "this deceleration ends at descent_speed_mps at the gate altitude, at most "
+            "vd_high_speed_max_mps, instead of descent_speed_mps all the way: four engines "
+            "left after two neighbours are lost hover 90 m up with a tonne of propellant, "
+            "which lasts 30 s, and 2.5 m/s needs 37 (0 = off: descent_speed_mps from any "
+            "height)")
+    vd_high_speed_max_mps: float = param(10.0, lo=0.0, hi=50.0, lo_open=True, unit="m/s",
+                                         doc="fastest sink of that descent")
     vd_velocity_gain: float = param(1.0, lo=0.0, lo_open=True, unit="1/s")
     vd_tilt_max_deg: float = param(4.0, lo=0.0, hi=30.0, unit="deg")
     vd_accel_trim_time_s: float = param(
@@ -507,6 +518,13 @@ class AllocationConfig:
         doc="the same in vertical descent, where the thrust is the descent-rate control: "
             "attitude-first weights there turn a saturated pitch transient into surplus "
             "thrust and the vehicle climbs")
+    braking_weights: tuple[float, ...] = param(
+        (10.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
+        doc="the same while a planned braking flies (guidance.gt_short_plan): thrust "
+            "weighted as the moments, as in the descent; the turn's attitude-first weights "
+            "gave the moment to turn upright at the end of a hover that braked across with "
+            "thrust the plan had not asked for, 240 kN where 156 kN held the weight, and "
+            "the vehicle climbed 80 m into its descent (the turn's weights: off)")
     leg_weights: tuple[float, ...] = param(
         (20.0, 10.0, 10.0), length=3, lo=0.0, lo_open=True,
         doc="the same in a terminal burn's last leg (an engine stuck that cannot shut): "

@@ -207,6 +207,9 @@ class FlightSoftware:
     leg_weights : (3,), optional
         The same in a terminal burn's last leg (``allocation.leg_weights``; None: the
         vertical descent's).
+    braking_weights : (3,), optional
+        The same while a planned braking flies in the turn (``allocation.braking_weights``;
+        None: the turn's own).
     rate_limit_per_s : float
         The engines' throttle slew limit as the flight software knows it
         (``allocation.rate_limit_per_s``; 0 = none). With it the flight software models what
@@ -221,7 +224,7 @@ class FlightSoftware:
     def __init__(self, vehicle: VehicleConfig, parts: FswParts, planet: PlanetModel,
                  fsw_dt_s: float, reset_integrator_at_gate: bool = True,
                  vd_weights=None, rate_limit_per_s: float = 0.0, leg_weights=None,
-                 compiled: bool = False):
+                 compiled: bool = False, braking_weights=None):
         self.vehicle = vehicle
         self.parts = parts
         self.nav = parts.navigator
@@ -246,6 +249,9 @@ class FlightSoftware:
         self.vd_weights = None if vd_weights is None else np.asarray(vd_weights, float)
         self.leg_weights = self.vd_weights if leg_weights is None else \
             np.asarray(leg_weights, float)
+        self._turn_weights = self.allocator.weights
+        self.braking_weights = None if braking_weights is None else \
+            np.asarray(braking_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
         self._nominal_plant = self.plant  # the design model, before any estimate
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval
@@ -414,8 +420,7 @@ class FlightSoftware:
         gravity turn, which always has time for a maneuver before the gate)."""
         if self._phase != Phase.VERTICAL_DESCENT:
             return math.inf
-        h = self.planet.altitude(self.nav.state().r_m)
-        return max(h, 0.0) / self.guidance.cfg.descent_speed_mps
+        return self.guidance.descent_time_s(self.planet.altitude(self.nav.state().r_m))
 
     def _time_to_gate_s(self) -> float:
         """Time to the gate altitude [s] at the current descent rate (0 below it)."""
@@ -1028,6 +1033,13 @@ class FlightSoftware:
             bias = bias + q_eff[:, held] @ fixed[held]
             lower = np.where(held, 0.0, lower)
             upper = np.where(held, 0.0, upper)
+        if self.braking_weights is not None and cmd.phase == Phase.GRAVITY_TURN and not leg:
+            # A planned braking flies the thrust it plans on: with the turn's attitude-first
+            # weights the turn upright at a hover's end came with thrust it had not asked
+            # for (allocation.braking_weights).
+            want = self.braking_weights if self.guidance.braking else self._turn_weights
+            if self.allocator.weights is not want:
+                self.allocator.weights = want
         res = self.allocator.solve(q_eff, command, lower, upper, bias=bias, room=room)
         self.controller.saturated = _saturation(res.unmet_axes)
         self.guidance.allocation_unmet = bool(res.unmet_axes)
@@ -1222,7 +1234,8 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
         parts.controller.set_engine_lag(adaptation.engine_model_lag_s)
     return FlightSoftware(vehicle, parts, planet, dt, control.reset_integrator_at_gate,
                           allocation.vd_weights, allocation.rate_limit_per_s,
-                          allocation.leg_weights, compiled=compiled)
+                          allocation.leg_weights, compiled=compiled,
+                          braking_weights=allocation.braking_weights)
 
 
 # Mass at the gate as a fraction of the mass when a failure is handled mid-flight: a sizing

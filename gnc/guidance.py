@@ -752,13 +752,18 @@ class Guidance:
     def _vertical(self, nav, mass_kg, thrust_full_n, up, v_rel):
         cfg = self.cfg
         g_vec = self.planet.gravity(nav.r_m)
-        v_ref = -cfg.descent_speed_mps * up
-        a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
         g, h = norm(g_vec), self.planet.altitude(nav.r_m)
-        a_up = float(a_cmd @ up) - self._accel_trim(nav.time_s, v_rel, up)
-        a_up = max(a_up, self._vd_floor_accel(mass_kg, g))
+        speed = self.descent_speed_at(h)
+        v_ref = -speed * up
+        a_cmd = -g_vec + cfg.vd_velocity_gain * (v_ref - v_rel)
         v_down = -float(v_rel @ up)
-        self.vd_braking |= v_down > cfg.descent_speed_mps + VD_OVERSPEED_MPS
+        # The schedule's own deceleration along the way (d speed / dt = a v_down / speed),
+        # fed forward: the loop alone lags it by a / gain, 1 m/s at the gate.
+        ff = cfg.vd_high_decel_mps2 * max(v_down, 0.0) / speed \
+            if cfg.descent_speed_mps < speed < cfg.vd_high_speed_max_mps else 0.0
+        a_up = float(a_cmd @ up) + ff - self._accel_trim(nav.time_s, v_rel, up)
+        a_up = max(a_up, self._vd_floor_accel(mass_kg, g))
+        self.vd_braking |= v_down > speed + VD_OVERSPEED_MPS
         if self.vd_braking:
             a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
@@ -774,6 +779,33 @@ class Guidance:
         expected = cmd.direction * (cmd.thrust_n / mass_kg) + g_vec
         self._vd_last = (nav.time_s, v_rel, expected, free)
         return cmd
+
+    def descent_speed_at(self, h_m: float) -> float:
+        """The vertical descent's sink speed [m/s] at height ``h_m`` [m]: ``descent_speed_mps``
+        at and below the gate altitude; above it (``vd_high_decel_mps2`` on) the speed from
+        which that deceleration ends at the descent speed at the gate altitude, at most
+        ``vd_high_speed_max_mps``."""
+        c = self.cfg
+        v = c.descent_speed_mps
+        above = h_m - c.gate_altitude_m
+        if c.vd_high_decel_mps2 <= 0.0 or above <= 0.0:
+            return v
+        return max(v, min(c.vd_high_speed_max_mps,
+                          math.sqrt(v * v + 2.0 * c.vd_high_decel_mps2 * above)))
+
+    def descent_time_s(self, h_m: float) -> float:
+        """Time [s] the vertical descent takes from height ``h_m`` [m] to the ground at
+        :meth:`descent_speed_at` (the integral of 1 / speed over height, in closed form)."""
+        c = self.cfg
+        v, h = c.descent_speed_mps, max(h_m, 0.0)
+        gate, a = c.gate_altitude_m, c.vd_high_decel_mps2
+        if a <= 0.0 or h <= gate:
+            return h / v
+        v_top = max(c.vd_high_speed_max_mps, v)
+        top = gate + (v_top * v_top - v * v) / (2.0 * a)  # where the schedule meets its cap
+        if h <= top:
+            return gate / v + (math.sqrt(v * v + 2.0 * a * (h - gate)) - v) / a
+        return gate / v + (v_top - v) / a + (h - top) / v_top
 
     def _vd_floor_accel(self, mass_kg: float, g_mps2: float) -> float:
         """The least upward acceleration [m/s^2] the vertical descent asks for:

@@ -43,7 +43,8 @@ METHODS = {
 PAPER_ASSUMPTIONS = ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1",
                      "guidance.gt_ceiling_trim_time_s=0", "guidance.gt_thrust_trim_time_s=0",
                      "guidance.vd_floor_ratio=0", "guidance.gt_throttle_short_max=0",
-                     "guidance.gt_short_plan=false", "guidance.gt_turn_set=false")
+                     "guidance.gt_short_plan=false", "guidance.gt_turn_set=false",
+                     "guidance.vd_high_decel_mps2=0")
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",

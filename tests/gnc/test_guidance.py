@@ -50,11 +50,12 @@ def test_the_descent_levels_out_over_its_last_metres():
 
 
 def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n=4e5,
-                          h0_m: float = 12.0, v0_mps: float = 2.5):
+                          h0_m: float = 12.0, v0_mps: float = 2.5, trace=None, **cfg):
     """A point mass on a non-rotating Mars, flown from ``h0_m`` (12 m) descending at
     ``v0_mps`` (2.5 m/s) by the vertical descent, whose engines give ``thrust_share`` of
     the thrust asked (a thrust model that far off). Returns the touchdown speed [m/s] and
-    the guidance's final trim [m/s^2]."""
+    the guidance's final trim [m/s^2]; ``trace`` (a list) gets (time, height, speed down)
+    each step; ``cfg``: more GuidanceConfig values."""
     from gnc.config import GuidanceConfig
     from gnc.guidance import Guidance, Phase
     from gnc.navigation import NavState
@@ -62,8 +63,10 @@ def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n
 
     mu, radius = 4.2828e13, 3.3962e6
     mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
-    g = Guidance(GuidanceConfig(vd_accel_trim_time_s=trim_time_s), mars,
+    g = Guidance(GuidanceConfig(vd_accel_trim_time_s=trim_time_s, **cfg), mars,
                  np.array([0.0, 0.0, 1.0]))
+    if h0_m > g.cfg.gate_altitude_m:
+        g.phase = Phase.VERTICAL_DESCENT  # begun above the gate (a stall, a hover)
     r, v, m, dt, t = np.array([radius + h0_m, 0.0, 0.0]), np.array([-v0_mps, 0.0, 0.0]), \
         4.0e4, 0.02, 0.0
     while r[0] > radius:
@@ -72,6 +75,8 @@ def _fly_vertical_descent(trim_time_s: float, thrust_share: float, thrust_full_n
         assert cmd.phase == Phase.VERTICAL_DESCENT
         acc = cmd.direction * cmd.thrust_n * thrust_share / m - mu * r / np.linalg.norm(r) ** 3
         r, v, t = r + v * dt + 0.5 * acc * dt ** 2, v + acc * dt, t + dt
+        if trace is not None:
+            trace.append((t, r[0] - radius, -v[0]))
     return float(np.linalg.norm(v)), g.vd_trim_mps2
 
 
@@ -125,6 +130,73 @@ def test_a_descent_met_at_its_speed_is_the_velocity_loops_own(v0_mps, monkeypatc
     monkeypatch.setattr(guidance_module, "VD_OVERSPEED_MPS", math.inf)
     off, _ = _fly_vertical_descent(0.7, 1.0, h0_m=12.5, v0_mps=v0_mps)
     assert on == off
+
+
+def test_the_descent_schedule_above_the_gate_is_its_closed_form():
+    """``Guidance.descent_speed_at`` against its definition (the speed from which
+    ``vd_high_decel_mps2`` ends at the descent speed at the gate altitude, capped), and
+    ``descent_time_s`` against scipy's quad of 1 / speed over height; off, or at and below
+    the gate, both are the constant descent's."""
+    from scipy.integrate import quad
+
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import Guidance
+    from gnc.planet import PlanetModel
+
+    mars = PlanetModel(4.28e13, 3.39e6, 0.0, 7e-5, 3.39e6)
+    for a, v_max in ((1.0, 10.0), (2.5, 6.0), (0.3, 40.0)):
+        g = Guidance(GuidanceConfig(vd_high_decel_mps2=a, vd_high_speed_max_mps=v_max), mars,
+                     np.array([0, 0, 1.0]))
+        for h in (-1.0, 0.0, 5.0, 12.5):
+            assert g.descent_speed_at(h) == 2.5
+            assert g.descent_time_s(h) == pytest.approx(max(h, 0.0) / 2.5, rel=1e-12)
+        for h in (12.6, 20.0, 45.0, 90.0, 400.0):
+            v = g.descent_speed_at(h)
+            assert v == pytest.approx(min(v_max, math.sqrt(2.5 ** 2 + 2 * a * (h - 12.5))))
+            if v < v_max:  # braking at a from v over h - 12.5 m ends at 2.5 m/s
+                assert v ** 2 - 2 * a * (h - 12.5) == pytest.approx(2.5 ** 2)
+            knee = 12.5 + (v_max ** 2 - 2.5 ** 2) / (2 * a)
+            pace = g.descent_speed_at  # [m/s] at a height
+            want = sum(quad(lambda x, f=pace: 1.0 / f(x), lo, hi, limit=200)[0]
+                       for lo, hi in ((0.0, 12.5), (12.5, min(h, knee)), (min(h, knee), h)))
+            assert g.descent_time_s(h) == pytest.approx(want, rel=1e-9)
+    off = Guidance(GuidanceConfig(vd_high_decel_mps2=0.0), mars, np.array([0, 0, 1.0]))
+    assert off.descent_speed_at(90.0) == 2.5 and off.descent_time_s(90.0) == 36.0
+
+
+@pytest.mark.parametrize("h0_m,v0_mps", [(90.0, 0.0), (40.0, -4.0), (25.0, 1.0)])
+def test_a_descent_begun_high_sinks_on_its_schedule_and_lands_at_its_speed(h0_m, v0_mps):
+    """A vertical descent begun above the gate (hovering 90 m up, climbing 4 m/s at 40 m,
+    sinking 1 m/s at 25 m: how four engines leave a hover that braked across) sinks on the
+    schedule and meets the ground at the descent speed, in well under the time 2.5 m/s
+    takes (90 m: 36 s, and four engines hovering burn some 40 kg/s); the speed at the gate
+    altitude is within the overspeed braking's 1 m/s of 2.5. Switched off, the descent is
+    the constant one, and from the gate down the two are the same to the bit."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import VD_OVERSPEED_MPS, Guidance
+    from gnc.planet import PlanetModel
+
+    trace = []
+    on, _ = _fly_vertical_descent(0.7, 1.0, h0_m=h0_m, v0_mps=v0_mps, trace=trace)
+    assert abs(on - 2.5) < 0.1
+    t_on = trace[-1][0]
+    at_gate = next(v for _, h, v in trace if h <= 12.5)
+    assert abs(at_gate - 2.5) < VD_OVERSPEED_MPS
+    assert max(v for _, _, v in trace) <= 10.0 + 0.5
+    off_trace = []
+    off, _ = _fly_vertical_descent(0.7, 1.0, h0_m=h0_m, v0_mps=v0_mps, trace=off_trace,
+                                   vd_high_decel_mps2=0.0)
+    assert abs(off - 2.5) < 0.1
+    t_off = off_trace[-1][0]
+    assert t_off > (h0_m - 5.0) / 2.5
+    g = Guidance(GuidanceConfig(), PlanetModel(4.28e13, 3.39e6, 0.0, 7e-5, 3.39e6),
+                 np.array([0, 0, 1.0]))
+    # (a climb at v0 stopped by gravity alone takes v0 / g up and as long back)
+    assert t_on < g.descent_time_s(h0_m) + 2.0 + 2.0 * max(-v0_mps, 0.0) / 3.71 < t_off
+    if h0_m > 60.0:
+        assert t_on < 0.6 * t_off
+    assert _fly_vertical_descent(0.7, 1.0, h0_m=12.5, v0_mps=3.0) == \
+        _fly_vertical_descent(0.7, 1.0, h0_m=12.5, v0_mps=3.0, vd_high_decel_mps2=0.0)
 
 
 def test_vertical_descent_trim_does_not_wind_up_at_full_thrust():

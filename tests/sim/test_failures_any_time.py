@@ -94,6 +94,14 @@ def test_a_failure_twice_on_one_engine_is_refused():
                             "failures": [{"engine": 3, "mode": "stuck", "time_s": 30.0}]})
 
 
+# Session 26's braking of a turn short of thrust, for ablations of what came before it:
+# short ceiling 0.95, the turn's allocation weights while a plan flies, the descent at
+# 2.5 m/s from any height.
+SESSION_26_BRAKING = ("guidance.gt_throttle_short_max=0.95",
+                      "allocation.braking_weights=[1.0,10.0,10.0]",
+                      "guidance.vd_high_decel_mps2=0")
+
+
 def _two_losses_in_the_turn(first, second, *sets, times=(15.0, 30.0)):
     """``first`` lost at ``times[0]`` and ``second`` at ``times[1]`` (15 and 30 s), flown
     with our method."""
@@ -147,7 +155,11 @@ def test_a_late_second_loss_brakes_off_the_gate_plane_with_thrust_in_hand(first,
     # altitude's wait for it would stand in for the margin).
     monkeypatch.setattr(gnc.guidance, "BARE_BELOW_M", 0.0)
     monkeypatch.setattr(gnc.guidance, "STALL_ACROSS_MPS", math.inf)
-    before = _two_losses_in_the_turn(first, second, times=(15.0, 37.0))
+    # ... and flew on the turn's attitude-first weights (session 27's braking weights take
+    # 3 / 5's miss from 4.8 m/s across to 2.2: still no landing).
+    before = _two_losses_in_the_turn(first, second,
+                                     "allocation.braking_weights=[1.0,10.0,10.0]",
+                                     times=(15.0, 37.0))
     assert not before["landed"] and before["touchdown_horizontal_speed_mps"] > 3.0
 
 
@@ -188,13 +200,51 @@ def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
     assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
 
 
+@pytest.mark.parametrize("first,second", [(3, 4)])
+def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, second):
+    """The second of two neighbours lost at 30 s (1.5 km up, 118 m/s down, 155 across):
+    the four left steer 391 kN and the stop upright needs 351. The turn short of thrust
+    may spend all of the set's balanced thrust (``guidance.gt_throttle_short_max`` 1.0;
+    at 0.95 the fall is stopped at the ground with 100 m/s across), and while the planned
+    braking flies the allocation weighs thrust as the moments
+    (``allocation.braking_weights``; with the turn's attitude-first weights the turn
+    upright at the end of the hover that brakes across comes with thrust nobody asked for,
+    the vehicle climbs into its descent and runs out of propellant above the ground)."""
+    s = _two_losses_in_the_turn(first, second)
+    assert s["landed"], s
+    assert s["braking_plans"] > 0 and not s["propellant_exhausted"]
+    short = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0.95")
+    assert not short["landed"] and short["touchdown_horizontal_speed_mps"] > 50.0
+    turn_weights = _two_losses_in_the_turn(first, second,
+                                           "allocation.braking_weights=[1.0,10.0,10.0]")
+    assert not turn_weights["landed"] and turn_weights["propellant_exhausted"]
+
+
+@pytest.mark.parametrize("first,second", [(2, 3)])
+def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough(first,
+                                                                                 second):
+    """Neighbours lost at 9 and 24 s on an LN-200 with the ESKF: the four left stop the
+    fall some 20 m up with 100 m/s across, hover to brake it, swing past upright at the
+    end and climb into the vertical descent. At the descent speed of 2.5 m/s all the way
+    down the propellant ran out above the ground; sinking on the schedule from above the
+    gate (``guidance.vd_high_decel_mps2``, at most 10 m/s) it lands with some 400 kg left."""
+    sets = ("imu.preset=ln200", "navigation.filter=eskf", "imu.seed=3")
+    s = _two_losses_in_the_turn(first, second, *sets, times=(9.0, 24.0))
+    assert s["landed"], s
+    assert s["vd_start_altitude_m"] > 1.5 * 12.5 and not s["propellant_exhausted"]
+    before = _two_losses_in_the_turn(first, second, *sets, "guidance.vd_high_decel_mps2=0",
+                                     times=(9.0, 24.0))
+    assert not before["landed"] and before["propellant_exhausted"]
+    assert before["touchdown_vertical_speed_mps"] > 5.0
+
+
 @pytest.mark.parametrize("first,second", [(4, 5)])
 def test_a_side_by_side_loss_at_30_s_flies_its_maneuver_on_four(first, second, monkeypatch):
     """The second of two neighbours lost at 30 s, 1.5 km up at 118 m/s down and 155 m/s
     across: the identification maneuver flies on the detector's isolation for 2 s, and on
     the six that was 343 kN (the plan on it met the ground at 55-70 m/s). On the
     isolation's turn set (the four, the named engine pinned) it lands; with the set
-    chosen only once the estimate is in, it does not."""
+    chosen only once the estimate is in, on session 26's braking, it does not."""
     from gnc.flight_software import FlightSoftware
 
     s = _two_losses_in_the_turn(first, second)
@@ -206,7 +256,8 @@ def test_a_side_by_side_loss_at_30_s_flies_its_maneuver_on_four(first, second, m
         self.turn_off[:] = False
 
     monkeypatch.setattr(FlightSoftware, "_fly_maneuver_on_isolation", on_all)
-    before = _two_losses_in_the_turn(first, second)
+    # (with session 27's braking on all the thrust with thrust weighted it lands even so)
+    before = _two_losses_in_the_turn(first, second, *SESSION_26_BRAKING)
     assert not before["landed"] and before["touchdown_vertical_speed_mps"] > 20.0
 
 

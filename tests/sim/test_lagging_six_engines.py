@@ -421,6 +421,13 @@ def test_on_the_slowest_engines_a_descent_met_too_fast_brakes_to_the_ground(monk
     assert not off["landed"] and off["touchdown_vertical_speed_mps"] > 3.4
 
 
+# Session 26's braking of a turn short of thrust: short ceiling 0.95, the turn's allocation
+# weights while a plan flies, the descent at 2.5 m/s from any height.
+SESSION_26_BRAKING = ("guidance.gt_throttle_short_max=0.95",
+                      "allocation.braking_weights=[1.0,10.0,10.0]",
+                      "guidance.vd_high_decel_mps2=0")
+
+
 def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(monkeypatch):
     """Eight engines, engine 7 stuck at 8.8 s on the dispersed lags: the first estimate
     shuts it and reads four engines at 1.17-1.30 (a repeat is due). The repeat read engine
@@ -431,7 +438,8 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     every engine at 0.99-1.02, and the vehicle lands upright. (Since session 26 a turn
     with two neighbours out flies the four of the six that steer the most,
     ``guidance.gt_turn_set``, and the flight with engine 8 wrongly shut lands too; without
-    that set it crashes as before.)"""
+    that set, and without session 27's braking on all the thrust with thrust weighted,
+    it crashes as before; with them even the six land.)"""
     args = (7, "stuck", 8.8, *DISPERSED)
     on = _eight(*args)
     assert on["unconfirmed_lockouts"] == 1 and on["locked_out_engines"] == [7]
@@ -440,7 +448,7 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     from gnc.flight_software import FlightSoftware
 
     monkeypatch.setattr(FlightSoftware, "_unconfirmed", lambda self, repeated, new: {})
-    off = _eight(*args, "guidance.gt_turn_set=false")
+    off = _eight(*args, "guidance.gt_turn_set=false", *SESSION_26_BRAKING)
     assert off["locked_out_engines"] == [7, 8] and not off["landed"]
     on_four = _eight(*args)
     assert on_four["locked_out_engines"] == [7, 8] and on_four["landed"]

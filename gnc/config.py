@@ -341,9 +341,9 @@ class GuidanceConfig:
             "speed across, a stall, a climb out of either) sinks at the speed from which "
             "this deceleration ends at descent_speed_mps at the gate altitude, at most "
             "vd_high_speed_max_mps, instead of descent_speed_mps all the way: four engines "
-            "left after two neighbours are lost hover 90 m up with a tonne of propellant, "
-            "which lasts 30 s, and 2.5 m/s needs 37 (0 = off: descent_speed_mps from any "
-            "height)")
+            "left after two neighbours are lost climbed to 93 m with 1.3 t of propellant, "
+            "which lasted 35 s, and 2.5 m/s from there needs 37 (0 = off: "
+            "descent_speed_mps from any height)")
     vd_high_speed_max_mps: float = param(10.0, lo=0.0, hi=50.0, lo_open=True, unit="m/s",
                                          doc="fastest sink of that descent")
     vd_velocity_gain: float = param(1.0, lo=0.0, lo_open=True, unit="1/s")

@@ -250,8 +250,9 @@ class FlightSoftware:
         self.leg_weights = self.vd_weights if leg_weights is None else \
             np.asarray(leg_weights, float)
         self._turn_weights = self.allocator.weights
-        self.braking_weights = None if braking_weights is None else \
-            np.asarray(braking_weights, float)
+        # The turn's own weights given for the braking switch it off (no swap each braking).
+        self.braking_weights = None if braking_weights is None or np.array_equal(
+            braking_weights, self._turn_weights) else np.asarray(braking_weights, float)
         self.plant = PlantModel.nominal(self.geom.n)
         self._nominal_plant = self.plant  # the design model, before any estimate
         self._held = np.zeros(self.geom.n)  # throttle held over the current IMU interval

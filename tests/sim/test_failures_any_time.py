@@ -205,7 +205,7 @@ def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, seco
     """The second of two neighbours lost at 30 s (1.5 km up, 118 m/s down, 155 across):
     the four left steer 391 kN and the stop upright needs 351. The turn short of thrust
     may spend all of the set's balanced thrust (``guidance.gt_throttle_short_max`` 1.0;
-    at 0.95 the fall is stopped at the ground with 100 m/s across), and while the planned
+    at 0.95 it meets the ground at 64 m/s down and 104 across), and while the planned
     braking flies the allocation weighs thrust as the moments
     (``allocation.braking_weights``; with the turn's attitude-first weights the turn
     upright at the end of the hover that brakes across comes with thrust nobody asked for,

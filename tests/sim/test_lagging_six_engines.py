@@ -17,6 +17,7 @@ import pytest
 from sim.config import load_scenario
 from sim.run import Simulation
 from sim.studies.compare import _method_overrides
+from tests.sim.test_failures_any_time import SESSION_26_BRAKING
 
 SIX = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
 # Engines lagging apart behind a dead time (the lagging six-engine sweep's).
@@ -419,13 +420,6 @@ def test_on_the_slowest_engines_a_descent_met_too_fast_brakes_to_the_ground(monk
     off = _six(2, "loss", 44.1, *SLOWEST)
     assert not off["vd_overspeed_braking"]
     assert not off["landed"] and off["touchdown_vertical_speed_mps"] > 3.4
-
-
-# Session 26's braking of a turn short of thrust: short ceiling 0.95, the turn's allocation
-# weights while a plan flies, the descent at 2.5 m/s from any height.
-SESSION_26_BRAKING = ("guidance.gt_throttle_short_max=0.95",
-                      "allocation.braking_weights=[1.0,10.0,10.0]",
-                      "guidance.vd_high_decel_mps2=0")
 
 
 def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(monkeypatch):

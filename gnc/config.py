@@ -346,6 +346,14 @@ class GuidanceConfig:
             "descent_speed_mps from any height)")
     vd_high_speed_max_mps: float = param(10.0, lo=0.0, hi=50.0, lo_open=True, unit="m/s",
                                          doc="fastest sink of that descent")
+    vd_set_at_gate: bool = param(
+        True,
+        doc="entering the vertical descent, a lit set that cannot hover at the mass then "
+            "(chosen at a failure for a guess of the gate mass) is chosen again at that "
+            "mass, a smaller set too (down to three engines) when no set of its size "
+            "hovers: six engines less two, after a braking of 50 s, reached the gate "
+            "lighter than guessed, on four whose least balanced thrust was above the "
+            "weight, climbed 35 m and ran out of propellant (false = off)")
     vd_velocity_gain: float = param(1.0, lo=0.0, lo_open=True, unit="1/s")
     vd_tilt_max_deg: float = param(4.0, lo=0.0, hi=30.0, unit="deg")
     vd_accel_trim_time_s: float = param(

@@ -307,6 +307,7 @@ class FlightSoftware:
         # isolation flown, until an estimate replaces the model.
         self._isolated_guess: tuple[int, float, float] | None = None
         self.restored_engines = 0  # named by the detector, found healthy by the estimate
+        self.gate_set_changes = 0  # descent sets chosen again at the gate (vd_set_at_gate)
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # (engine index, throttle) held while a maneuver flies on an isolation, or None.
@@ -887,6 +888,24 @@ class FlightSoftware:
         self.terminal_set = np.zeros(self.geom.n, bool)
         self.terminal_set[list(stuck) + [k - 1 for k in row[0]]] = True
 
+    def _choose_vertical_set_at_gate(self) -> None:
+        """Entering the vertical descent (``guidance.vd_set_at_gate``): a lit set chosen at
+        a failure for a guess of the gate mass that cannot hover at the mass now is chosen
+        again at it, smaller sets too (:func:`gate_vertical_set`). A set that hovers stays
+        as it is; an engine that cannot shut flies its terminal burn's sets instead."""
+        if not self.guidance.cfg.vd_set_at_gate or self.unshuttable.any() or \
+                self.plant is self._nominal_plant:
+            return
+        lit = tuple(int(i) for i in np.flatnonzero(~self.locked_out & ~self.vd_off))
+        if len(lit) < VD_SET_MIN_SIZE:
+            return
+        off = gate_vertical_set(self.plant, self.geom, self.scales, self.mass_kg,
+                                self.locked_out, lit, self.planet.surface_gravity_mps2,
+                                VD_SET_MIN_SIZE)
+        if off is not None:
+            self.vd_off = off
+            self.gate_set_changes += 1
+
     def _choose_vertical_set(self) -> None:
         self.vd_off = vertical_engine_off(self.plant, self.geom, self.scales, self.mass_kg,
                                           self.locked_out, self.vd_off,
@@ -976,6 +995,8 @@ class FlightSoftware:
             self._terminal_leg = leg
             # A terminal burn's last leg is flown like the vertical descent: thrust is the
             # descent-rate control, on a smaller set of engines.
+            if cmd.phase == Phase.VERTICAL_DESCENT and not leg:
+                self._choose_vertical_set_at_gate()
             if cmd.phase == Phase.VERTICAL_DESCENT or leg:
                 self.controller.use_vertical_descent_gains()
                 weights = self.leg_weights if leg else self.vd_weights
@@ -1243,6 +1264,9 @@ def build_flight_software(vehicle: VehicleConfig, guidance: GuidanceConfig,
 # guess for the hover check below (the nominal flight reaches the gate at ~0.85 of its
 # mass at 20 s).
 GATE_MASS_FRACTION = 0.85
+# The fewest engines a descent set chosen again at the gate may keep (three steer both
+# ways about both axes when they are not on a line).
+VD_SET_MIN_SIZE = 3
 
 
 # Hover margin to either throttle limit, and the share of its healthy pitch/yaw authority
@@ -1355,6 +1379,43 @@ def vertical_engine_off(plant: PlantModel, geom, scales, mass_kg: float, locked_
     off = np.ones(n, bool)
     off[list(best[1])] = False
     return off
+
+
+def gate_vertical_set(plant: PlantModel, geom, scales, mass_kg: float, locked_out, lit,
+                      gravity_mps2: float, min_size: int = 3) -> np.ndarray | None:
+    """The vertical descent's set chosen again at the gate (``guidance.vd_set_at_gate``):
+    the engines to shut (bool mask), or None to keep ``lit`` (indices).
+
+    Policy. The set chosen at a failure was scored for a guess of the gate mass. If at the
+    mass now (``mass_kg``, site gravity ``gravity_mps2`` [m/s^2]) ``lit`` cannot hover the
+    weight with zero moment inside the throttle range with ``HOVER_MARGIN``
+    (:func:`vertical_set_score`, the model's efficiencies, its biases left out: the
+    question is the thrust's reach, not a moment estimate), the healthy sets of its size
+    are scored, then one engine fewer at a time down to ``min_size`` (fewer engines reach
+    lower: a set whose least balanced thrust is at the weight climbs); the first size
+    with a set that hovers both with and without the model's biases gives the one of
+    most authority with them. None when ``lit`` hovers or no set does."""
+    n = geom.n
+    lo, hi = geom.throttle_min, geom.throttle_max
+    q = plant.effectiveness(geom) / scales[:, None]
+    weight = np.array([mass_kg * gravity_mps2 / scales[0], 0.0, 0.0])
+    with_bias = weight - np.asarray(plant.bias, float)
+    if vertical_set_score(q, tuple(lit), weight, lo, hi).hovers:
+        return None
+    healthy = [i for i in range(n) if not locked_out[i]]
+    for k in range(min(len(lit), len(healthy)), min_size - 1, -1):
+        best = None
+        for combo in itertools.combinations(healthy, k):
+            if not vertical_set_score(q, combo, weight, lo, hi).hovers:
+                continue
+            score = vertical_set_score(q, combo, with_bias, lo, hi)
+            if score.hovers and (best is None or score.key() > best[0]):
+                best = (score.key(), combo)
+        if best is not None:
+            off = np.ones(n, bool)
+            off[list(best[1])] = False
+            return off
+    return None
 
 
 def adopted_plant(theta, bias, geom, scales, lockout_efficiency: float):

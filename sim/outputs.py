@@ -44,6 +44,8 @@ def _jsonable(v):
         return [_jsonable(x) for x in v.tolist()]
     if isinstance(v, (list, tuple)):
         return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
     return v
 
 
@@ -155,17 +157,23 @@ SUMMARY_ROWS = [
     ("unshuttable_engines", "stuck, not shutting (terminal burn)", ""),
     ("turn_engines_off", "healthy, shut in the turn for thrust", ""),
     ("leg_set_changes", "  terminal-leg set changes", ""),
+    ("gate_set_changes", "descent set chosen again at the gate", ""),
     ("vd_overspeed_braking", "descent met fast, braked to ground", ""),
     ("bounded_refits", "estimates solved on their bounds", ""),
     ("relit_engines", "engines lit again (named wrong)", ""),
     ("restored_engines", "engines named wrong, restored by the estimate", ""),
     ("unconfirmed_lockouts", "repeat lockouts held (no alarm)", ""),
+    ("point_mass_thrust_share", "point mass lands on (of thrust left)", "-"),
     ("infeasible_reason", "no landing exists", ""),
     ("infeasible_when_known_reason", "no landing exists once known", ""),
 ]
 
+# Worked out only for some flights (the point-mass bound: those that did not land).
+ONLY_WHEN_WORKED_OUT = frozenset({"point_mass_thrust_share"})
+
 # Counts (and flags) of events most flights never see: printed only when they happened.
-EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "bounded_refits",
+EVENT_COUNTS = {"closed_loop_lag_windows", "leg_set_changes", "gate_set_changes",
+                "bounded_refits",
                 "relit_engines", "restored_engines", "unconfirmed_lockouts",
                 "vd_overspeed_braking"}
 
@@ -177,7 +185,8 @@ def summary_table(summary: dict) -> str:
         if key not in summary:
             continue
         v = summary[key]
-        if v is None or (isinstance(v, list) and not v) or (key in EVENT_COUNTS and v == 0):
+        if v is None or (isinstance(v, list) and not v) or (key in EVENT_COUNTS and v == 0) \
+                or (key in ONLY_WHEN_WORKED_OUT and isinstance(v, float) and math.isnan(v)):
             continue  # an event that did not happen (no failure detected, no lag fit)
         if isinstance(v, bool):
             text = "yes" if v else "NO"

@@ -291,8 +291,15 @@ class Simulation:
         summary.update(_identification(scn, fsw, geom))
         summary.update(_detection(scn, fsw))
         summary.update(_navigation(scn, fsw, imu, radar))
+        summary["failure_states"] = [dict(time_s=float(t_f), **st)
+                                     for t_f, st in sorted(failure_states.items())]
+        # A landing is its own proof that one exists: the point-mass bound (a few tenths
+        # of a second) is worked out only for a flight that did not land.
+        bound = None if summary["landed"] else point_mass_share(
+            scn, geom, failure_states, planet.surface_gravity_mps2)
+        summary["point_mass_thrust_share"] = math.nan if bound is None else bound[0]
         summary["infeasible_reason"] = infeasible_reason(scn, geom, failure_states,
-                                                         planet.surface_gravity_mps2)
+                                                         planet.surface_gravity_mps2, bound)
         summary["infeasible_when_known_reason"] = infeasible_when_known(
             scn, geom, known_states, planet.surface_gravity_mps2)
         return RunResult(summary, history)
@@ -322,6 +329,7 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
                adopted_from_isolation=fsw.adopted_from_isolation,
                repeated_maneuvers=fsw.repeated_maneuvers, ceiling_trims=fsw.ceiling_trims,
                bounded_refits=fsw.bounded_refits, leg_set_changes=fsw.leg_set_changes,
+               gate_set_changes=fsw.gate_set_changes,
                relit_engines=fsw.relit_engines, restored_engines=fsw.restored_engines,
                rejected_estimates=fsw.rejected_estimates,
                braking_plans=fsw.guidance.braking_plans,
@@ -356,8 +364,12 @@ def _identification(scn: Scenario, fsw, geom) -> dict:
     return out
 
 
-def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
+def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: float,
+                      bound: tuple | None = None):
     """Why no landing exists for this scenario's failures, or None.
+
+    ``bound``: :func:`point_mass_share`'s answer, if worked out (a share above
+    ``1 + NO_LANDING_MARGIN`` says no landing exists when the bounds below do not).
 
     A stuck engine that cannot shut down must be balanced by the others; every set that
     can still steer around it (:func:`gnc.feasibility.steering_sets`: both ways about
@@ -376,7 +388,84 @@ def infeasible_reason(scn: Scenario, geom, failure_states: dict, gravity_mps2: f
                           _lost_besides(scn, f.engine))
         if why:
             return f"engine {f.engine} stuck at {f.time_s:g} s and cannot shut: {why}"
-    return _no_steering(scn, geom) or _no_stop(scn, geom, failure_states, gravity_mps2)
+    return _no_steering(scn, geom) or _no_stop(scn, geom, failure_states, gravity_mps2) or \
+        _no_point_mass_landing(bound)
+
+
+# A point-mass landing's least share above 1 by more than this says no landing exists: the
+# intervals' restriction (0.15 % against the closed form of an upright braking), the planet's
+# rotation left out, and a moment's unbalanced excess of thrust are inside it.
+NO_LANDING_MARGIN = 0.02
+
+
+def _no_point_mass_landing(bound: tuple | None):
+    if bound is None or not bound[0] > 1.0 + NO_LANDING_MARGIN:
+        return None
+    share, top_n, time_s, st = bound
+    need = "more than the propellant gives" if not math.isfinite(share) else \
+        f"{100.0 * share:.0f} % of it"
+    return (f"from the state at {time_s:g} s ({st['altitude_m']:.0f} m, "
+            f"{st['vertical_speed_mps']:.1f} m/s down, {st['horizontal_speed_mps']:.1f} "
+            f"m/s across) the failures leave {top_n / 1e3:.0f} kN balanced; a point mass "
+            f"that turns at once needs {need} to land (sim.landing_bound): no landing "
+            "exists")
+
+
+def point_mass_share_of(scn: Scenario, summary: dict) -> float:
+    """:func:`point_mass_share` of a flown scenario from its summary's
+    ``failure_states`` (NaN where it has none): for a study that wants the bound of the
+    flights that landed too."""
+    states = {float(st["time_s"]): {k: v for k, v in st.items() if k != "time_s"}
+              for st in summary.get("failure_states") or ()}
+    got = point_mass_share(scn, engine_geometry(scn.vehicle), states,
+                           planet_model(scn).surface_gravity_mps2)
+    return math.nan if got is None else float(got[0])
+
+
+def point_mass_share(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
+    """The least share of the balanced thrust the failures leave with which a point mass
+    that turns at once lands from the truth state at the last failure
+    (:func:`sim.landing_bound.least_share`), as ``(share, balanced thrust [N], failure
+    time [s], state)``; None without an engine failure in flight, or with an engine that
+    cannot shut (:func:`_no_landing` is its bound).
+
+    The thrust is the most the engines still working give with zero pitch and yaw moment
+    (lost and shut engines out, partial ones at their share); the mass falls no faster
+    than at its full flow at the lowest specific impulse among them, and the velocity
+    change is the rocket equation's at the highest down to the dry mass; gravity is the
+    failure height's (the least on the way down)."""
+    from gnc.feasibility import balanced_range
+    from sim.landing_bound import least_share
+
+    fs = [f for f in scn.all_failures if f.engine and f.time_s in failure_states]
+    if not fs or any(f.mode == "stuck" and not f.can_shut_down for f in scn.all_failures):
+        return None
+    last = max(f.time_s for f in fs)
+    eff = np.ones(geom.n)
+    for f in fs:
+        if f.time_s <= last:
+            eff[f.engine - 1] = f.efficiency if f.mode == "partial" else 0.0
+    lit = np.flatnonzero(eff > 0.0)
+    st = failure_states[last]
+    if not len(lit) or st["altitude_m"] <= 0.0:
+        return None
+    q = geom.arms * geom.max_thrust_n * eff
+    _, top = balanced_range(q, lit, np.zeros(geom.n), geom.throttle_max, lowest=False)
+    if not np.isfinite(top) or top <= 0.0:
+        return None  # nothing balances: _no_steering's to say
+    g0 = scn.planet.g0_mps2
+    m0 = st["mass_kg"]
+    dry = scn.vehicle.mass_kg - scn.vehicle.propellant_kg
+    h = st["altitude_m"]
+    g = gravity_mps2 * (scn.planet.radius_m / (scn.planet.radius_m + h)) ** 2
+    td = scn.touchdown
+    got = least_share(h, st["horizontal_speed_mps"], st["vertical_speed_mps"], top / m0,
+                      top / (float(np.min(geom.isp_s[lit])) * g0) / m0, g,
+                      td.vertical_speed_min_mps, td.vertical_speed_max_mps,
+                      td.horizontal_speed_max_mps,
+                      dv_budget_mps=float(np.max(geom.isp_s[lit])) * g0 * math.log(m0 / dry),
+                      dry_fraction=dry / m0)
+    return got.share, float(top), float(last), st
 
 
 def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):

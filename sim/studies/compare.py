@@ -44,7 +44,7 @@ PAPER_ASSUMPTIONS = ("adaptation.repeat_std_err=0", "adaptation.repeat_periods=1
                      "guidance.gt_ceiling_trim_time_s=0", "guidance.gt_thrust_trim_time_s=0",
                      "guidance.vd_floor_ratio=0", "guidance.gt_throttle_short_max=0",
                      "guidance.gt_short_plan=false", "guidance.gt_turn_set=false",
-                     "guidance.vd_high_decel_mps2=0")
+                     "guidance.vd_high_decel_mps2=0", "guidance.vd_set_at_gate=false")
 PAPER_CASES = [(3, "loss"), (6, "stuck"), (8, "partial")]
 COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
@@ -52,11 +52,13 @@ COLUMNS = ["engine", "mode", "method", "landed", "touchdown_speed_mps",
            "vd_start_speed_mps", "vd_start_pitch_deg", "vd_start_fpa_deg", "fit_error",
            "identified_engine", "detection_time_s", "detection_delay_s", "detected_engine",
            "detected_mode", "false_alarm", "detections", "repeated_maneuvers", "ceiling_trims",
-           "bounded_refits", "relit_engines", "restored_engines", "unconfirmed_lockouts",
+           "bounded_refits", "gate_set_changes", "relit_engines", "restored_engines",
+           "unconfirmed_lockouts",
            "vd_overspeed_braking", "braking_plans", "engine_lag_estimate_s",
            "engine_delay_estimate_s",
            "closed_loop_lag_windows", "flight_time_s", "fuel_used_kg", "throttle_clip_fraction",
-           "allocator_fallbacks", "infeasible_reason", "infeasible_when_known_reason",
+           "allocator_fallbacks", "point_mass_thrust_share", "infeasible_reason",
+           "infeasible_when_known_reason",
            "imu_seed", "theta_hat", "theta_std_err", "theta_true", "error"]
 
 

@@ -102,7 +102,7 @@ class FailurePairsStudy:
 
     def run_case(self, case: dict, config: str | None) -> dict:
         from gnc.config import FailureConfig
-        from sim.run import Simulation
+        from sim.run import Simulation, point_mass_share_of
 
         m = case["meta"]
         scn = load_scenario(config, case["overrides"])
@@ -117,6 +117,9 @@ class FailurePairsStudy:
                    detections=len(s.get("detection_times_s") or []),
                    maneuvers=s.get("maneuvers"),
                    locked_out=",".join(str(k) for k in s.get("locked_out_engines", [])))
+        # For every pair, landed or not: how near the edge of what the thrust left can do
+        # each one is (sim.landing_bound).
+        row["point_mass_thrust_share"] = point_mass_share_of(scn, s)
         return row
 
     def _n_left(self) -> int:
@@ -185,13 +188,16 @@ class FailurePairsStudy:
                          f"{int(can.sum())}; of those with a landing from the second loss "
                          f"(infeasible_reason empty) {int((g.landed & ok).sum())}/"
                          f"{int(ok.sum())}")
+            lines += _share_line(g, ok)
         cols = ["first", "second", "six_min_thrust_n", "six_max_thrust_n", "hover_sets",
                 "six_can_hover"]
         wide = hover[cols].merge(df[["first", "second", "landing_exists"]].drop_duplicates(
             ["first", "second"]), on=["first", "second"], how="left")
         for meth, g in df.groupby("method", sort=False):
+            shares = ["point_mass_thrust_share"] if "point_mass_thrust_share" in g else []
             wide = wide.merge(g[["first", "second", "landed", "touchdown_vertical_speed_mps",
-                                 "touchdown_horizontal_speed_mps", "touchdown_pitch_deg"]]
+                                 "touchdown_horizontal_speed_mps", "touchdown_pitch_deg",
+                                 *shares]]
                               .rename(columns=lambda c, m=meth: c if c in ("first", "second")
                                       else f"{m}_{c}"), on=["first", "second"], how="left")
         wide["six_min_thrust_n"] = wide["six_min_thrust_n"] / 1e3
@@ -268,3 +274,18 @@ class FailurePairsStudy:
         return cls(a.first_s, a.second_s, tuple(words(a.methods)),
                    tuple(a.engines or ()),
                    a.config, tuple(a.set or ()), a.second_mode)
+
+
+def _share_line(g: pd.DataFrame, exists: pd.Series) -> list[str]:
+    """The point-mass bound's summary line of one method's pairs: the most of the thrust
+    left a landed pair needed, the least a missed one with a landing did."""
+    if "point_mass_thrust_share" not in g:
+        return []
+    share = pd.to_numeric(g["point_mass_thrust_share"], errors="coerce")
+    landed, missed = share[g.landed], share[~g.landed & exists]
+    text = "           a point mass that turns at once needs of the thrust left: "
+    text += (f"at most {100.0 * landed.max():.0f} % on the pairs landed"
+             if landed.notna().any() else "(no pair landed)")
+    text += (f", {100.0 * missed.min():.0f}-{100.0 * missed.max():.0f} % on those missed "
+             "with a landing" if missed.notna().any() else ", no pair with a landing missed")
+    return [text]

@@ -179,11 +179,12 @@ class FailureTimeStudy:
         missed = df[~df.landed]
         lines += ["", table.to_markdown(index=False, floatfmt=".3g"), ""]
         if len(missed):
-            lines += ["Not landed:", "", missed[["method", "engine", "mode", "efficiency",
-                                                 "failure_time_s",
-                                                 "touchdown_vertical_speed_mps",
-                                                 "touchdown_horizontal_speed_mps",
-                                                 "touchdown_pitch_deg"]].to_markdown(
+            # The point-mass bound's share: how near the edge of the thrust left each miss
+            # was (sim.landing_bound; rows flown before it have none).
+            cols = ["method", "engine", "mode", "efficiency", "failure_time_s",
+                    "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps",
+                    "touchdown_pitch_deg", "point_mass_thrust_share"]
+            lines += ["Not landed:", "", missed[[c for c in cols if c in missed]].to_markdown(
                 index=False, floatfmt=".3g"), ""]
         text = "\n".join(lines)
         paths["summary"].write_text(text)

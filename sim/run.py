@@ -430,7 +430,8 @@ def point_mass_share(scn: Scenario, geom, failure_states: dict, gravity_mps2: fl
     cannot shut (:func:`_no_landing` is its bound).
 
     The thrust is the most the engines still working give with zero pitch and yaw moment
-    (lost and shut engines out, partial ones at their share); the mass falls no faster
+    (lost engines out, stuck ones too, as the flight software shuts them, partial ones at
+    their share); the mass falls no faster
     than at its full flow at the lowest specific impulse among them, and the velocity
     change is the rocket equation's at the highest down to the dry mass; gravity is the
     failure height's (the least on the way down)."""

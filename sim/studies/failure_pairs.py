@@ -17,6 +17,7 @@ count: on the six-engine layout two adjacent engines lost leave only such a set.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
@@ -119,7 +120,9 @@ class FailurePairsStudy:
                    locked_out=",".join(str(k) for k in s.get("locked_out_engines", [])))
         # For every pair, landed or not: how near the edge of what the thrust left can do
         # each one is (sim.landing_bound).
-        row["point_mass_thrust_share"] = point_mass_share_of(scn, s)
+        share = s.get("point_mass_thrust_share", math.nan)  # worked out for a miss
+        row["point_mass_thrust_share"] = share if math.isfinite(share) else \
+            point_mass_share_of(scn, s)
         return row
 
     def _n_left(self) -> int:

@@ -308,6 +308,9 @@ class FlightSoftware:
         self._isolated_guess: tuple[int, float, float] | None = None
         self.restored_engines = 0  # named by the detector, found healthy by the estimate
         self.gate_set_changes = 0  # descent sets chosen again at the gate (vd_set_at_gate)
+        # The set the gate would choose, looked at twice a second while a braking flies.
+        self._descent_look: np.ndarray | None = None
+        self._descent_look_next_s = -math.inf
         self.rejected_estimates = 0  # estimates not believed (see _adopt)
         self.repeated_maneuvers = 0  # flown again for an implausible estimate (see _adopt)
         # (engine index, throttle) held while a maneuver flies on an isolation, or None.
@@ -888,6 +891,25 @@ class FlightSoftware:
         self.terminal_set = np.zeros(self.geom.n, bool)
         self.terminal_set[list(stuck) + [k - 1 for k in row[0]]] = True
 
+    def _descent_set_at_gate(self) -> np.ndarray:
+        """The engines the vertical descent would fly if it began now: its set, or the
+        one :meth:`_choose_vertical_set_at_gate` would choose at the mass now (looked at
+        twice a second while a planned braking flies). Guidance's stall rule asks whether
+        they can sink from a hover: judged on a set the gate would not fly, six engines
+        less two began the descent 27 m up with 45 m/s across."""
+        lit = ~self.locked_out & ~self.vd_off
+        if not self.guidance.cfg.vd_set_at_gate or self.unshuttable.any() or \
+                self.plant is self._nominal_plant:
+            return lit
+        if self.nav.time_s >= self._descent_look_next_s:
+            self._descent_look_next_s = self.nav.time_s + 0.5
+            idx = tuple(int(i) for i in np.flatnonzero(lit))
+            off = None if len(idx) < VD_SET_MIN_SIZE else gate_vertical_set(
+                self.plant, self.geom, self.scales, self.mass_kg, self.locked_out, idx,
+                self.planet.surface_gravity_mps2, VD_SET_MIN_SIZE)
+            self._descent_look = None if off is None else ~off
+        return lit if self._descent_look is None else self._descent_look
+
     def _choose_vertical_set_at_gate(self) -> None:
         """Entering the vertical descent (``guidance.vd_set_at_gate``): a lit set chosen at
         a failure for a guess of the gate mass that cannot hover at the mass now is chosen
@@ -1142,7 +1164,7 @@ class FlightSoftware:
         if self.guidance.braking:
             # The vertical descent's set's floor, for guidance's stall rule (which reads
             # it only while a planned braking flies).
-            descent = ~self.locked_out & ~self.vd_off
+            descent = self._descent_set_at_gate()
             k = self._descent_key
             if k is None or k[0] is not q_eff or k[1] != descent.tobytes() + sets:
                 self._descent_key = (q_eff, descent.tobytes() + sets)

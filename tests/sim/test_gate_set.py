@@ -33,3 +33,14 @@ def test_six_engines_less_two_descend_on_the_three_that_reach_below_the_weight()
     off = _six_pair(1, 5, 8.0, 23.0, "guidance.vd_set_at_gate=false")
     assert not off["landed"] and off["propellant_exhausted"]
     assert off["gate_set_changes"] == 0
+
+
+def test_a_planned_braking_judges_its_stall_on_the_set_the_gate_would_fly():
+    """Engines 1 and 3 of six lost at 8 and 25 s: hovering 25 m up to brake across, the
+    stall rule (the descent's engines cannot sink from a hover: their least balanced
+    thrust above 0.9 of the weight) read the four of the failure's set, 130 kN against
+    141, and began the descent with 45 m/s across (37.7 m/s at the ground). Read on the
+    three the gate flies, the braking takes the speed across out first."""
+    s = _six_pair(1, 3, 8.0, 25.0)
+    assert s["landed"] and s["touchdown_horizontal_speed_mps"] < 0.5
+    assert s["gate_set_changes"] == 1

@@ -180,14 +180,25 @@ def solve_fixed_time(t_f: float, height: float, v_across: float, v_up: float,
         row([(2 * j + 1, -1.0)], 0.0)
         cones.append(clarabel.SecondOrderConeT(3))
     a = sp.csc_matrix((vals, (rows, cols)), shape=(len(b), nx))
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    sol = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, a, np.array(b), cones,
-                                 settings).solve()
-    if str(sol.status) not in ("Solved", "AlmostSolved"):
+    sol = solve_cone_program(q, a, np.array(b), cones)
+    if sol is None:
         return None
     x = np.asarray(sol.x)
     return float(sol.obj_val), x[:na].reshape(n, 2), float(x[ie])
+
+
+def solve_cone_program(q, a, b, cones):
+    """Clarabel on ``min q x`` s.t. ``b - A x`` in ``cones`` (a linear objective, no
+    quadratic term), quietly: its solution, or None unless it is solved (or almost)."""
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    nx = len(q)
+    sol = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, a, b, cones, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return None
+    return sol
 
 
 def plan_braking(height: float, v_across: float, v_up: float, gate_speed: float, g: float,

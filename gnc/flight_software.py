@@ -891,39 +891,39 @@ class FlightSoftware:
         self.terminal_set = np.zeros(self.geom.n, bool)
         self.terminal_set[list(stuck) + [k - 1 for k in row[0]]] = True
 
-    def _descent_set_at_gate(self) -> np.ndarray:
-        """The engines the vertical descent would fly if it began now: its set, or the
-        one :meth:`_choose_vertical_set_at_gate` would choose at the mass now (looked at
-        twice a second while a planned braking flies). Guidance's stall rule asks whether
-        they can sink from a hover: judged on a set the gate would not fly, six engines
-        less two began the descent 27 m up with 45 m/s across."""
-        lit = ~self.locked_out & ~self.vd_off
+    def _gate_choice(self) -> np.ndarray | None:
+        """The engines :func:`gate_vertical_set` would shut at the mass now, or None to
+        keep the descent's set (``guidance.vd_set_at_gate`` off, an estimate not yet made,
+        an engine that cannot shut: its terminal burn flies its own sets)."""
         if not self.guidance.cfg.vd_set_at_gate or self.unshuttable.any() or \
                 self.plant is self._nominal_plant:
-            return lit
-        if self.nav.time_s >= self._descent_look_next_s:
-            self._descent_look_next_s = self.nav.time_s + 0.5
-            idx = tuple(int(i) for i in np.flatnonzero(lit))
-            off = None if len(idx) < VD_SET_MIN_SIZE else gate_vertical_set(
-                self.plant, self.geom, self.scales, self.mass_kg, self.locked_out, idx,
-                self.planet.surface_gravity_mps2, VD_SET_MIN_SIZE)
-            self._descent_look = None if off is None else ~off
-        return lit if self._descent_look is None else self._descent_look
-
-    def _choose_vertical_set_at_gate(self) -> None:
-        """Entering the vertical descent (``guidance.vd_set_at_gate``): a lit set chosen at
-        a failure for a guess of the gate mass that cannot hover at the mass now is chosen
-        again at it, smaller sets too (:func:`gate_vertical_set`). A set that hovers stays
-        as it is; an engine that cannot shut flies its terminal burn's sets instead."""
-        if not self.guidance.cfg.vd_set_at_gate or self.unshuttable.any() or \
-                self.plant is self._nominal_plant:
-            return
+            return None
         lit = tuple(int(i) for i in np.flatnonzero(~self.locked_out & ~self.vd_off))
         if len(lit) < VD_SET_MIN_SIZE:
-            return
-        off = gate_vertical_set(self.plant, self.geom, self.scales, self.mass_kg,
-                                self.locked_out, lit, self.planet.surface_gravity_mps2,
-                                VD_SET_MIN_SIZE)
+            return None
+        return gate_vertical_set(self.plant, self.geom, self.scales, self.mass_kg,
+                                 self.locked_out, lit, self.planet.surface_gravity_mps2,
+                                 VD_SET_MIN_SIZE)
+
+    def _descent_set_at_gate(self) -> np.ndarray:
+        """The engines the vertical descent would fly if it began now: its set, or the
+        one the gate would choose (:meth:`_gate_choice`, looked at twice a second while a
+        planned braking flies). Guidance's stall rule asks whether they can sink from a
+        hover: judged on a set the gate would not fly, six engines less two began the
+        descent 27 m up with 45 m/s across."""
+        if self.nav.time_s >= self._descent_look_next_s:
+            self._descent_look_next_s = self.nav.time_s + 0.5
+            off = self._gate_choice()
+            self._descent_look = None if off is None else ~off
+        if self._descent_look is None:
+            return ~self.locked_out & ~self.vd_off
+        return self._descent_look
+
+    def _choose_vertical_set_at_gate(self) -> None:
+        """Entering the vertical descent: a lit set chosen at a failure for a guess of the
+        gate mass that cannot hover at the mass now is chosen again at it, smaller sets
+        too (:meth:`_gate_choice`); a set that hovers stays as it is."""
+        off = self._gate_choice()
         if off is not None:
             self.vd_off = off
             self.gate_set_changes += 1

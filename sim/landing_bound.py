@@ -33,6 +33,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize_scalar
 
+from gnc.braking_plan import solve_cone_program
+
 # The intervals are at most this long [s]: heights are kept above the ground at their
 # ends, and between them a history can dip by up to a |a| dt^2 / 8 (0.3 m at 10 m/s^2);
 # 3.75 s intervals let a braking from 60 m/s pass 200 m below the ground between two.
@@ -159,11 +161,8 @@ def share_at(t_f: float, height_m: float, v_across_mps: float, v_down_mps: float
                       shape=(base, nx))
     cones = [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)] + \
         [clarabel.SecondOrderConeT(3)] * n
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    sol = clarabel.DefaultSolver(sp.csc_matrix((nx, nx)), q, a, np.concatenate(b), cones,
-                                 settings).solve()
-    if str(sol.status) not in ("Solved", "AlmostSolved"):
+    sol = solve_cone_program(q, a, np.concatenate(b), cones)
+    if sol is None:
         return None
     x = np.asarray(sol.x)
     return float(x[ish]), x[:2 * n].reshape(n, 2)

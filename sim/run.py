@@ -435,30 +435,23 @@ def point_mass_share(scn: Scenario, geom, failure_states: dict, gravity_mps2: fl
     than at its full flow at the lowest specific impulse among them, and the velocity
     change is the rocket equation's at the highest down to the dry mass; gravity is the
     failure height's (the least on the way down)."""
-    from gnc.feasibility import balanced_range
     from sim.landing_bound import least_share
 
     fs = [f for f in scn.all_failures if f.engine and f.time_s in failure_states]
     if not fs or any(f.mode == "stuck" and not f.can_shut_down for f in scn.all_failures):
         return None
     last = max(f.time_s for f in fs)
-    eff = np.ones(geom.n)
-    for f in fs:
-        if f.time_s <= last:
-            eff[f.engine - 1] = f.efficiency if f.mode == "partial" else 0.0
-    lit = np.flatnonzero(eff > 0.0)
+    lit, top = _balanced_after(scn, geom, last)
     st = failure_states[last]
     if not len(lit) or st["altitude_m"] <= 0.0:
         return None
-    q = geom.arms * geom.max_thrust_n * eff
-    _, top = balanced_range(q, lit, np.zeros(geom.n), geom.throttle_max, lowest=False)
     if not np.isfinite(top) or top <= 0.0:
         return None  # nothing balances: _no_steering's to say
     g0 = scn.planet.g0_mps2
     m0 = st["mass_kg"]
     dry = scn.vehicle.mass_kg - scn.vehicle.propellant_kg
     h = st["altitude_m"]
-    g = gravity_mps2 * (scn.planet.radius_m / (scn.planet.radius_m + h)) ** 2
+    g = _gravity_at(scn, gravity_mps2, h)
     td = scn.touchdown
     got = least_share(h, st["horizontal_speed_mps"], st["vertical_speed_mps"], top / m0,
                       top / (float(np.min(geom.isp_s[lit])) * g0) / m0, g,
@@ -482,7 +475,6 @@ def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
     meets the ground faster than the envelope's ``vertical_speed_max_mps``, no landing
     exists (engines 1 and 2 lost at 25 and 45 s: the four of the six left that balance
     give 400 kN, and from 170 m at 47.5 m/s down they meet the ground at 10.8 m/s)."""
-    from gnc.feasibility import balanced_range
 
     td = scn.touchdown
     if any(f.mode == "stuck" and not f.can_shut_down for f in scn.all_failures):
@@ -492,19 +484,13 @@ def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
         st = failure_states.get(f.time_s)
         if not f.engine or st is None:
             continue
-        eff = np.ones(geom.n)
-        for e in scn.all_failures:
-            if e.time_s <= f.time_s and e.engine:
-                eff[e.engine - 1] = e.efficiency if e.mode == "partial" else 0.0
-        lit = np.flatnonzero(eff > 0.0)
+        lit, top = _balanced_after(scn, geom, f.time_s)
         if not len(lit):
             return f"engine {f.engine} at {f.time_s:g} s: no engine left, no landing exists"
-        q = geom.arms * geom.max_thrust_n * eff
-        _, top = balanced_range(q, lit, np.zeros(geom.n), geom.throttle_max, lowest=False)
         if not np.isfinite(top) or top <= 0.0:
             continue  # nothing balances: _no_steering's to say
         h = max(st["altitude_m"], 0.0)
-        g = gravity_mps2 * (scn.planet.radius_m / (scn.planet.radius_m + h)) ** 2
+        g = _gravity_at(scn, gravity_mps2, h)
         v_ground = _upright_braking_ground_speed(
             h, st["vertical_speed_mps"], st["mass_kg"], top,
             float(np.min(geom.isp_s[lit])) * g0, g, td.vertical_speed_max_mps)
@@ -515,6 +501,31 @@ def _no_stop(scn: Scenario, geom, failure_states: dict, gravity_mps2: float):
                     f"ground at {v_ground:.1f} m/s (the envelope: "
                     f"{td.vertical_speed_max_mps:g}): no landing exists")
     return None
+
+
+def _balanced_after(scn: Scenario, geom, time_s: float):
+    """``(lit, top)``: the engines the failures up to ``time_s`` [s] leave working (lost
+    and stuck ones out, partial ones at their share; 0-based) and the most thrust [N]
+    they give with zero pitch and yaw moment (NaN where nothing balances; no engines
+    left: an empty ``lit``)."""
+    from gnc.feasibility import balanced_range
+
+    eff = np.ones(geom.n)
+    for e in scn.all_failures:
+        if e.time_s <= time_s and e.engine:
+            eff[e.engine - 1] = e.efficiency if e.mode == "partial" else 0.0
+    lit = np.flatnonzero(eff > 0.0)
+    if not len(lit):
+        return lit, math.nan
+    q = geom.arms * geom.max_thrust_n * eff
+    _, top = balanced_range(q, lit, np.zeros(geom.n), geom.throttle_max, lowest=False)
+    return lit, top
+
+
+def _gravity_at(scn: Scenario, surface_gravity_mps2: float, h_m: float) -> float:
+    """Gravity [m/s^2] at height ``h_m`` [m] (the inverse square of the distance)."""
+    r = scn.planet.radius_m
+    return surface_gravity_mps2 * (r / (r + h_m)) ** 2
 
 
 def _upright_braking_ground_speed(h_m: float, v_down_mps: float, mass_kg: float,

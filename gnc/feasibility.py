@@ -12,6 +12,7 @@ program (scipy HiGHS); the subset with the smallest is reported.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,31 @@ def balanced_range(q: np.ndarray, lit, lower, upper, moment_nm=None,
 
 _BALANCED: dict[tuple, tuple[float, float]] = {}  # balanced_range's answers by problem
 _BALANCED_MAX = 4096
+
+
+# Eight unit axes 45 deg apart in the body's pitch-yaw plane (rows: y, z components).
+AXES_ACROSS = np.array([(math.cos(a), math.sin(a))
+                        for a in np.radians(np.arange(0.0, 360.0, 45.0))])
+
+
+def least_turn_moment(q, lit, lower, upper) -> float:
+    """The moment [N m] the engines ``lit`` give about their weakest axis across the thrust:
+    the least, over eight axes 45 deg apart in the body's y-z plane (:data:`AXES_ACROSS`),
+    of the largest moment their throttles (``lower``..``upper``, (n,)) make about it
+    (each engine at whichever end turns that way); 0 with none lit or none that turns.
+
+    Parameters
+    ----------
+    q : (3, n) effectiveness, rows [Fx, My, Mz] per unit throttle [N, N m]
+    lit : (n,) bool
+    lower, upper : (n,) throttle range of each engine (a stuck one: both at full)
+    """
+    lit = np.asarray(lit, bool)
+    if not lit.any():
+        return 0.0
+    m = AXES_ACROSS @ np.asarray(q, float)[1:3, lit]  # (8, lit) about each axis, throttle 1
+    most = np.maximum(m * np.asarray(upper, float)[lit], m * np.asarray(lower, float)[lit])
+    return max(float(most.sum(axis=1).min()), 0.0)
 
 
 def subset_thrust_range(geom: EngineGeometry, stuck: int, lit) -> tuple[float, float]:

@@ -26,6 +26,7 @@ from gnc.detection import Detection, Detector, OracleDetector
 from gnc.fastmath import dcm, from_rotvec, norm
 from gnc.feasibility import (
     balanced_range,
+    least_turn_moment,
     leg_set_for,
     most_thrust_set,
     steering_margin_nm,
@@ -1160,6 +1161,7 @@ class FlightSoftware:
             self._balanced_key = (q_eff, self.plant, sets)
             self.guidance.balanced_share = self._balanced_share(lit, q_eff, thrust_full)
             self.guidance.balanced_floor_n = self._balanced_floor(lit, q_eff)
+            self.guidance.turn_accel_radps2 = self._turn_accel(lit, q_eff)
             self._ceiling_trim_next_s = -math.inf
         if self.guidance.braking:
             # The vertical descent's set's floor, for guidance's stall rule (which reads
@@ -1196,6 +1198,14 @@ class FlightSoftware:
             return None if moment_nm is not None else 1.0
         share = (hi + self._axial_bias_n()) / thrust_full
         return float(min(max(share, 0.0), 1.0))
+
+    def _turn_accel(self, lit, q_eff) -> float:
+        """The angular acceleration [rad/s^2] the lit engines give about their weakest axis
+        across the thrust (:func:`gnc.feasibility.least_turn_moment`, a stuck engine held
+        at full) at the current mass's pitch inertia."""
+        lower = np.where(self.unshuttable, self.geom.throttle_max, self.geom.throttle_min)
+        moment = least_turn_moment(q_eff, lit, lower, self.geom.throttle_max)
+        return moment / (float(self.controller.inertia_per_kg[1]) * self.mass_kg)
 
     def _balanced_floor(self, lit, q_eff) -> float:
         """The least axial force [N] the lit engines give with zero pitch and yaw moment,

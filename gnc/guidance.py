@@ -76,6 +76,13 @@ BRAKING_PLAN_SHARE = 0.9
 # ground at 9 m/s across. Two engines lost in the turn meet it at 60-90 m/s.
 BRAKING_PLAN_GATE_SPEED_MPS = 20.0
 BRAKED_VD_TILT_DEG = 10.0  # the tilt of a vertical descent met from one: see _vertical
+# ... whose velocity loop across flies at this share of ``vd_velocity_gain``. Why: its
+# engines sit at their floor (it began above its schedule), so each moment comes with
+# thrust, 240 kN where 90 kN was asked for on the four that balance a hover after 2 and 3
+# were lost; the speed across then answered the tilt at 2.6 times the loop's gain, faster
+# than the attitude loop, and the tilt swung between its 10 deg limits for 15 s in a pitch
+# cycle whose thrust climbed the vehicle 100-250 m (on 0.06 s lags: propellant out).
+BRAKED_VD_ACROSS_SHARE = 0.5
 BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
 BRAKING_PLAN_SHARE_STEPS = 4  # bisections of the least share that meets: see _plan_braking
 # A planned braking's direction turns no faster than this [deg/s], from the thrust axis
@@ -86,6 +93,10 @@ BRAKING_PLAN_SHARE_STEPS = 4  # bisections of the least share that meets: see _p
 # engines on lagging engines (0.13 s) met the gate at 5 m/s and braked to 0.7-1.2 m/s on
 # the ground (session 20's six_new: 3 / 252 lost; 30 lands them).
 BRAKING_SLEW_DEG_S = 30.0
+# ... and slows to stop in the angle left on this share of the lit set's angular
+# acceleration across (see Guidance._slewed): the rest is for the thrust the plan asks at
+# the same time and the loop's tracking.
+BRAKING_STOP_SHARE = 0.5
 BRAKING_SLEW_GAP_S = 0.1  # a braking command this long after the last starts afresh
 # The nearest plan without the margin (no plan keeps it) is made to a plane this far
 # below the gate [m], and the gate altitude waits for it as the stall rule does while it
@@ -329,6 +340,11 @@ class Guidance:
         self._braking_across = None
         self._braking_dir = None  # (direction commanded, time) on the last braking step
         self.braking_plans = 0
+        # The angular acceleration [rad/s^2] the lit engines give about their weakest
+        # axis across the thrust (0: not known), set by the flight software with
+        # balanced_share: a planned braking's direction slows where the vehicle must stop
+        # turning (see _slewed).
+        self.turn_accel_radps2 = 0.0
 
     def terminal_burn(self, min_throttle: float, leg_min_thrust_n: float) -> None:
         """No hover is possible (a stuck engine that cannot shut, balanced by the others,
@@ -579,15 +595,26 @@ class Guidance:
     def _slewed(self, d, nav):
         """Unit direction ``d`` reached from the last braking command's by turning at most
         ``BRAKING_SLEW_DEG_S`` since (from the thrust axis, body +x, on a braking's first
-        command or one more than ``BRAKING_SLEW_GAP_S`` after the last)."""
+        command or one more than ``BRAKING_SLEW_GAP_S`` after the last), and no faster
+        than the vehicle can stop turning in the angle left to ``d``: the rate whose
+        stopping angle at ``BRAKING_STOP_SHARE`` of ``turn_accel_radps2`` is that angle.
+        Why: four engines that balance a hover (1, 4, 5, 8 after 2 and 3 were lost) give
+        0.5 rad/s^2 across; turned upright at 30 deg/s at a hover's end they need 17 deg
+        to stop, the loop saturated past vertical by 20-60 deg, and the descent began on
+        a pitch limit cycle whose thrust climbed the vehicle 100-170 m (propellant out)."""
         last = self._braking_dir
         if last is None or not 0.0 <= nav.time_s - last[1] <= BRAKING_SLEW_GAP_S:
             axis = np.asarray(nav.dcm, float)[:, 0]
             last = (axis / norm(axis), nav.time_s)
         start, t0 = last
-        step = math.radians(BRAKING_SLEW_DEG_S) * (nav.time_s - t0)
         c = max(-1.0, min(1.0, dot(start, d)))
-        if math.acos(c) > step:
+        left = math.acos(c)
+        rate = math.radians(BRAKING_SLEW_DEG_S)
+        if self.turn_accel_radps2 > 0.0:
+            rate = min(rate, math.sqrt(2.0 * BRAKING_STOP_SHARE * self.turn_accel_radps2
+                                       * left))
+        step = rate * (nav.time_s - t0)
+        if left > step:
             across = d - c * start  # the turn's plane: from start towards d
             size = norm(across)
             if size > 1e-12:  # (d opposite start: no plane, keep start this step)
@@ -767,6 +794,8 @@ class Guidance:
         if self.vd_braking:
             a_up = max(a_up, g + self.leg_deceleration_mps2(v_down, h))
         a_h = a_cmd - float(a_cmd @ up) * up
+        if self.braking_plans:
+            a_h = a_h * BRAKED_VD_ACROSS_SHARE
         # A descent met from a planned braking (gt_short_plan) may meet the gate with a few
         # m/s across: it may tilt up to BRAKED_VD_TILT_DEG to take them out. (The terminal
         # leg's 30 deg let 1.3 m/s tilt it 20 deg at the loop's 1/s, and it climbed away;

@@ -236,6 +236,42 @@ def test_a_slow_vertical_descent_asks_for_no_less_than_its_floor(ratio):
     assert own < 0.4 * weight * 1.1  # the floor binds in every case above
 
 
+def test_a_descent_met_from_a_planned_braking_steers_across_at_its_share_of_the_gain():
+    """Met from a planned braking, the vertical descent's velocity loop across flies at
+    ``BRAKED_VD_ACROSS_SHARE`` of ``vd_velocity_gain``: at the same state, the horizontal
+    acceleration it asks for (the command's thrust across over the mass) is that share of
+    the descent's own, up to its larger tilt limit (``BRAKED_VD_TILT_DEG``); the
+    acceleration along the vertical is the same."""
+    from gnc.config import GuidanceConfig
+    from gnc.guidance import BRAKED_VD_ACROSS_SHARE, BRAKED_VD_TILT_DEG, Guidance, Phase
+    from gnc.navigation import NavState
+    from gnc.planet import PlanetModel
+
+    mu, radius = 4.2828e13, 3.3962e6
+    mars = PlanetModel(mu, radius, 0.0, 0.0, radius)
+    m = 3.8e4
+    for v_across in (0.05, 0.1, 0.2, 1.5, 3.0):  # (3 m/s: at the braked limit)
+        nav = NavState(0.0, np.array([radius + 30.0, 0.0, 0.0]),
+                       np.array([-2.0, v_across, 0.0]), (0.0, 0.0, 0.0, 1.0), np.zeros(3),
+                       np.eye(3))
+        asks = []
+        for plans in (0, 1):
+            gd = Guidance(GuidanceConfig(vd_accel_trim_time_s=0.0), mars,
+                          np.array([0.0, 0.0, 1.0]))
+            gd.phase = Phase.VERTICAL_DESCENT
+            gd.braking_plans = plans
+            cmd = gd.command(nav, m, 4e5, 360.0)
+            asks.append(cmd.direction * cmd.thrust_n / m)
+        (own, braked), gain = asks, gd.cfg.vd_velocity_gain
+        assert braked[0] == pytest.approx(own[0], rel=1e-12)  # along the vertical
+        want = -BRAKED_VD_ACROSS_SHARE * gain * v_across
+        limit = own[0] * math.tan(math.radians(BRAKED_VD_TILT_DEG))
+        assert braked[1] == pytest.approx(max(want, -limit), rel=1e-9)
+        tan_own = math.tan(math.radians(gd.cfg.vd_tilt_max_deg))
+        assert own[1] == pytest.approx(max(-gain * v_across, -own[0] * tan_own), rel=1e-9)
+    assert BRAKED_VD_ACROSS_SHARE < 1.0
+
+
 def test_a_turn_with_no_thrust_left_answers_instead_of_dividing_by_zero():
     """Every engine locked out (false alarms cascading in a flight gone wrong: the lit
     set's full thrust and specific impulse both 0): the turn's spare throttle and its
@@ -306,6 +342,57 @@ def test_a_planned_braking_turns_no_faster_than_its_slew_limit():
     np.testing.assert_allclose(d, want, atol=1e-12)  # reached, and held
     d = g._slewed(want, nav(t + 2 * BRAKING_SLEW_GAP_S))
     np.testing.assert_allclose(d, axis, atol=1e-12)
+
+
+def test_a_planned_braking_slows_its_turn_to_stop_where_the_plan_points():
+    """With the lit set's angular acceleration known (``turn_accel_radps2``), the braking's
+    direction turns no faster than a rigid body at ``BRAKING_STOP_SHARE`` of it could stop
+    in the angle left: every step's rate is within the stopping rate of the angle then left,
+    the command comes to the plan's direction without passing it, and far from it turns at
+    ``BRAKING_SLEW_DEG_S`` as before. Checked against a braked double integrator flown on
+    the command's own rates (independent of the law's closed form)."""
+    from gnc.guidance import BRAKING_SLEW_DEG_S, BRAKING_STOP_SHARE
+    from gnc.navigation import NavState
+
+    g, radius = _mars_guidance()
+    g.turn_accel_radps2 = 0.5  # four engines that balance a hover, across their weak axis
+    want = np.array([math.cos(math.radians(70.0)), math.sin(math.radians(70.0)), 0.0])
+
+    def nav(t):
+        return NavState(t, np.array([radius + 500.0, 0.0, 0.0]), np.zeros(3),
+                        (0.0, 0.0, 0.0, 1.0), np.zeros(3), np.eye(3))
+
+    def angle(a, b):  # (atan2: acos loses half the digits of a small angle)
+        return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
+
+    dt, t = 0.02, 0.0
+    d = g._slewed(want, nav(t))
+    accel = BRAKING_STOP_SHARE * g.turn_accel_radps2
+    rates, lefts = [], []
+    while t < 6.0:
+        t += dt
+        last, d = d, g._slewed(want, nav(t))
+        rate = angle(last, d) / dt
+        left = angle(d, want)
+        # No faster than the stopping rate of the angle left before the step, ...
+        assert rate <= math.sqrt(2.0 * accel * angle(last, want)) * (1 + 1e-9) + 1e-12
+        assert rate <= math.radians(BRAKING_SLEW_DEG_S) * (1 + 1e-9)
+        # ... and never past the plan's direction (the angles add up to the step's).
+        assert angle(last, want) == pytest.approx(rate * dt + left, abs=1e-9)
+        rates.append(rate)
+        lefts.append(left)
+    assert lefts[-1] < math.radians(0.1)  # reached
+    assert max(rates) == pytest.approx(math.radians(BRAKING_SLEW_DEG_S), rel=1e-9)
+    # A body decelerating at ``accel`` from each step's rate stops within the angle left
+    # (to the step the command itself takes: the law is a stopping rate, sampled).
+    for rate, left in zip(rates, lefts, strict=True):
+        assert rate * rate / (2.0 * accel) <= left + rate * dt + 1e-9
+    # Unknown (0): the plain slew limit, as before.
+    g2, _ = _mars_guidance()
+    for k in range(121):
+        d2 = g2._slewed(want, nav(k * dt))
+    assert angle(d2, want) == pytest.approx(0.0, abs=1e-12)  # 70 deg at 30 deg/s: 2.33 s
+    assert t > 2.5 and lefts[int(round(2.4 / dt))] > math.radians(1.0)  # the law: later
 
 
 def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():

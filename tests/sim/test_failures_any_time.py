@@ -238,6 +238,35 @@ def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough
     assert before["touchdown_vertical_speed_mps"] > 5.0
 
 
+@pytest.mark.parametrize("first,second", [(2, 3)])
+def test_the_turn_upright_at_a_hovers_end_stops_in_time_and_the_descent_steers_gently(
+        first, second, monkeypatch):
+    """Neighbours lost at 14 and 27 s on engines lagging 0.06 s (+-20 %): the four left
+    (1, 4, 5, 8) hover to brake 170 m/s across and turn upright some 23 m up, and they
+    make 153 kN m across (0.5 rad/s^2). Turned at the braking's 30 deg/s to the last, the
+    vehicle swung 50 deg past upright; turned no faster than it can stop
+    (``gnc.guidance.BRAKING_STOP_SHARE``) it comes upright, and the descent met from the
+    braking steers across at half its gain (``BRAKED_VD_ACROSS_SHARE``): at the full gain
+    the tilt cycled between its 10 deg limits, each moment came with thrust on engines at
+    their floor, and the vehicle climbed 250 m and ran out of propellant. Each alone
+    leaves it short of propellant; both land it."""
+    import gnc.guidance as guidance
+
+    sets = ("engine_dynamics.lag_s=0.06", "engine_dynamics.lag_spread=0.2",
+            "engine_dynamics.seed=5")
+    s = _two_losses_in_the_turn(first, second, *sets, times=(14.0, 27.0))
+    assert s["landed"], s
+    assert s["braking_plans"] > 0 and not s["propellant_exhausted"]
+    with monkeypatch.context() as m:
+        m.setattr(guidance, "BRAKING_STOP_SHARE", 1e9)  # the slew's 30 deg/s to the end
+        fast = _two_losses_in_the_turn(first, second, *sets, times=(14.0, 27.0))
+    assert not fast["landed"] and fast["propellant_exhausted"]
+    with monkeypatch.context() as m:
+        m.setattr(guidance, "BRAKED_VD_ACROSS_SHARE", 1.0)
+        full = _two_losses_in_the_turn(first, second, *sets, times=(14.0, 27.0))
+    assert not full["landed"] and full["propellant_exhausted"]
+
+
 @pytest.mark.parametrize("first,second", [(4, 5)])
 def test_a_side_by_side_loss_at_30_s_flies_its_maneuver_on_four(first, second, monkeypatch):
     """The second of two neighbours lost at 30 s, 1.5 km up at 118 m/s down and 155 m/s

@@ -102,6 +102,18 @@ SESSION_26_BRAKING = ("guidance.gt_throttle_short_max=0.95",
                       "guidance.vd_high_decel_mps2=0")
 
 
+def session_28_turn(monkeypatch) -> None:
+    """Fly the planned braking's turn and the descent met from it as before session 29: the
+    slew's 30 deg/s to the last degree (no stop on the set's moment,
+    ``gnc.guidance.BRAKING_STOP_SHARE``) and the descent's full gain across
+    (``BRAKED_VD_ACROSS_SHARE`` 1). The flights that show what an earlier change did were
+    chosen on that code; since session 29 some of them land without it too."""
+    import gnc.guidance
+
+    monkeypatch.setattr(gnc.guidance, "BRAKING_STOP_SHARE", 1e9)
+    monkeypatch.setattr(gnc.guidance, "BRAKED_VD_ACROSS_SHARE", 1.0)
+
+
 def _two_losses_in_the_turn(first, second, *sets, times=(15.0, 30.0)):
     """``first`` lost at ``times[0]`` and ``second`` at ``times[1]`` (15 and 30 s), flown
     with our method."""
@@ -155,6 +167,7 @@ def test_a_late_second_loss_brakes_off_the_gate_plane_with_thrust_in_hand(first,
     # altitude's wait for it would stand in for the margin).
     monkeypatch.setattr(gnc.guidance, "BARE_BELOW_M", 0.0)
     monkeypatch.setattr(gnc.guidance, "STALL_ACROSS_MPS", math.inf)
+    session_28_turn(monkeypatch)  # (with session 29's turn 3 / 5 meets it at 2.8 m/s)
     # ... and flew on the turn's attitude-first weights (session 27's braking weights take
     # 3 / 5's miss from 4.8 m/s across to 2.2: still no landing).
     before = _two_losses_in_the_turn(first, second,
@@ -201,7 +214,8 @@ def test_two_engines_lost_side_by_side_fly_the_turn_on_four(first, second):
 
 
 @pytest.mark.parametrize("first,second", [(3, 4)])
-def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, second):
+def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, second,
+                                                                    monkeypatch):
     """The second of two neighbours lost at 30 s (1.5 km up, 118 m/s down, 155 across):
     the four left steer 391 kN and the stop upright needs 351. The turn short of thrust
     may spend all of the set's balanced thrust (``guidance.gt_throttle_short_max`` 1.0;
@@ -213,6 +227,7 @@ def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, seco
     s = _two_losses_in_the_turn(first, second)
     assert s["landed"], s
     assert s["braking_plans"] > 0 and not s["propellant_exhausted"]
+    session_28_turn(monkeypatch)  # the turn these were shown on (session 27)
     short = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0.95")
     assert not short["landed"] and short["touchdown_horizontal_speed_mps"] > 50.0
     turn_weights = _two_losses_in_the_turn(first, second,
@@ -221,8 +236,8 @@ def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, seco
 
 
 @pytest.mark.parametrize("first,second", [(2, 3)])
-def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough(first,
-                                                                                 second):
+def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough(
+        first, second, monkeypatch):
     """Neighbours lost at 9 and 24 s on an LN-200 with the ESKF: the four left stop the
     fall some 20 m up with 100 m/s across, hover to brake it, swing past upright at the
     end and climb into the vertical descent. At the descent speed of 2.5 m/s all the way
@@ -232,6 +247,7 @@ def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough
     s = _two_losses_in_the_turn(first, second, *sets, times=(9.0, 24.0))
     assert s["landed"], s
     assert s["vd_start_altitude_m"] > 1.5 * 12.5 and not s["propellant_exhausted"]
+    session_28_turn(monkeypatch)  # (with session 29's turn it lands at 2.5 m/s all the way)
     before = _two_losses_in_the_turn(first, second, *sets, "guidance.vd_high_decel_mps2=0",
                                      times=(9.0, 24.0))
     assert not before["landed"] and before["propellant_exhausted"]

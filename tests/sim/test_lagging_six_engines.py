@@ -17,7 +17,7 @@ import pytest
 from sim.config import load_scenario
 from sim.run import Simulation
 from sim.studies.compare import _method_overrides
-from tests.sim.test_failures_any_time import SESSION_26_BRAKING
+from tests.sim.test_failures_any_time import SESSION_26_BRAKING, session_28_turn
 
 SIX = Path(__file__).resolve().parents[2] / "configs" / "six_engines.toml"
 # Engines lagging apart behind a dead time (the lagging six-engine sweep's).
@@ -432,8 +432,9 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     every engine at 0.99-1.02, and the vehicle lands upright. (Since session 26 a turn
     with two neighbours out flies the four of the six that steer the most,
     ``guidance.gt_turn_set``, and the flight with engine 8 wrongly shut lands too; without
-    that set, and without session 27's braking on all the thrust with thrust weighted,
-    it crashes as before; with them even the six land.)"""
+    that set, without session 27's braking on all the thrust with thrust weighted and
+    without session 29's turn that stops in time, it crashes as before; with them even
+    the six land.)"""
     args = (7, "stuck", 8.8, *DISPERSED)
     on = _eight(*args)
     assert on["unconfirmed_lockouts"] == 1 and on["locked_out_engines"] == [7]
@@ -442,7 +443,9 @@ def test_on_dispersed_engines_a_repeat_does_not_shut_a_healthy_neighbour_alone(m
     from gnc.flight_software import FlightSoftware
 
     monkeypatch.setattr(FlightSoftware, "_unconfirmed", lambda self, repeated, new: {})
-    off = _eight(*args, "guidance.gt_turn_set=false", *SESSION_26_BRAKING)
+    with monkeypatch.context() as m:
+        session_28_turn(m)  # (session 29's turn lands even this one)
+        off = _eight(*args, "guidance.gt_turn_set=false", *SESSION_26_BRAKING)
     assert off["locked_out_engines"] == [7, 8] and not off["landed"]
     on_four = _eight(*args)
     assert on_four["locked_out_engines"] == [7, 8] and on_four["landed"]

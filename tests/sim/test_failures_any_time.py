@@ -227,7 +227,9 @@ def test_neighbours_lost_at_30_s_brake_on_all_the_thrust_it_plans_on(first, seco
     s = _two_losses_in_the_turn(first, second)
     assert s["landed"], s
     assert s["braking_plans"] > 0 and not s["propellant_exhausted"]
-    session_28_turn(monkeypatch)  # the turn these were shown on (session 27)
+    # The turn these were shown on (session 27; with session 29's, the turn's weights
+    # crash it at 137 m/s across before its propellant is out).
+    session_28_turn(monkeypatch)
     short = _two_losses_in_the_turn(first, second, "guidance.gt_throttle_short_max=0.95")
     assert not short["landed"] and short["touchdown_horizontal_speed_mps"] > 50.0
     turn_weights = _two_losses_in_the_turn(first, second,

@@ -81,7 +81,7 @@ BRAKED_VD_TILT_DEG = 10.0  # the tilt of a vertical descent met from one: see _v
 # thrust, 240 kN where 90 kN was asked for on the four that balance a hover after 2 and 3
 # were lost; the speed across then answered the tilt at 2.6 times the loop's gain, faster
 # than the attitude loop, and the tilt swung between its 10 deg limits for 15 s in a pitch
-# cycle whose thrust climbed the vehicle 100-250 m (on 0.06 s lags: propellant out).
+# cycle whose thrust climbed the vehicle 150-290 m (on 0.06 s lags: propellant out).
 BRAKED_VD_ACROSS_SHARE = 0.5
 BRAKING_PLAN_MISS_MPS = 0.5  # a plan that misses the gate velocity by more: see _plan_braking
 BRAKING_PLAN_SHARE_STEPS = 4  # bisections of the least share that meets: see _plan_braking
@@ -601,7 +601,7 @@ class Guidance:
         Why: four engines that balance a hover (1, 4, 5, 8 after 2 and 3 were lost) give
         0.5 rad/s^2 across; turned upright at 30 deg/s at a hover's end they need 17 deg
         to stop, the loop saturated past vertical by 20-60 deg, and the descent began on
-        a pitch limit cycle whose thrust climbed the vehicle 100-170 m (propellant out)."""
+        a pitch limit cycle whose thrust climbed the vehicle 100-190 m (propellant out)."""
         last = self._braking_dir
         if last is None or not 0.0 <= nav.time_s - last[1] <= BRAKING_SLEW_GAP_S:
             axis = np.asarray(nav.dcm, float)[:, 0]

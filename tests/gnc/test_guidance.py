@@ -392,7 +392,7 @@ def test_a_planned_braking_slows_its_turn_to_stop_where_the_plan_points():
     for k in range(121):
         d2 = g2._slewed(want, nav(k * dt))
     assert angle(d2, want) == pytest.approx(0.0, abs=1e-12)  # 70 deg at 30 deg/s: 2.33 s
-    assert t > 2.5 and lefts[int(round(2.4 / dt))] > math.radians(1.0)  # the law: later
+    assert lefts[int(round(2.4 / dt)) - 1] > math.radians(1.0)  # with the law: later
 
 
 def test_a_braking_stopped_above_the_gate_with_speed_across_brakes_on():

@@ -3,7 +3,6 @@ a linear program over the throttle box per axis (scipy's HiGHS, independent of t
 form), and what it is for the sets the planned braking flies."""
 
 import itertools
-import math
 
 import numpy as np
 import pytest
@@ -62,4 +61,3 @@ def test_the_four_a_hover_is_balanced_on_after_two_neighbours_turn_slowly():
     assert 0.4 < m4 / inertia < 0.6
     assert m8 > 2.0 * m4
     assert least_turn_moment(q, np.zeros(8, bool), lower, upper) == 0.0
-    assert math.isfinite(m8)

@@ -260,13 +260,13 @@ def test_a_descent_begun_high_after_a_hover_that_braked_across_sinks_fast_enough
 def test_the_turn_upright_at_a_hovers_end_stops_in_time_and_the_descent_steers_gently(
         first, second, monkeypatch):
     """Neighbours lost at 14 and 27 s on engines lagging 0.06 s (+-20 %): the four left
-    (1, 4, 5, 8) hover to brake 170 m/s across and turn upright some 23 m up, and they
+    (1, 4, 5, 8) hover to brake 180 m/s across and turn upright some 23 m up, and they
     make 153 kN m across (0.5 rad/s^2). Turned at the braking's 30 deg/s to the last, the
-    vehicle swung 50 deg past upright; turned no faster than it can stop
+    vehicle swung 49 deg past upright; turned no faster than it can stop
     (``gnc.guidance.BRAKING_STOP_SHARE``) it comes upright, and the descent met from the
     braking steers across at half its gain (``BRAKED_VD_ACROSS_SHARE``): at the full gain
     the tilt cycled between its 10 deg limits, each moment came with thrust on engines at
-    their floor, and the vehicle climbed 250 m and ran out of propellant. Each alone
+    their floor, and the vehicle climbed to 157 m and ran out of propellant. Each alone
     leaves it short of propellant; both land it."""
     import gnc.guidance as guidance
 
